@@ -1,0 +1,255 @@
+"""The ``savo`` command line: a thin click layer over the library.
+
+Each command parses its options, calls one library function and prints its
+summary. Library modules are imported inside the commands, so ``savo --help``
+starts instantly. Errors a user can cause are :class:`savo.errors.SavoError`;
+they are printed as one line and the process exits with status 2 (``--debug``
+shows the traceback instead).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+from typing import Optional, Tuple
+
+import click
+
+from savo import __version__
+from savo.errors import NotBuiltError, SavoError
+
+EXIT_USAGE = 2
+
+
+def _library(module: str, function: str, feature: str):
+    """Return ``module.function``, or say in one line that the feature is not built yet."""
+    not_built = NotBuiltError(f"`savo {feature}` is not built yet in savo {__version__}.")
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name and exc.name.startswith("savo"):
+            raise not_built from exc
+        raise
+    if not hasattr(mod, function):
+        raise not_built
+    return getattr(mod, function)
+
+
+def parse_size(value: Optional[str]) -> Optional[Tuple[int, int]]:
+    """Parse ``WxH`` into (W, H) pixels."""
+    if value is None:
+        return None
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not a size; write it as WxH, e.g. 416x128.")
+    if w <= 0 or h <= 0:
+        raise click.BadParameter(f"{value!r} has a non-positive side; write it as WxH, e.g. 416x128.")
+    return w, h
+
+
+def _size_option(default: Optional[str], help_text: str):
+    return click.option("--size", default=default, show_default=default is not None,
+                        callback=lambda ctx, p, v: parse_size(v), help=help_text)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="savo")
+@click.option("--debug", is_flag=True, help="Show the full traceback on errors.")
+@click.pass_context
+def cli(ctx: click.Context, debug: bool) -> None:
+    """savo: self-supervised deep visual odometry on KITTI.
+
+    \b
+    Pipeline:  savo synth | KITTI  ->  savo prep  ->  savo train  ->  savo eval
+    Quick look at everything on a laptop:  savo demo
+    """
+    ctx.ensure_object(dict)
+    ctx.obj["debug"] = debug
+
+
+# --------------------------------------------------------------------------- synth
+@cli.command()
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Dataset root to write (must be empty unless --overwrite).")
+@click.option("--layout", type=click.Choice(["raw", "odometry"]), default="raw", show_default=True,
+              help="KITTI layout to write.")
+@click.option("--drives", type=int, default=1, show_default=True, help="Number of drives / sequences.")
+@click.option("--frames", type=int, default=100, show_default=True, help="Frames per drive (10 Hz).")
+@_size_option("1242x375", "Image size WxH.")
+@click.option("--seed", type=int, default=0, show_default=True, help="World seed; same seed, same bytes.")
+@click.option("--stereo", is_flag=True, help="Also render the right camera (image_03 / image_3).")
+@click.option("--overwrite", is_flag=True, help="Replace the contents of a non-empty --out.")
+def synth(out, layout, drives, frames, size, seed, stereo, overwrite):
+    """Render a synthetic street world in a real KITTI layout, with exact ground truth.
+
+    \b
+    Examples:
+      savo synth --out data/synth_raw --layout raw --drives 3 --frames 200 --size 416x128
+      savo synth --out data/synth_odo --layout odometry --drives 1 --stereo
+    """
+    synthesize = _library("savo.synth", "synthesize", "synth")
+    summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
+                             seed=seed, stereo=stereo, overwrite=overwrite)
+    click.echo(str(summary))
+
+
+# --------------------------------------------------------------------------- prep
+@cli.command()
+@click.option("--data-root", type=click.Path(file_okay=False, path_type=Path),
+              help="Root of a KITTI raw or odometry tree (or savo synth output).")
+@click.option("--layout", type=click.Choice(["raw", "odometry"]), help="Layout of --data-root.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Output folder, e.g. cache/kitti.")
+@click.option("--split", type=click.Choice(["train", "test"]), default="train", show_default=True,
+              help="train drops static frames and sets aside validation drives; test keeps every frame.")
+@click.option("--seqs", default=None, help="Sequences: 00-08, 09,10 or names.")
+@click.option("--drives", "drive_patterns", multiple=True, help="Glob pattern(s) of raw drive names.")
+@click.option("--exclude-scenes", type=click.Path(dir_okay=False, path_type=Path),
+              help="File listing drives to leave out (e.g. the Eigen test scenes).")
+@click.option("--camera", default=None, help="Camera folder, e.g. image_02 or image_0.")
+@_size_option("416x128", "Stored frame size WxH.")
+@click.option("--flow", "flow_name", default="farneback", show_default=True, help="Flow backend (see --list-flows).")
+@click.option("--workers", type=int, default=None, help="Parallel workers [default: all cores].")
+@click.option("--min-flow", type=float, default=None, help="Static-frame threshold, median flow in pixels.")
+@click.option("--val-fraction", type=float, default=0.1, show_default=True, help="Share of drives for validation.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the validation split.")
+@click.option("--skip-bad-frames", is_flag=True, help="Cut a run at an unreadable frame instead of failing.")
+@click.option("--backend", type=click.Choice(["loky", "dask"]), default="loky", show_default=True,
+              help="joblib backend; dask runs the tasks on a dask.distributed cluster.")
+@click.option("--scheduler", default=None, help="dask scheduler address, e.g. tcp://10.0.0.1:8786.")
+@click.option("--overwrite", is_flag=True, help="Replace shards written with another configuration.")
+@click.option("--verify", "verify_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Re-read every shard of this prep output and check it.")
+@click.option("--list-flows", is_flag=True, help="List the installed flow backends.")
+def prep(**opts):
+    """Turn a KITTI tree into HDF5 shards of frames, optical flow and intrinsics.
+
+    \b
+    Examples:
+      savo prep --data-root ~/kitti/raw --layout raw --out cache/kitti --flow farneback
+      savo prep --data-root ~/kitti/odometry --layout odometry --split test --seqs 09,10 --out cache/odo_test
+      savo prep --verify cache/kitti
+      savo prep --list-flows
+    """
+    command = _library("savo.prep", "run_prep_command", "prep")
+    click.echo(command(**opts))
+
+
+# --------------------------------------------------------------------------- train
+@cli.command()
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), help="Prep output folder (shards).")
+@click.option("--ablation", default=None, help="Preset: sfmlearner, flow-lstm, ..., full.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder.")
+@click.option("--steps", type=int, default=None, help="Generator steps.")
+@click.option("--batch-size", type=int, default=None)
+@click.option("--seq-len", type=int, default=None, help="Frames per training window.")
+@_size_option(None, "Training image size WxH (default: the shards' size).")
+@click.option("--width-mult", type=float, default=None, help="Channel width multiplier of every network.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None)
+@click.option("--seed", type=int, default=None)
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="JSON file of options (command-line options win).")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Any other option of the configuration, e.g. --set w_smooth=0.05.")
+def train(**opts):
+    """Train depth and ego-motion networks on prep shards.
+
+    \b
+    Examples:
+      savo train --data cache/kitti --ablation full --out runs/full
+      savo train --data cache/kitti --ablation sfmlearner --out runs/sfm --steps 2000 --batch-size 4
+      savo train --out runs/full --resume
+    """
+    command = _library("savo.train", "run_train_command", "train")
+    click.echo(command(**opts))
+
+
+# --------------------------------------------------------------------------- eval
+@cli.command(name="eval")
+@click.option("--data-root", type=click.Path(file_okay=False, path_type=Path), help="KITTI tree.")
+@click.option("--seq", default=None, help="Odometry sequence, e.g. 09.")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), help="savo checkpoint (.pt).")
+@click.option("--poses", type=click.Path(dir_okay=False, path_type=Path), help="Score an existing KITTI pose file.")
+@click.option("--method", type=click.Choice(["orb", "zero"]), default=None, help="Classical baseline.")
+@click.option("--depth", is_flag=True, help="Run the Eigen depth protocol instead of the pose protocol.")
+@click.option("--split-file", type=click.Path(dir_okay=False, path_type=Path), help="Depth test frames.")
+@click.option("--align", type=click.Choice(["none", "se3", "scale", "sim3"]), default="sim3", show_default=True)
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("results"),
+              show_default=True, help="Results folder.")
+def eval_(**opts):
+    """Score trajectories (KITTI odometry) or depth (Eigen split).
+
+    \b
+    Examples:
+      savo eval --data-root ~/kitti/odometry --seq 09 --checkpoint runs/full/checkpoints/best.pt
+      savo eval --data-root ~/kitti/odometry --seq 09 --poses my_09.txt
+      savo eval --data-root ~/kitti/odometry --seq 09 --method orb
+      savo eval --depth --data-root ~/kitti/raw --split-file eigen_test_files.txt --checkpoint best.pt
+    """
+    command = _library("savo.eval", "run_eval_command", "eval")
+    click.echo(command(**opts))
+
+
+# --------------------------------------------------------------------------- ablate
+@cli.command()
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--steps", type=int, default=None)
+@click.option("--test-root", type=click.Path(file_okay=False, path_type=Path), help="Odometry tree to score pose on.")
+@click.option("--seqs", default="09,10", show_default=True, help="Test sequences.")
+@click.option("--presets", default=None, help="Comma-separated subset of presets [default: all].")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+def ablate(**opts):
+    """Train every preset with one budget and seed, and print the paper's two tables.
+
+    \b
+    Example:
+      savo ablate --data cache/kitti --out runs/ablate --steps 20000 --test-root ~/kitti/odometry
+    """
+    command = _library("savo.eval.ablate", "run_ablate_command", "ablate")
+    click.echo(command(**opts))
+
+
+# --------------------------------------------------------------------------- demo
+@cli.command()
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("demo"), show_default=True)
+@click.option("--minutes", type=float, default=10.0, show_default=True, help="Total time budget.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--fresh", is_flag=True, help="Start over instead of reusing what --out holds.")
+def demo(out, minutes, device, fresh):
+    """Render a synthetic KITTI, prep it, train, evaluate and report, on one machine.
+
+    \b
+    Example:
+      savo demo --out demo --minutes 10
+    """
+    run_demo = _library("savo.demo", "run_demo", "demo")
+    click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh))
+
+
+def main(argv: Optional[list] = None) -> None:
+    """Console entry point: run the click group, turn SavoError into one line and exit 2."""
+    debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    try:
+        cli.main(args=argv, prog_name="savo", standalone_mode=False)
+    except SavoError as exc:
+        if debug:
+            raise
+        click.echo(f"savo: error: {exc}", err=True)
+        sys.exit(EXIT_USAGE)
+    except click.exceptions.Abort:
+        click.echo("savo: interrupted.", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+
+
+if __name__ == "__main__":
+    main()

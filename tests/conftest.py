@@ -1,0 +1,32 @@
+"""Shared fixtures: paths to the real KITTI extracts in ../shared/data."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED_DATA = Path(os.environ.get("SAVO_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """Root of the real KITTI extracts (see ../shared/data/README.md)."""
+    if not SHARED_DATA.is_dir():
+        pytest.fail(f"{SHARED_DATA} is missing; the tests need ../shared/data beside the repository "
+                    "(or SAVO_SHARED_DATA pointing at it).")
+    return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def odometry_snippet(shared_data) -> Path:
+    """KITTI odometry layout: sequences/s1, sequences/s2 (image_0, calib.txt), poses/s1.txt, s2.txt."""
+    return shared_data / "kitti_odometry_snippet"
+
+
+@pytest.fixture(scope="session")
+def raw_calib(shared_data) -> Path:
+    """The real 2011_09_26 calibration folder, with one drive's OXTS packet and timestamps."""
+    return shared_data / "kitti_raw_calib" / "2011_09_26"
