@@ -1,0 +1,243 @@
+"""Trajectory metrics: ATE, SfMLearner's snippet ATE, KITTI devkit errors, RPE (numpy only).
+
+Conventions: a trajectory is an (N, 4, 4) float64 array of SE(3) poses ``T_w_c``
+(camera-to-world, KITTI pose files); positions are ``T_w_c[:, :3, 3]`` in metres
+(or the prediction's own unit before alignment). An alignment maps the
+prediction's world frame onto the ground truth's: ``p_gt ≈ s · R · p_pred + t``.
+(N, 3, 4) arrays, as in KITTI files, are accepted and padded to 4×4.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Dict, Sequence, Tuple
+
+import numpy as np
+
+from savo.errors import DataError
+
+ALIGNMENTS = ("none", "se3", "scale", "sim3")
+KITTI_LENGTHS = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
+ROTATION_TOLERANCE = 1e-3  # max |RᵀR − I| entry; KITTI files carry 7 significant digits
+
+
+def check_trajectory(poses: np.ndarray, name: str = "trajectory") -> np.ndarray:
+    """Return ``poses`` as (N, 4, 4) float64 after checking that every pose is SE(3).
+
+    Raises :class:`DataError` (one sentence naming ``name``) for a wrong shape,
+    non-finite numbers, a bottom row other than [0 0 0 1], or a rotation that is
+    not orthonormal with determinant +1 (tolerance :data:`ROTATION_TOLERANCE`).
+    """
+    arr = np.asarray(poses, dtype=np.float64)
+    if arr.ndim != 3 or arr.shape[1:] not in ((4, 4), (3, 4)) or arr.shape[0] == 0:
+        raise DataError(f"The {name} has shape {arr.shape}; expected a non-empty (N, 4, 4) or (N, 3, 4) array of poses.")
+    if arr.shape[1] == 3:
+        bottom = np.broadcast_to(np.array([0.0, 0.0, 0.0, 1.0]), (arr.shape[0], 1, 4))
+        arr = np.concatenate([arr, bottom], axis=1)
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr).all(axis=(1, 2)))[0, 0])
+        raise DataError(f"Pose {bad} of the {name} holds NaN or infinite numbers; every pose must be finite.")
+    bottom_err = np.abs(arr[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+    rot = arr[:, :3, :3]
+    ortho_err = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(rot)
+    bad = np.flatnonzero((ortho_err > ROTATION_TOLERANCE) | (det <= 0) | (bottom_err > 1e-9))
+    if bad.size:
+        i = int(bad[0])
+        raise DataError(f"Pose {i} of the {name} is not SE(3) (|RᵀR − I| = {ortho_err[i]:.2g}, det R = {det[i]:.3g}); "
+                        f"each rotation must be orthonormal within {ROTATION_TOLERANCE:g} with determinant +1.")
+    return arr
+
+
+def check_pair(gt: np.ndarray, pred: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Check both trajectories (see :func:`check_trajectory`) and that they have the same length."""
+    gt = check_trajectory(gt, "ground-truth trajectory")
+    pred = check_trajectory(pred, "predicted trajectory")
+    if len(gt) != len(pred):
+        raise DataError(f"The ground truth has {len(gt)} poses and the prediction {len(pred)}; "
+                        "score trajectories of the same frames (one pose per frame).")
+    return gt, pred
+
+
+def _check_align(align: str) -> None:
+    if align not in ALIGNMENTS:
+        raise DataError(f"Unknown alignment {align!r}; use one of {', '.join(ALIGNMENTS)}.")
+
+
+def align_umeyama(gt_xyz: np.ndarray, pred_xyz: np.ndarray, align: str = "sim3") -> Tuple[float, np.ndarray, np.ndarray]:
+    """Least-squares alignment of predicted positions onto ground-truth positions.
+
+    Returns ``(s, R, t)`` minimising ``Σ |gt_i − (s R pred_i + t)|²`` (Umeyama 1991):
+
+    - ``none``: s = 1, R = I, t = 0;
+    - ``se3``: rotation and translation, s = 1 (Umeyama without scale);
+    - ``scale``: one scale only, R = I, t = 0, ``s = Σ gt·pred / Σ |pred|²`` (the
+      least-squares scale about the origin, as SfMLearner's per-snippet scale but
+      over the whole trajectory; useful when both start at the origin);
+    - ``sim3``: rotation, translation and scale (7-DoF Umeyama, evo's ``--correct_scale``).
+
+    A prediction with no spread (e.g. zero motion) keeps s = 1 in ``sim3``.
+    Inputs are (N, 3) arrays in the same order; units: metres for gt.
+    """
+    _check_align(align)
+    gt_xyz = np.asarray(gt_xyz, dtype=np.float64)
+    pred_xyz = np.asarray(pred_xyz, dtype=np.float64)
+    if align == "none":
+        return 1.0, np.eye(3), np.zeros(3)
+    if align == "scale":
+        denom = float(np.sum(pred_xyz * pred_xyz))
+        s = float(np.sum(gt_xyz * pred_xyz)) / denom if denom > 0 else 1.0
+        return s, np.eye(3), np.zeros(3)
+    mu_g, mu_p = gt_xyz.mean(axis=0), pred_xyz.mean(axis=0)
+    dg, dp = gt_xyz - mu_g, pred_xyz - mu_p
+    cov = dg.T @ dp / len(gt_xyz)
+    u, d, vt = np.linalg.svd(cov)
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[2, 2] = -1.0
+    rot = u @ sign @ vt
+    s = 1.0
+    if align == "sim3":
+        var_p = float(np.mean(np.sum(dp * dp, axis=1)))
+        if var_p > 1e-12:
+            s = float(np.trace(np.diag(d) @ sign)) / var_p
+    t = mu_g - s * rot @ mu_p
+    return s, rot, t
+
+
+def apply_alignment(poses: np.ndarray, s: float, rot: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Map poses T_w_c into the aligned world: R_i → R R_i, p_i → s R p_i + t."""
+    out = np.array(poses, dtype=np.float64, copy=True)
+    out[:, :3, :3] = rot @ out[:, :3, :3]
+    out[:, :3, 3] = s * out[:, :3, 3] @ rot.T + t
+    return out
+
+
+def aligned(gt: np.ndarray, pred: np.ndarray, align: str = "sim3") -> np.ndarray:
+    """Return the prediction aligned onto the ground truth's positions (see :func:`align_umeyama`)."""
+    gt, pred = check_pair(gt, pred)
+    s, rot, t = align_umeyama(gt[:, :3, 3], pred[:, :3, 3], align)
+    return apply_alignment(pred, s, rot, t)
+
+
+def ate(gt: np.ndarray, pred: np.ndarray, align: str = "sim3") -> float:
+    """Absolute trajectory error: RMSE of camera positions (metres) after alignment.
+
+    Protocol: Sturm et al. (TUM RGB-D) ATE / evo ``ape`` on the translation part,
+    over the whole trajectory, after Umeyama alignment ``none|se3|scale|sim3``.
+    It differs from SfMLearner's "ATE", which is :func:`snippet_ate`.
+    """
+    gt, pred = check_pair(gt, pred)
+    al = aligned(gt, pred, align)
+    err = gt[:, :3, 3] - al[:, :3, 3]
+    return float(np.sqrt(np.mean(np.sum(err * err, axis=1))))
+
+
+def _relative_to_first(poses: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(poses[0]) @ poses
+
+
+def snippet_ate(gt: np.ndarray, pred: np.ndarray, length: int = 5) -> Tuple[float, float]:
+    """SfMLearner's snippet ATE: (mean, std) over snippets of ``length`` frames (metres).
+
+    Protocol: SfMLearner ``compute_ate`` (Zhou et al. 2017; the 5-frame numbers of
+    its Table 3). One snippet starts at every frame (N − length + 1 snippets);
+    ground truth and prediction are each expressed relative to the snippet's first
+    frame; the predicted positions are scaled by ``Σ gt·pred / Σ |pred|²``; the
+    snippet's error is ``sqrt(Σ |scaled pred − gt|²) / length``. No rotation
+    alignment. Differs only in taking the snippets from one whole trajectory
+    (SfMLearner takes them from the pose network's per-snippet outputs, which for a
+    composed trajectory is the same thing). std is the population std (numpy's).
+    """
+    gt, pred = check_pair(gt, pred)
+    if not isinstance(length, (int, np.integer)) or length < 2:
+        raise DataError(f"Snippet length {length!r} is invalid; use an integer of at least 2 frames.")
+    if len(gt) < length:
+        raise DataError(f"The trajectories have {len(gt)} poses, fewer than the snippet length {length}; "
+                        "use a shorter snippet or a longer sequence.")
+    errors = []
+    for start in range(len(gt) - length + 1):
+        g = _relative_to_first(gt[start:start + length])[:, :3, 3]
+        p = _relative_to_first(pred[start:start + length])[:, :3, 3]
+        denom = float(np.sum(p * p))
+        scale = float(np.sum(g * p)) / denom if denom > 0 else 0.0
+        err = scale * p - g
+        errors.append(math.sqrt(float(np.sum(err * err))) / length)
+    arr = np.asarray(errors)
+    return float(arr.mean()), float(arr.std())
+
+
+def _rotation_angle(rot: np.ndarray) -> np.ndarray:
+    """Rotation angle(s) in radians of (…, 3, 3) matrices, via the trace (KITTI devkit)."""
+    cos = 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def kitti_errors(gt: np.ndarray, pred: np.ndarray, align: str = "sim3",
+                 lengths: Sequence[float] = KITTI_LENGTHS, step: int = 10) -> Dict[str, object]:
+    """KITTI odometry errors: ``{"t_err": %, "r_err": deg/100 m, "segments": n, "note": str}``.
+
+    Protocol: the KITTI odometry devkit's ``calcSequenceErrors``: distances are
+    accumulated along the ground truth; a segment starts every ``step`` (10)
+    frames and, for each length (100, 200, …, 800 m), ends at the first frame
+    whose distance exceeds the start's by more than the length; the error of a
+    segment is ``inv(Δpred) · Δgt`` with Δ the relative pose over the segment;
+    translation error / length and rotation angle / length are averaged over all
+    segments of the sequence (the devkit's per-sequence figure), reported as % and
+    deg per 100 m. Differs from the devkit in two documented ways: the prediction
+    is first aligned to the ground truth (``align``; the devkit does none, which
+    monocular methods without metric scale cannot use), and ``lengths`` may be
+    shortened so short (synthetic, snippet) sequences get segments — numbers with
+    other lengths are not comparable with published ones. A ground truth shorter
+    than the shortest length gives NaN and a note.
+    """
+    gt, pred = check_pair(gt, pred)
+    _check_align(align)
+    lengths = [float(v) for v in lengths]
+    if not lengths or min(lengths) <= 0 or step < 1:
+        raise DataError(f"Segment lengths {lengths} or step {step} are invalid; use positive lengths in metres and step ≥ 1.")
+    pred = aligned(gt, pred, align)
+    steps = np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)
+    dist = np.concatenate([[0.0], np.cumsum(steps)])
+    t_errs, r_errs = [], []
+    for first in range(0, len(gt), step):
+        for length in lengths:
+            beyond = np.flatnonzero(dist[first:] > dist[first] + length)
+            if beyond.size == 0:
+                continue
+            last = first + int(beyond[0])
+            d_gt = np.linalg.inv(gt[first]) @ gt[last]
+            d_pred = np.linalg.inv(pred[first]) @ pred[last]
+            err = np.linalg.inv(d_pred) @ d_gt
+            t_errs.append(np.linalg.norm(err[:3, 3]) / length)
+            r_errs.append(float(_rotation_angle(err[:3, :3])) / length)
+    if not t_errs:
+        note = (f"the ground truth is {dist[-1]:.1f} m long, shorter than the shortest segment "
+                f"({min(lengths):g} m), so t_err and r_err are NaN; pass shorter lengths= for short sequences")
+        return {"t_err": float("nan"), "r_err": float("nan"), "segments": 0, "note": note}
+    return {"t_err": float(np.mean(t_errs)) * 100.0,
+            "r_err": float(np.degrees(np.mean(r_errs))) * 100.0,
+            "segments": len(t_errs), "note": ""}
+
+
+def rpe(gt: np.ndarray, pred: np.ndarray, delta: int = 1, align: str = "none") -> Dict[str, float]:
+    """Relative pose error over ``delta`` frames: translation (m) and rotation (deg) RMSE and mean.
+
+    Protocol: Sturm et al. RPE / evo ``rpe`` with a fixed frame delta, using every
+    pair (i, i + delta) (evo's ``--all_pairs``; for delta = 1 the same as evo's
+    default); the error of a pair is ``inv(Δgt) · Δpred``, its translation norm
+    and rotation angle. ``align`` only matters through its scale (relative poses
+    are invariant to a rigid change of world frame); use ``sim3`` or ``scale`` for
+    monocular predictions without metric scale.
+    """
+    gt, pred = check_pair(gt, pred)
+    if not isinstance(delta, (int, np.integer)) or delta < 1 or delta >= len(gt):
+        raise DataError(f"RPE delta {delta!r} is invalid for {len(gt)} poses; use an integer from 1 to N − 1.")
+    pred = aligned(gt, pred, align)
+    d_gt = np.linalg.inv(gt[:-delta]) @ gt[delta:]
+    d_pred = np.linalg.inv(pred[:-delta]) @ pred[delta:]
+    err = np.linalg.inv(d_gt) @ d_pred
+    trans = np.linalg.norm(err[:, :3, 3], axis=1)
+    rot = np.degrees(_rotation_angle(err[:, :3, :3]))
+    return {"trans_rmse": float(np.sqrt(np.mean(trans ** 2))), "trans_mean": float(trans.mean()),
+            "rot_rmse": float(np.sqrt(np.mean(rot ** 2))), "rot_mean": float(rot.mean())}
