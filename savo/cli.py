@@ -175,7 +175,10 @@ def train(**opts):
 @click.option("--method", type=click.Choice(["orb", "zero"]), default=None, help="Classical baseline.")
 @click.option("--depth", is_flag=True, help="Run the Eigen depth protocol instead of the pose protocol.")
 @click.option("--split-file", type=click.Path(dir_okay=False, path_type=Path), help="Depth test frames.")
-@click.option("--align", type=click.Choice(["none", "se3", "scale", "sim3"]), default="sim3", show_default=True)
+@click.option("--align", type=click.Choice(["none", "se3", "scale", "sim3"]), default="sim3", show_default=True,
+              help="Alignment of the prediction onto the ground truth before ATE, KITTI errors and RPE.")
+@click.option("--segment-lengths", default=None,
+              help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("results"),
               show_default=True, help="Results folder.")
@@ -187,6 +190,7 @@ def eval_(**opts):
       savo eval --data-root ~/kitti/odometry --seq 09 --checkpoint runs/full/checkpoints/best.pt
       savo eval --data-root ~/kitti/odometry --seq 09 --poses my_09.txt
       savo eval --data-root ~/kitti/odometry --seq 09 --method orb
+      savo eval --data-root ~/kitti/odometry --seq 09 --method zero --align scale
       savo eval --depth --data-root ~/kitti/raw --split-file eigen_test_files.txt --checkpoint best.pt
     """
     command = _library("savo.eval", "run_eval_command", "eval")

@@ -1,0 +1,18 @@
+"""Evaluation: pose and depth metrics, a classical VO baseline, and the `savo eval` command.
+
+Submodules: :mod:`savo.eval.pose` (numpy trajectory metrics), :mod:`savo.eval.depth`
+(Eigen depth protocol), :mod:`savo.eval.orb` (ORB monocular VO), :mod:`savo.eval.run`
+(the command). Heavy modules are imported only when a command runs.
+"""
+
+from __future__ import annotations
+
+
+def run_eval_command(**options) -> str:
+    """Run ``savo eval`` with the command line's options; returns the printed summary."""
+    from savo.eval.run import run_eval_command as command
+
+    return command(**options)
+
+
+__all__ = ["run_eval_command"]

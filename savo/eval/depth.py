@@ -1,0 +1,212 @@
+"""Depth metrics (Eigen protocol), crops, split files, and velodyne ground truth.
+
+Conventions: depth in metres along the camera z axis; 0 in a ground-truth map
+means "no LiDAR return". Split entries name a raw drive folder relative to the
+data root (``2011_09_26/2011_09_26_drive_0002_sync``), a frame number and a
+camera folder (``image_02`` left, ``image_03`` right).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, List, Sequence
+
+import numpy as np
+
+from savo.errors import DataError, file_error
+
+DEPTH_KEYS = ("abs_diff", "abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+# Crop fractions (rows top/bottom, columns left/right) of Garg et al. 2016 and Eigen et al. 2014.
+GARG_CROP = (0.40810811, 0.99189189, 0.03594771, 0.96405229)
+EIGEN_CROP = (0.3324324, 0.91351351, 0.0359477, 0.96405229)
+SIDES = {"l": "image_02", "r": "image_03"}
+
+
+def depth_errors(gt: np.ndarray, pred: np.ndarray) -> Dict[str, float]:
+    """Errors between matching 1-D arrays of valid depths (already masked, cropped, scaled).
+
+    Protocol: SfMLearner's / monodepth2's ``compute_errors`` (abs_rel, sq_rel,
+    rmse, rmse_log, a1..a3 = share of pixels with max(gt/pred, pred/gt) below
+    1.25, 1.25², 1.25³) plus ``abs_diff`` = mean |gt − pred| (metres), the seed
+    report's Abs Diff column.
+    """
+    gt = np.asarray(gt, dtype=np.float64)
+    pred = np.asarray(pred, dtype=np.float64)
+    if gt.ndim != 1 or gt.shape != pred.shape or gt.size == 0:
+        raise DataError(f"Depth arrays have shapes {gt.shape} and {pred.shape}; pass two non-empty 1-D arrays "
+                        "of the same valid pixels.")
+    if np.any(gt <= 0) or np.any(pred <= 0):
+        raise DataError("Depth arrays hold zero or negative depths; mask invalid pixels and clip predictions "
+                        "to the depth cap first.")
+    ratio = np.maximum(gt / pred, pred / gt)
+    diff = gt - pred
+    return {
+        "abs_diff": float(np.mean(np.abs(diff))),
+        "abs_rel": float(np.mean(np.abs(diff) / gt)),
+        "sq_rel": float(np.mean(diff ** 2 / gt)),
+        "rmse": float(np.sqrt(np.mean(diff ** 2))),
+        "rmse_log": float(np.sqrt(np.mean((np.log(gt) - np.log(pred)) ** 2))),
+        "a1": float(np.mean(ratio < 1.25)),
+        "a2": float(np.mean(ratio < 1.25 ** 2)),
+        "a3": float(np.mean(ratio < 1.25 ** 3)),
+    }
+
+
+def crop_mask(shape: Sequence[int], crop: str = "garg") -> np.ndarray:
+    """Boolean H×W mask of the ``garg`` or ``eigen`` crop (``none``: all True).
+
+    Row/column bounds are the published fractions of the ground-truth size,
+    truncated to integers as monodepth2 does.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    mask = np.zeros((h, w), dtype=bool)
+    if crop == "none":
+        mask[:] = True
+        return mask
+    fractions = {"garg": GARG_CROP, "eigen": EIGEN_CROP}.get(crop)
+    if fractions is None:
+        raise DataError(f"Unknown depth crop {crop!r}; use garg, eigen or none.")
+    top, bottom = int(fractions[0] * h), int(fractions[1] * h)
+    left, right = int(fractions[2] * w), int(fractions[3] * w)
+    mask[top:bottom, left:right] = True
+    return mask
+
+
+def eigen_crop_mask(shape: Sequence[int]) -> np.ndarray:
+    """The Eigen et al. crop of :func:`crop_mask`."""
+    return crop_mask(shape, "eigen")
+
+
+def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop: str = "garg",
+                        min_depth: float = 1e-3, max_depth: float = 80.0,
+                        median_scaling: bool = True) -> Dict[str, float]:
+    """Eigen-protocol depth errors averaged over images, plus the spread of the scale ratios.
+
+    For each image: the predicted depth map is resized (bilinear) to the ground
+    truth's size; pixels with ``min_depth < gt < max_depth`` inside the crop are
+    kept; with ``median_scaling`` the prediction is multiplied by
+    median(gt)/median(pred) of those pixels; it is clipped to
+    [min_depth, max_depth]; :func:`depth_errors` is computed. Returned: the mean of
+    each error over images, ``images``, and ``scale_median`` / ``scale_std``
+    (median of the ratios, std of ratios / median, as monodepth2 prints).
+    Differs from monodepth2 only in resizing depth rather than disparity.
+    """
+    import cv2
+
+    if len(gts) != len(preds) or len(gts) == 0:
+        raise DataError(f"Got {len(gts)} ground-truth and {len(preds)} predicted depth maps; pass one prediction "
+                        "per ground-truth map.")
+    rows, ratios = [], []
+    for i, (gt, pred) in enumerate(zip(gts, preds)):
+        gt = np.asarray(gt, dtype=np.float64)
+        pred = np.asarray(pred, dtype=np.float32)
+        if gt.ndim != 2 or pred.ndim != 2:
+            raise DataError(f"Depth map {i} has shapes {gt.shape} (gt) and {pred.shape} (pred); pass H×W maps.")
+        if pred.shape != gt.shape:
+            pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
+        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(gt.shape, crop)
+        if not mask.any():
+            raise DataError(f"Ground-truth depth map {i} has no valid pixel inside the {crop} crop and "
+                            f"{min_depth:g}..{max_depth:g} m; check the velodyne file of that frame.")
+        g, p = gt[mask], pred[mask].astype(np.float64)
+        if median_scaling:
+            ratio = float(np.median(g) / max(np.median(p), 1e-12))
+            ratios.append(ratio)
+            p = p * ratio
+        rows.append(depth_errors(g, np.clip(p, min_depth, max_depth)))
+    result = {k: float(np.mean([r[k] for r in rows])) for k in DEPTH_KEYS}
+    result["images"] = len(rows)
+    if ratios:
+        med = float(np.median(ratios))
+        result["scale_median"] = med
+        result["scale_std"] = float(np.std(np.asarray(ratios) / med))
+    return result
+
+
+@dataclass(frozen=True)
+class SplitEntry:
+    """One test frame: raw drive folder (relative to the data root), frame number, camera folder, split line."""
+
+    folder: str
+    frame: int
+    camera: str
+    line: int
+
+    def image_path(self, data_root: Path) -> Path:
+        """The frame's image path under ``data_root`` (PNG, or JPEG where only that exists)."""
+        base = Path(data_root) / self.folder / self.camera / "data" / f"{self.frame:010d}"
+        png = base.with_suffix(".png")
+        return png if png.exists() or not base.with_suffix(".jpg").exists() else base.with_suffix(".jpg")
+
+    def velodyne_path(self, data_root: Path) -> Path:
+        """The frame's LiDAR scan under ``data_root``."""
+        return Path(data_root) / self.folder / "velodyne_points" / "data" / f"{self.frame:010d}.bin"
+
+
+def _parse_path_entry(token: str, path: Path, line: int) -> SplitEntry:
+    parts = Path(token).parts
+    if len(parts) < 5 or parts[-2] != "data" or not Path(parts[-1]).stem.isdigit():
+        raise file_error(path, f"{token!r} is not a raw image path", line=line,
+                         fix="write <date>/<drive>_sync/image_0X/data/NNNNNNNNNN.png or '<folder> <frame> l|r'")
+    return SplitEntry("/".join(parts[:-3]), int(Path(parts[-1]).stem), parts[-3], line)
+
+
+def parse_split_file(path: "Path | str") -> List[SplitEntry]:
+    """Read a depth split file in either common format.
+
+    Accepted lines: one image path (SfMLearner's ``test_files_eigen.txt``, e.g.
+    ``2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000069.png``; extra
+    tokens after it, like a right-image path, are ignored), or monodepth2's
+    ``folder frame side`` with side ``l`` (image_02) or ``r`` (image_03). Blank
+    lines are skipped.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise file_error(path, "split file not found", fix="give a file listing the test frames")
+    entries = []
+    for n, raw in enumerate(path.read_text().splitlines(), start=1):
+        tokens = raw.split()
+        if not tokens:
+            continue
+        if len(tokens) == 3 and tokens[2] in SIDES and tokens[1].lstrip("-").isdigit():
+            if int(tokens[1]) < 0:
+                raise file_error(path, f"frame {tokens[1]} is negative", line=n, fix="use frame numbers ≥ 0")
+            entries.append(SplitEntry(tokens[0].strip("/"), int(tokens[1]), SIDES[tokens[2]], n))
+        elif len(tokens) == 3 and tokens[1].isdigit():
+            raise file_error(path, f"side {tokens[2]!r} is neither l nor r", line=n, fix="write l or r")
+        else:
+            entries.append(_parse_path_entry(tokens[0], path, n))
+    if not entries:
+        raise file_error(path, "lists no frames", fix="write one test frame per line")
+    return entries
+
+
+def check_split_frames(data_root: "Path | str", entries: Sequence[SplitEntry], split_path: "Path | str") -> None:
+    """Raise one DataError naming the split file line of the first frame whose image or scan is missing."""
+    missing = [(e, p) for e in entries for p in (e.image_path(Path(data_root)), e.velodyne_path(Path(data_root)))
+               if not p.is_file()]
+    if missing:
+        e, p = missing[0]
+        more = f" (and {len(missing) - 1} more missing files)" if len(missing) > 1 else ""
+        raise file_error(split_path, f"frame {e.frame} of {e.folder} needs {p}, which does not exist{more}",
+                         line=e.line, fix=f"check --data-root {data_root} or remove the line")
+
+
+def depth_ground_truth(data_root: "Path | str", entry: SplitEntry) -> np.ndarray:
+    """H×W ground-truth depth (metres, 0 = none) of a split entry, from its velodyne scan.
+
+    Projects with :func:`savo.kitti.velodyne_depth` into the entry's rectified
+    camera at the image's size, with ``matlab_offset=True`` (the published
+    Eigen-split ground truth).
+    """
+    from savo.kitti import read_velodyne, velodyne_depth
+    from savo.kitti.images import png_size
+
+    root = Path(data_root)
+    image = entry.image_path(root)
+    width, height = png_size(image)
+    date_dir = root / entry.folder.split("/")[0]
+    return velodyne_depth(read_velodyne(entry.velodyne_path(root)), date_dir, cam=int(entry.camera[-1]),
+                          shape=(height, width), matlab_offset=True)
+

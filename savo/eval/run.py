@@ -1,0 +1,341 @@
+"""`savo eval`: score a trajectory (from a file, a classical baseline, or a model) or depth maps.
+
+A *trajectory predictor* is any callable ``Stream -> (N, 4, 4) T_w_c`` (one pose
+per frame of the stream, in any scale); :func:`predictor_for` builds the ones
+of the command line (``--poses``, ``--method orb|zero``, ``--checkpoint`` via
+``savo.eval.infer.predict_trajectory``). A *depth predictor* is any callable
+``image_path -> H×W depth`` (metres up to scale) used by :func:`run_depth_eval`.
+
+Outputs under ``--out``: ``<seq>.json`` (metrics), ``pred_<seq>.txt`` (KITTI
+poses as predicted, before alignment), ``trajectory_<seq>.png`` (top view x–z
+of the ground truth and the aligned prediction); ``depth.json`` for depth.
+Every file is written under a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable, Dict, Mapping, Optional, Sequence
+
+import numpy as np
+
+from savo.errors import ConfigError, DataError, NotBuiltError, file_error
+from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, check_pair, check_trajectory,
+                            kitti_errors, rpe, snippet_ate)
+
+TrajectoryPredictor = Callable[["object"], np.ndarray]
+DepthPredictor = Callable[[Path], np.ndarray]
+TABLE_KEYS = ("ate", "snippet_ate_mean", "snippet_ate_std", "t_err", "r_err", "rpe_trans", "rpe_rot")
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _json_ready(value):
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return None if not math.isfinite(float(value)) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write ``data`` as indented JSON (NaN → null), atomically."""
+    _atomic_write_bytes(Path(path), (json.dumps(_json_ready(data), indent=2) + "\n").encode())
+
+
+def parse_lengths(value: "str | Sequence[float] | None") -> tuple:
+    """Segment lengths for :func:`kitti_errors` from ``"100,200"`` (metres); None → the devkit's 100..800."""
+    if value is None:
+        return KITTI_LENGTHS
+    if isinstance(value, str):
+        try:
+            lengths = tuple(float(v) for v in value.split(",") if v.strip())
+        except ValueError:
+            raise ConfigError(f"--segment-lengths {value!r} is not a list of numbers; write e.g. 10,20,40.")
+    else:
+        lengths = tuple(float(v) for v in value)
+    if not lengths or min(lengths) <= 0:
+        raise ConfigError(f"--segment-lengths {value!r} needs positive lengths in metres, e.g. 10,20,40.")
+    return lengths
+
+
+# --------------------------------------------------------------------------- sequences and predictors
+def find_sequence(data_root: "Path | str", seq: str):
+    """The stream of odometry sequence ``seq`` under ``data_root`` (camera image_2, else image_0, else any)."""
+    from savo.kitti import default_odometry_camera, find_odometry_sequences
+
+    root = Path(data_root)
+    if not root.is_dir():
+        raise file_error(root, "folder not found", fix="give --data-root the root of a KITTI odometry tree",
+                         cls=ConfigError)
+    streams = find_odometry_sequences(root)
+    stream = default_odometry_camera(streams, seq)
+    if stream is None:
+        stream = next((s for s in streams if s.sequence == seq), None)
+    if stream is None:
+        names = sorted({s.sequence for s in streams})
+        have = f"it has {', '.join(names)}" if names else "it holds no sequences/NN/image_X/*.png"
+        raise file_error(root, f"sequence {seq!r} is missing ({have})",
+                         fix="pass one of those to --seq or point --data-root at the right tree")
+    return stream
+
+
+def ground_truth(stream) -> np.ndarray:
+    """(N, 4, 4) ground-truth T_w_c of the stream, or a DataError naming the missing pose file."""
+    from savo.kitti import stream_poses
+
+    poses = stream_poses(stream)
+    if poses is None:
+        raise file_error(stream.root / "poses" / f"{stream.sequence}.txt", "ground-truth poses not found",
+                         fix="only sequences with poses (00-10 in KITTI) can be scored")
+    return check_trajectory(poses, f"ground truth of sequence {stream.sequence}")
+
+
+def zero_motion(stream) -> np.ndarray:
+    """The zero-motion baseline: every pose the identity."""
+    return np.tile(np.eye(4), (len(stream), 1, 1))
+
+
+def orb_baseline(stream) -> np.ndarray:
+    """Monocular ORB VO over the stream's frames (unit step length), see :mod:`savo.eval.orb`."""
+    from savo.eval.orb import orb_vo
+    from savo.kitti import stream_intrinsics
+
+    return orb_vo(stream.image_paths, stream_intrinsics(stream))
+
+
+def poses_file(path: "Path | str") -> TrajectoryPredictor:
+    """A predictor that reads an existing KITTI pose file (one row per frame of the stream)."""
+    path = Path(path)
+
+    def predict(stream) -> np.ndarray:
+        from savo.kitti import read_poses
+
+        if not path.is_file():
+            raise file_error(path, "pose file not found", fix="give --poses a KITTI pose file (12 numbers a row)")
+        poses = read_poses(path)
+        if len(poses) != len(stream):
+            raise file_error(path, f"holds {len(poses)} poses but sequence {stream.sequence} has {len(stream)} frames",
+                             fix="write one pose per frame of the sequence")
+        return check_trajectory(poses, f"pose file {path}")
+
+    return predict
+
+
+def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto") -> TrajectoryPredictor:
+    """A predictor running a savo checkpoint through ``savo.eval.infer.predict_trajectory``."""
+    try:
+        from savo.eval import infer
+    except ModuleNotFoundError as exc:
+        if exc.name != "savo.eval.infer":
+            raise
+        raise NotBuiltError("`savo eval --checkpoint` is not built yet; score a pose file with --poses "
+                            "or a baseline with --method orb.") from exc
+    return lambda stream: infer.predict_trajectory(Path(checkpoint), stream, device=device)
+
+
+def predictor_for(*, poses: Optional[Path] = None, method: Optional[str] = None,
+                  checkpoint: Optional[Path] = None, device: str = "auto") -> "tuple[str, TrajectoryPredictor]":
+    """(method name, predictor) for exactly one of ``--poses``, ``--method``, ``--checkpoint``."""
+    given = [name for name, v in (("--poses", poses), ("--method", method), ("--checkpoint", checkpoint)) if v]
+    if len(given) != 1:
+        raise ConfigError(f"savo eval needs exactly one of --checkpoint, --poses, --method (got "
+                          f"{', '.join(given) or 'none'}); pass one.")
+    if poses:
+        return f"poses:{Path(poses).name}", poses_file(poses)
+    if method == "orb":
+        return "orb", orb_baseline
+    if method == "zero":
+        return "zero", zero_motion
+    if method:
+        raise ConfigError(f"Unknown --method {method!r}; use orb or zero.")
+    return f"checkpoint:{Path(checkpoint).name}", checkpoint_predictor(checkpoint, device)
+
+
+# --------------------------------------------------------------------------- scoring
+def score_trajectory(gt: np.ndarray, pred: np.ndarray, align: str = "sim3",
+                     segment_lengths: Sequence[float] = KITTI_LENGTHS) -> Dict[str, object]:
+    """Every pose metric of one trajectory under ``align`` (snippet ATE uses its own per-snippet scale)."""
+    gt, pred = check_pair(gt, pred)
+    length = min(5, len(gt))
+    s_mean, s_std = snippet_ate(gt, pred, length=length) if len(gt) >= 2 else (float("nan"), float("nan"))
+    kitti = kitti_errors(gt, pred, align=align, lengths=segment_lengths)
+    rel = rpe(gt, pred, delta=1, align=align) if len(gt) >= 2 else {}
+    s, _, _ = align_umeyama(gt[:, :3, 3], pred[:, :3, 3], align)
+    steps = np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)
+    return {
+        "frames": len(gt), "align": align, "ate": ate(gt, pred, align=align),
+        "snippet_ate_mean": s_mean, "snippet_ate_std": s_std, "snippet_length": length,
+        "t_err": kitti["t_err"], "r_err": kitti["r_err"], "kitti_segments": kitti["segments"],
+        "kitti_note": kitti["note"], "segment_lengths": list(segment_lengths),
+        "rpe_trans": rel.get("trans_rmse", float("nan")), "rpe_rot": rel.get("rot_rmse", float("nan")),
+        "rpe_trans_mean": rel.get("trans_mean", float("nan")), "rpe_rot_mean": rel.get("rot_mean", float("nan")),
+        "scale": s, "gt_length_m": float(steps.sum()),
+    }
+
+
+def _fmt(value) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return f"{value:.4f}" if abs(value) < 10 else f"{value:.2f}"
+
+
+def format_table(results: Mapping[str, Mapping[str, object]]) -> str:
+    """Markdown table: one row per method, the columns of :data:`TABLE_KEYS`."""
+    units = {"ate": "ATE (m)", "snippet_ate_mean": "5-frame ATE", "snippet_ate_std": "± std",
+             "t_err": "t_err (%)", "r_err": "r_err (°/100 m)", "rpe_trans": "RPE t (m)", "rpe_rot": "RPE r (°)"}
+    lines = ["| method | " + " | ".join(units[k] for k in TABLE_KEYS) + " |",
+             "|---|" + "---|" * len(TABLE_KEYS)]
+    for name, res in results.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt(res.get(k)) for k in TABLE_KEYS) + " |")
+    return "\n".join(lines)
+
+
+def compare(gt: np.ndarray, predictions: Mapping[str, np.ndarray], align: str = "sim3",
+            segment_lengths: Sequence[float] = KITTI_LENGTHS) -> str:
+    """Score several predicted trajectories of one sequence; a Markdown table, one row per method."""
+    results = {name: score_trajectory(gt, pred, align, segment_lengths) for name, pred in predictions.items()}
+    return format_table(results)
+
+
+def plot_trajectory(path: Path, gt: np.ndarray, pred_aligned: np.ndarray, title: str) -> None:
+    """Top view (x right, z forward, metres) of ground truth and aligned prediction, as a PNG (atomic)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.5, 5.5), dpi=100)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
+    ax.plot(pred_aligned[:, 0, 3], pred_aligned[:, 2, 3], "r--", lw=1.5, label="prediction (aligned)")
+    ax.plot(gt[0, 0, 3], gt[0, 2, 3], "go", label="start")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title(title, fontsize=9)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    _atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: "Path | str",
+                      align: str = "sim3", segment_lengths: Sequence[float] = KITTI_LENGTHS) -> Dict[str, object]:
+    """Predict, score and write ``<seq>.json``, ``pred_<seq>.txt``, ``trajectory_<seq>.png``; return the metrics."""
+    from savo.kitti import write_poses
+
+    out = Path(out)
+    gt = ground_truth(stream)
+    pred = check_trajectory(predictor(stream), f"{method} trajectory")
+    if len(pred) != len(gt):
+        raise DataError(f"The {method} trajectory has {len(pred)} poses and sequence {stream.sequence} "
+                        f"{len(gt)} frames; the predictor must return one pose per frame.")
+    result = {"sequence": stream.sequence, "method": method, "camera": stream.camera}
+    result.update(score_trajectory(gt, pred, align, segment_lengths))
+    seq = stream.sequence
+    out.mkdir(parents=True, exist_ok=True)
+    write_poses(out / f"pred_{seq}.txt", pred)
+    s, rot, t = align_umeyama(gt[:, :3, 3], pred[:, :3, 3], align)
+    plot_trajectory(out / f"trajectory_{seq}.png", gt, apply_alignment(pred, s, rot, t),
+                    f"sequence {seq}, {method}, {align} alignment: ATE {result['ate']:.3f} m")
+    write_json(out / f"{seq}.json", result)
+    return result
+
+
+# --------------------------------------------------------------------------- depth
+def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> DepthPredictor:
+    """A depth predictor from a savo checkpoint, via ``savo.eval.infer.depth_predictor``."""
+    try:
+        from savo.eval import infer
+    except ModuleNotFoundError as exc:
+        if exc.name != "savo.eval.infer":
+            raise
+        infer = None
+    if infer is None or not hasattr(infer, "depth_predictor"):
+        raise NotBuiltError("`savo eval --depth --checkpoint` is not built yet (checkpoint inference comes "
+                            "with savo.eval.infer).")
+    return infer.depth_predictor(Path(checkpoint), device=device)
+
+
+def format_depth_table(result: Mapping[str, object]) -> str:
+    """Markdown table of the depth errors of :func:`savo.eval.depth.evaluate_depth_maps`."""
+    from savo.eval.depth import DEPTH_KEYS
+
+    return "\n".join(["| " + " | ".join(DEPTH_KEYS) + " | scale med | scale std |",
+                      "|" + "---|" * (len(DEPTH_KEYS) + 2),
+                      "| " + " | ".join(f"{result[k]:.4f}" for k in DEPTH_KEYS)
+                      + f" | {result.get('scale_median', float('nan')):.3f} | {result.get('scale_std', float('nan')):.3f} |"])
+
+
+def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_depth: DepthPredictor,
+                   out: "Path | str", crop: str = "garg") -> Dict[str, object]:
+    """Eigen depth protocol over a split file with ``predict_depth``; writes ``<out>/depth.json``."""
+    from tqdm import tqdm
+
+    from savo.eval.depth import check_split_frames, depth_ground_truth, evaluate_depth_maps, parse_split_file
+
+    entries = parse_split_file(split_file)
+    check_split_frames(data_root, entries, split_file)
+    gts, preds = [], []
+    for entry in tqdm(entries, desc="depth", unit="frame"):
+        gts.append(depth_ground_truth(data_root, entry))
+        preds.append(np.asarray(predict_depth(entry.image_path(Path(data_root)))))
+    result = evaluate_depth_maps(gts, preds, crop=crop)
+    result.update({"split_file": str(split_file), "crop": crop})
+    write_json(Path(out) / "depth.json", result)
+    return result
+
+
+# --------------------------------------------------------------------------- command
+def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None,
+                     checkpoint: Optional[Path] = None, poses: Optional[Path] = None,
+                     method: Optional[str] = None, depth: bool = False, split_file: Optional[Path] = None,
+                     align: str = "sim3", device: str = "auto", out: "Path | str" = Path("results"),
+                     segment_lengths: "str | Sequence[float] | None" = None, **_ignored) -> str:
+    """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths)."""
+    out = Path(out)
+    if data_root is None:
+        raise ConfigError("savo eval needs --data-root (the KITTI tree to score against); pass it.")
+    if depth:
+        if split_file is None:
+            raise ConfigError("savo eval --depth needs --split-file (the test frames); pass it.")
+        if checkpoint is None:
+            raise ConfigError("savo eval --depth needs --checkpoint (the depth network to score); pass it.")
+        result = run_depth_eval(data_root, split_file, depth_predictor(checkpoint, device), out)
+        return "\n".join([f"depth, {result['images']} frames of {split_file}, {result['crop']} crop, median scaling",
+                          "", format_depth_table(result), "", f"wrote {out / 'depth.json'}"])
+    if seq is None:
+        raise ConfigError("savo eval needs --seq (the odometry sequence to score, e.g. 09); pass it.")
+    lengths = parse_lengths(segment_lengths)
+    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device)
+    stream = find_sequence(data_root, seq)
+    result = evaluate_sequence(stream, predictor, name, out, align, lengths)
+    lines = [f"sequence {stream.sequence} ({stream.camera}, {result['frames']} frames, "
+             f"{result['gt_length_m']:.1f} m), {align} alignment", "", format_table({name: result})]
+    if result["kitti_note"]:
+        lines += ["", f"note: {result['kitti_note']}."]
+    lines += ["", f"wrote {out / (stream.sequence + '.json')}, {out / ('pred_' + stream.sequence + '.txt')}, "
+                  f"{out / ('trajectory_' + stream.sequence + '.png')}"]
+    return "\n".join(lines)
