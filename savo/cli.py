@@ -111,7 +111,17 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite):
 @_size_option("416x128", "Stored frame size WxH.")
 @click.option("--flow", "flow_name", default="farneback", show_default=True, help="Flow backend (see --list-flows).")
 @click.option("--workers", type=int, default=None, help="Parallel workers [default: all cores].")
-@click.option("--min-flow", type=float, default=None, help="Static-frame threshold, median flow in pixels.")
+@click.option("--flow-param", "flow_params", multiple=True, metavar="KEY=VALUE",
+              help="Backend parameter, e.g. --flow-param winsize=21 (Farneback: pyr_scale, levels, winsize, "
+                   "iterations, poly_n, poly_sigma; see --list-flows).")
+@click.option("--min-flow", type=float, default=None,
+              help="Static-frame threshold (train split): median flow in stored pixels [default: 1.0].")
+@click.option("--window", type=int, default=9, show_default=True,
+              help="Training window: shorter runs of kept frames are not written (train split).")
+@click.option("--shard-frames", type=int, default=1000, show_default=True,
+              help="Most frames per task and shard; longer streams are split.")
+@click.option("--include-test-drives", is_flag=True,
+              help="Keep raw 2011_09_30_drive_0033/0034 and odometry 09/10 in a train split.")
 @click.option("--val-fraction", type=float, default=0.1, show_default=True, help="Share of drives for validation.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the validation split.")
 @click.option("--skip-bad-frames", is_flag=True, help="Cut a run at an unreadable frame instead of failing.")
@@ -129,6 +139,7 @@ def prep(**opts):
     Examples:
       savo prep --data-root ~/kitti/raw --layout raw --out cache/kitti --flow farneback
       savo prep --data-root ~/kitti/odometry --layout odometry --split test --seqs 09,10 --out cache/odo_test
+      savo prep --data-root ~/kitti/raw --layout raw --out cache/big --backend dask --scheduler tcp://head:8786
       savo prep --verify cache/kitti
       savo prep --list-flows
     """

@@ -1,0 +1,165 @@
+"""The shard files and the manifest of a prep output (DESIGN.md "Shard format", version 1).
+
+A shard holds one contiguous run of kept frames of one stream:
+``rgb`` uint8 (N, H, W, 3), ``flow`` float16 (N-1, H, W, 2), ``K`` float32
+(3, 3), ``frame_index`` int32 (N), ``timestamps`` float64 (N), and
+optionally ``poses`` float64 (N, 4, 4) T_w_c; frame-sized chunks. It is
+written frame by frame to a temporary name in the same folder and renamed
+when complete, so memory stays at one frame and a file under its final name
+is whole.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any, Dict, Optional
+
+import numpy as np
+
+from savo.errors import SavoError, ShardError, file_error
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+TEMP_MARK = ".tmp-"
+
+
+class DiskFullError(SavoError):
+    """The output disk filled up while writing a shard."""
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """True for an OSError caused by a full disk (h5py reports it in the message only)."""
+    return isinstance(exc, OSError) and (exc.errno == errno.ENOSPC or "No space left" in str(exc))
+
+
+def disk_full_error(path: Path) -> DiskFullError:
+    """The one-sentence error for a full disk while writing ``path``."""
+    return file_error(path, "the disk filled up while writing this shard (finished shards are kept)",
+                      fix="free some space or choose another --out, then run the same command again to resume",
+                      cls=DiskFullError)
+
+
+def temp_path(final: Path) -> Path:
+    """Temporary name beside ``final`` that no reader mistakes for a shard."""
+    return final.with_name(f".{final.name}{TEMP_MARK}{os.getpid()}")
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class ShardWriter:
+    """Append frames (and the flow from the previous frame) to a shard, then commit it.
+
+    Use as a context manager; leaving without :meth:`commit` removes the
+    temporary file.
+    """
+
+    def __init__(self, final: Path, size, K: np.ndarray, attrs: Dict[str, Any], with_poses: bool) -> None:
+        import h5py
+
+        self.final = Path(final)
+        self.tmp = temp_path(self.final)
+        self.n = 0
+        w, h = size
+        self.file = h5py.File(self.tmp, "w", track_order=True)
+        for key, value in attrs.items():
+            self.file.attrs[key] = value
+        self.file.create_dataset("K", data=np.asarray(K, np.float32))
+        self.rgb = self.file.create_dataset("rgb", (0, h, w, 3), np.uint8, maxshape=(None, h, w, 3), chunks=(1, h, w, 3))
+        self.flow = self.file.create_dataset("flow", (0, h, w, 2), np.float16, maxshape=(None, h, w, 2),
+                                             chunks=(1, h, w, 2))
+        self.index = self.file.create_dataset("frame_index", (0,), np.int32, maxshape=(None,), chunks=(256,))
+        self.times = self.file.create_dataset("timestamps", (0,), np.float64, maxshape=(None,), chunks=(256,))
+        self.poses = (self.file.create_dataset("poses", (0, 4, 4), np.float64, maxshape=(None, 4, 4), chunks=(64, 4, 4))
+                      if with_poses else None)
+
+    def append(self, rgb: np.ndarray, flow: Optional[np.ndarray], frame: int, time: float,
+               pose: Optional[np.ndarray]) -> None:
+        """Add one frame; ``flow`` (from the previous frame to this one) is None for the first."""
+        if (flow is None) != (self.n == 0):
+            raise ValueError("flow is given for every frame but the first of a shard")
+        i = self.n
+        self.rgb.resize(i + 1, axis=0)
+        self.rgb[i] = rgb
+        if flow is not None:
+            self.flow.resize(i, axis=0)
+            self.flow[i - 1] = flow.astype(np.float16)
+        for ds, value in ((self.index, frame), (self.times, time)):
+            ds.resize(i + 1, axis=0)
+            ds[i] = value
+        if self.poses is not None:
+            self.poses.resize(i + 1, axis=0)
+            self.poses[i] = pose
+        self.n += 1
+
+    def commit(self) -> Dict[str, Any]:
+        """Close, rename to the final name, and return ``{"path", "frames", "sha256", "bytes"}``."""
+        self.file.close()
+        os.replace(self.tmp, self.final)
+        return {"file": self.final.name, "frames": self.n, "sha256": sha256_file(self.final),
+                "bytes": self.final.stat().st_size}
+
+    def discard(self) -> None:
+        """Close and remove the temporary file."""
+        try:
+            self.file.close()
+        finally:
+            self.tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> "ShardWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self.tmp.exists():
+            self.discard()
+
+
+def write_shard(final: Path, rgb: np.ndarray, flow: np.ndarray, K: np.ndarray, frame_index, timestamps,
+                attrs: Dict[str, Any], poses: Optional[np.ndarray] = None) -> Dict[str, Any]:
+    """Write a whole shard from arrays (N frames, N-1 flows) atomically; see :class:`ShardWriter`."""
+    with ShardWriter(final, (rgb.shape[2], rgb.shape[1]), K, attrs, poses is not None) as writer:
+        for i in range(len(rgb)):
+            writer.append(rgb[i], flow[i - 1] if i else None, int(frame_index[i]), float(timestamps[i]),
+                          None if poses is None else poses[i])
+        return writer.commit()
+
+
+def read_manifest(out_dir: Path) -> Dict[str, Any]:
+    """The manifest of a prep output; ShardError when missing or not savo's."""
+    path = Path(out_dir) / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise file_error(path, "is missing, so this is not a savo prep output",
+                         fix="run `savo prep --data-root ... --out` first", cls=ShardError) from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise file_error(path, f"cannot be read as JSON ({exc})", fix="re-run savo prep with --overwrite",
+                         cls=ShardError) from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_VERSION:
+        raise file_error(path, f"is not a savo prep manifest of format {FORMAT_VERSION}",
+                         fix="re-run savo prep with --overwrite", cls=ShardError)
+    return manifest
+
+
+def write_manifest(out_dir: Path, manifest: Dict[str, Any]) -> None:
+    """Write ``manifest.json`` atomically (temp name in the same folder, then rename)."""
+    path = Path(out_dir) / MANIFEST
+    tmp = temp_path(path)
+    try:
+        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if is_disk_full(exc):
+            raise disk_full_error(path) from None
+        raise
