@@ -1,0 +1,196 @@
+"""SE(3) algebra, pinhole projection and differentiable inverse warping (torch, batched).
+
+Every function works on any device and floating dtype, is differentiable, and
+builds its pixel grids on the fly (nothing is cached between calls).
+
+Conventions
+-----------
+- ``T_a_b`` is a 4×4 rigid transform mapping points from frame b into frame a.
+- Pose vectors hold 6 numbers: translation (x, y, z) then an axis-angle
+  rotation vector (radians); ``pose_vec_to_mat`` builds ``[R(w) | t]``.
+- Camera frame: x right, y down, z forward; depth is metres along z.
+- Pixel coordinates: (u, v) = (column, row), the centre of pixel (i, j) is at
+  the integer coordinate (u=j, v=i). ``inverse_warp`` therefore samples with
+  ``grid_sample(..., align_corners=True)``, which maps -1/+1 to the centres of
+  the first/last pixel, matching this convention exactly.
+- ``K`` is 3×3 in pixels of the image it is used with.
+
+What comes from where: the Rodrigues formula and its log map are written
+here (with Taylor expansions near zero angle so that both the values and the
+gradients stay finite at the identity, which is where visual-odometry poses
+live); the warp is written here so that the valid mask (inside the source
+image *and* in front of the camera) and the pixel convention are explicit.
+torch's ``grid_sample`` does the bilinear sampling.
+"""
+
+from __future__ import annotations
+
+from typing import Tuple, TypeVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+Array = TypeVar("Array", np.ndarray, torch.Tensor)
+
+_SMALL_ANGLE2 = 1e-6  # squared angle (rad²) below which Taylor series are used
+
+
+def _skew(w: torch.Tensor) -> torch.Tensor:
+    """Skew-symmetric matrices [w]_x for w of shape ...×3 (so that [w]_x v = w × v)."""
+    zero = torch.zeros_like(w[..., 0])
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    return torch.stack([zero, -wz, wy, wz, zero, -wx, -wy, wx, zero], dim=-1).reshape(w.shape[:-1] + (3, 3))
+
+
+def axis_angle_to_rotation(w: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices ...×3×3 from axis-angle vectors ...×3 (radians), Rodrigues' formula.
+
+    R = I + a [w]_x + b [w]_x², a = sin θ / θ, b = (1 − cos θ) / θ², with
+    Taylor series for θ² < 1e-6 so values and gradients are exact at θ = 0.
+    """
+    theta2 = (w * w).sum(-1, keepdim=True)[..., None]  # ...×1×1
+    small = theta2 < _SMALL_ANGLE2
+    theta2_safe = torch.where(small, torch.ones_like(theta2), theta2)
+    theta_safe = theta2_safe.sqrt()
+    a = torch.where(small, 1.0 - theta2 / 6.0, torch.sin(theta_safe) / theta_safe)
+    b = torch.where(small, 0.5 - theta2 / 24.0, (1.0 - torch.cos(theta_safe)) / theta2_safe)
+    k = _skew(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand_as(k)
+    return eye + a * k + b * (k @ k)
+
+
+def rotation_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
+    """Axis-angle vectors ...×3 (radians, angle in [0, π]) from rotation matrices ...×3×3.
+
+    Uses θ = atan2(sin θ, cos θ) from the antisymmetric part and the trace, and
+    w = θ / (2 sin θ) · vee(R − Rᵀ) with a Taylor series near θ = 0; for
+    θ close to π (sin θ ≈ 0, cos θ < 0) the axis comes from the symmetric part.
+    """
+    vee = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    cos = ((R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0) * 0.5).clamp(-1.0, 1.0)[..., None]
+    sin2 = (vee * vee).sum(-1, keepdim=True) * 0.25
+    sin = sin2.clamp_min(1e-30).sqrt()
+    theta = torch.atan2(sin, cos)
+    small = sin2 < _SMALL_ANGLE2
+    sin_safe = torch.where(small, torch.ones_like(sin), sin)
+    # θ / sin θ = 1 + θ²/6 + ...; for small sin and cos > 0, θ ≈ sin θ.
+    factor = torch.where(small, 1.0 + sin2 / 6.0, theta / sin_safe)
+    w = 0.5 * factor * vee
+    # Near π: R + Rᵀ = 2 cos θ I + 2 (1 − cos θ) n nᵀ; take the best-conditioned column.
+    near_pi = small & (cos < 0)
+    if bool(near_pi.any()):
+        sym = 0.5 * (R + R.transpose(-1, -2)) - cos[..., None] * torch.eye(3, dtype=R.dtype, device=R.device)
+        diag = torch.diagonal(sym, dim1=-2, dim2=-1)
+        j = diag.argmax(-1, keepdim=True)
+        col = torch.gather(sym, -1, j[..., None].expand(sym.shape[:-1] + (1,)))[..., 0]
+        n = col / col.norm(dim=-1, keepdim=True).clamp_min(1e-30)
+        # Fix the sign of n with the (small but signed) antisymmetric part.
+        sign = torch.where((n * vee).sum(-1, keepdim=True) < 0, -torch.ones_like(cos), torch.ones_like(cos))
+        w = torch.where(near_pi, sign * n * theta, w)
+    return w
+
+
+def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:
+    """SE(3) matrices ...×4×4 from pose vectors ...×6 (translation then axis-angle, radians)."""
+    R = axis_angle_to_rotation(vec[..., 3:])
+    t = vec[..., :3, None]
+    top = torch.cat([R, t], dim=-1)
+    bottom = torch.zeros_like(top[..., :1, :])
+    bottom[..., 0, 3] = 1.0
+    return torch.cat([top, bottom], dim=-2)
+
+
+def mat_to_pose_vec(T: torch.Tensor) -> torch.Tensor:
+    """Pose vectors ...×6 (translation then axis-angle, radians) from SE(3) matrices ...×4×4."""
+    return torch.cat([T[..., :3, 3], rotation_to_axis_angle(T[..., :3, :3])], dim=-1)
+
+
+def invert_se3(T: torch.Tensor) -> torch.Tensor:
+    """Inverse of rigid transforms ...×4×4: [Rᵀ | −Rᵀ t] (T_a_b → T_b_a)."""
+    Rt = T[..., :3, :3].transpose(-1, -2)
+    t = -(Rt @ T[..., :3, 3:])
+    top = torch.cat([Rt, t], dim=-1)
+    return torch.cat([top, T[..., 3:, :]], dim=-2)
+
+
+def compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Composition ``a @ b`` of transforms ...×4×4 (T_x_y @ T_y_z = T_x_z)."""
+    return a @ b
+
+
+def pixel_grid(height: int, width: int, *, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """Homogeneous pixel coordinates 3×H×W: (u, v, 1), pixel centres at integers."""
+    v, u = torch.meshgrid(torch.arange(height, dtype=dtype, device=device),
+                          torch.arange(width, dtype=dtype, device=device), indexing="ij")
+    return torch.stack([u, v, torch.ones_like(u)], dim=0)
+
+
+def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """Camera points B×3×H×W (metres) of every pixel of ``depth`` B×1×H×W with intrinsics K B×3×3."""
+    b, _, h, w = depth.shape
+    pix = pixel_grid(h, w, dtype=depth.dtype, device=depth.device).reshape(1, 3, h * w)
+    rays = torch.linalg.inv(K.to(depth.dtype)) @ pix  # B×3×HW, z = 1
+    return rays.reshape(b, 3, h, w) * depth
+
+
+def project(points: torch.Tensor, K: torch.Tensor, eps: float = 1e-7) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Pixel coordinates B×H×W×2 (u, v) and depth z B×1×H×W of camera points B×3×H×W.
+
+    Points with z ≤ eps are divided by eps (their pixels are meaningless; the
+    caller masks them out with ``z > 0``).
+    """
+    b, _, h, w = points.shape
+    p = (K.to(points.dtype) @ points.reshape(b, 3, h * w)).reshape(b, 3, h, w)
+    z = p[:, 2:3]
+    uv = p[:, :2] / z.clamp_min(eps)
+    return uv.permute(0, 2, 3, 1), points[:, 2:3]
+
+
+def transform_points(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Apply transforms T B×4×4 to points B×3×H×W."""
+    b, _, h, w = points.shape
+    flat = points.reshape(b, 3, h * w)
+    out = T[:, :3, :3].to(points.dtype) @ flat + T[:, :3, 3:].to(points.dtype)
+    return out.reshape(b, 3, h, w)
+
+
+def inverse_warp(src: torch.Tensor, tgt_depth: torch.Tensor, T_src_tgt: torch.Tensor,
+                 K: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Synthesize the target view by sampling the source image at the target's projected pixels.
+
+    Args:
+        src: source image B×C×H×W.
+        tgt_depth: target depth B×1×H×W (metres along z).
+        T_src_tgt: B×4×4, maps target-camera points into the source camera.
+        K: B×3×3 intrinsics of both images (pixels of this H×W).
+
+    Returns:
+        ``(warped, valid)``: warped B×C×H×W (bilinear, zeros outside) and valid
+        B×1×H×W float, 1 where the target pixel lands in front of the source
+        camera and inside the source image (pixel centres from 0 to W−1, H−1).
+
+    Conventions: see the module docstring (align_corners=True sampling).
+    """
+    _, _, h, w = src.shape
+    pts_src = transform_points(T_src_tgt, backproject(tgt_depth, K))
+    uv, z = project(pts_src, K)
+    u, v = uv[..., 0], uv[..., 1]
+    valid = (z[:, 0] > 1e-3) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    grid = torch.stack([2.0 * u / max(w - 1, 1) - 1.0, 2.0 * v / max(h - 1, 1) - 1.0], dim=-1)
+    warped = F.grid_sample(src, grid.to(src.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
+    return warped, valid[:, None].to(src.dtype)
+
+
+def scale_intrinsics(K: Array, sx: float, sy: float) -> Array:
+    """Intrinsics for an image resized by (sx, sy): fx, cx (and skew) × sx; fy, cy × sy.
+
+    Works on numpy arrays or torch tensors of shape ...×3×3 and returns a new
+    array of the same kind. This is the DESIGN.md rule (plain scaling of the
+    principal point, as SfMLearner does), not the half-pixel-exact
+    ``(c + 0.5) s − 0.5``.
+    """
+    out = K.copy() if isinstance(K, np.ndarray) else K.clone()
+    out[..., 0, :] = out[..., 0, :] * sx
+    out[..., 1, :] = out[..., 1, :] * sy
+    return out

@@ -1,0 +1,1 @@
+"""Training: shard dataset, networks, losses, ablation presets and the training loop."""

@@ -1,0 +1,131 @@
+"""Loss terms of SfMLearner and the sequential adversarial model (pure functions on tensors).
+
+Conventions
+-----------
+- Images B×3×H×W in [0, 1]; masks and valid maps B×1×H×W in [0, 1].
+- Photometric error per pixel: ``(1 − α)·|I − Î|₁ + α·(1 − SSIM(I, Î))/2``,
+  channel-averaged, α = 0.85. ``(1 − SSIM)/2`` lies in [0, 1] and is 0 for
+  identical images (the seed report's sign), taken from
+  ``kornia.losses.ssim_loss`` (Gaussian window, 'same' padding) because it is
+  a maintained, tested SSIM; the default window is 3 px (the 10 × 10 of the
+  seed report is not an odd size; 3 is monodepth2's and works down to the
+  coarsest scale of small images).
+- The appearance loss averages ``valid · mask · error`` over the *valid* pixels
+  (sum / sum(valid)), so a pose that throws pixels out of view gains nothing.
+- Smoothness is edge-aware (|∂d*| · exp(−|∂I|), x and y) on the mean-normalised
+  disparity d* = d / mean(d), the monodepth2 choice, so it cannot be lowered
+  by shrinking the depth scale.
+- Trajectory and cycle terms are L1 distances between 6-vectors
+  (translation, axis-angle) of 4×4 transforms (``savo.geometry.mat_to_pose_vec``).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import kornia
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from savo.geometry import mat_to_pose_vec
+
+
+def photometric_map(target: torch.Tensor, warped: torch.Tensor, alpha: float = 0.85,
+                    ssim_window: int = 3) -> torch.Tensor:
+    """Per-pixel photometric error B×1×H×W: (1 − α)·L1 + α·(1 − SSIM)/2, averaged over channels."""
+    l1 = (target - warped).abs().mean(1, keepdim=True)
+    if alpha == 0:
+        return l1
+    dssim = kornia.losses.ssim_loss(warped, target, ssim_window, max_val=1.0, reduction="none")
+    return (1.0 - alpha) * l1 + alpha * dssim.mean(1, keepdim=True)
+
+
+def appearance_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor,
+                    mask: Optional[torch.Tensor] = None, alpha: float = 0.85, ssim_window: int = 3) -> torch.Tensor:
+    """Explainability-masked photometric error over the valid pixels: sum(v·m·e) / sum(v)."""
+    err = photometric_map(target, warped, alpha, ssim_window)
+    weight = valid if mask is None else valid * mask
+    return (weight * err).sum() / valid.sum().clamp_min(1.0)
+
+
+def mask_regulariser(mask: torch.Tensor) -> torch.Tensor:
+    """SfMLearner's explainability regulariser: binary cross-entropy of the mask toward 1 (= mean −log m)."""
+    return F.binary_cross_entropy(mask, torch.ones_like(mask))
+
+
+def smoothness_loss(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+    """Edge-aware first-order smoothness of the mean-normalised disparity B×1×h×w guided by image B×3×h×w."""
+    d = disp / disp.mean(dim=(2, 3), keepdim=True).clamp_min(1e-7)
+    dx = (d[..., :, 1:] - d[..., :, :-1]).abs()
+    dy = (d[..., 1:, :] - d[..., :-1, :]).abs()
+    ix = (image[..., :, 1:] - image[..., :, :-1]).abs().mean(1, keepdim=True)
+    iy = (image[..., 1:, :] - image[..., :-1, :]).abs().mean(1, keepdim=True)
+    return (dx * torch.exp(-ix)).mean() + (dy * torch.exp(-iy)).mean()
+
+
+def compose_chain(T_consecutive: torch.Tensor, start: torch.Tensor | int, length: int) -> torch.Tensor:
+    """``T_{a, a+k}`` = T[a] @ T[a+1] @ … @ T[a+k−1] from consecutive T[i] = T_{i, i+1} of shape B×N×4×4.
+
+    ``start`` is an int or a 1-D index tensor of window starts; returns B×4×4 or B×len(start)×4×4.
+    """
+    out = T_consecutive[:, start]
+    for j in range(1, length):
+        out = out @ T_consecutive[:, start + j]
+    return out
+
+
+def pose_l1(T_a: torch.Tensor, T_b: torch.Tensor) -> torch.Tensor:
+    """Mean L1 distance between the 6-vectors of two sets of transforms …×4×4."""
+    return (mat_to_pose_vec(T_a) - mat_to_pose_vec(T_b)).abs().mean()
+
+
+def trajectory_loss(direct: torch.Tensor, composed: torch.Tensor, detach_composed: bool = False) -> torch.Tensor:
+    """L1 between directly predicted long-range poses and the composition of consecutive ones (…×4×4 each).
+
+    ``detach_composed`` stops the gradient into the consecutive poses, so the
+    term teaches the long-range predictions without pulling the photometrically
+    supervised short-range poses toward the untrained (near-zero) long-range
+    ones — the collapse to zero motion that the seed report describes.
+    """
+    return pose_l1(direct, composed.detach() if detach_composed else composed)
+
+
+def cycle_loss(T_fwd: torch.Tensor, T_bwd: torch.Tensor) -> torch.Tensor:
+    """Forward-backward consistency: mean |pose vector of T_a_b @ T_b_a| (0 when they are exact inverses)."""
+    return mat_to_pose_vec(T_fwd @ T_bwd).abs().mean()
+
+
+def wgan_critic_loss(real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
+    """WGAN critic loss mean(D(fake)) − mean(D(real)) (the critic minimises it)."""
+    return fake_scores.mean() - real_scores.mean()
+
+
+def wgan_generator_loss(fake_scores: torch.Tensor) -> torch.Tensor:
+    """WGAN generator loss −mean(D(fake))."""
+    return -fake_scores.mean()
+
+
+def gradient_penalty(critic: nn.Module, real: torch.Tensor, fake: torch.Tensor) -> torch.Tensor:
+    """WGAN-GP penalty mean((‖∇D(x̂)‖₂ − 1)²) on random interpolates x̂ of real and fake images."""
+    eps = torch.rand(real.shape[0], 1, 1, 1, dtype=real.dtype, device=real.device)
+    mix = (eps * real + (1 - eps) * fake).requires_grad_(True)
+    grad, = torch.autograd.grad(critic(mix).sum(), mix, create_graph=True)
+    return ((grad.flatten(1).norm(dim=1) - 1.0) ** 2).mean()
+
+
+def clip_weights(module: nn.Module, clip: float = 0.01) -> None:
+    """Clamp every parameter of ``module`` to [−clip, clip] in place (original WGAN)."""
+    with torch.no_grad():
+        for p in module.parameters():
+            p.clamp_(-clip, clip)
+
+
+def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:
+    """Least-squares GAN discriminator loss ½·mean((D(real) − 1)²) + ½·mean(D(fake)²), over every patch."""
+    return 0.5 * ((real_scores - 1.0) ** 2).mean() + 0.5 * (fake_scores ** 2).mean()
+
+
+def lsgan_generator_loss(fake_scores: torch.Tensor) -> torch.Tensor:
+    """Least-squares GAN generator loss mean((D(fake) − 1)²), over every patch."""
+    return ((fake_scores - 1.0) ** 2).mean()

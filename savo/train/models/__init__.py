@@ -1,0 +1,9 @@
+"""savo's networks: flow encoder, LSTM, DispNet, PoseNet, discriminators, and SfMLearner's baseline nets."""
+
+from .disc import PatchGAN, WGANCritic
+from .disp import DispNet, SfMDispNet
+from .flow import FlowEncoder, SequenceModel
+from .pose import PoseNet, SfMPoseNet
+
+__all__ = ["FlowEncoder", "SequenceModel", "DispNet", "PoseNet", "WGANCritic", "PatchGAN",
+           "SfMDispNet", "SfMPoseNet"]

@@ -1,0 +1,49 @@
+"""Building blocks shared by savo's networks: channel scaling, conv blocks, weight init, skip cropping."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+MIN_CHANNELS = 4
+
+
+def scaled(channels: int, width_mult: float) -> int:
+    """Channel count ``round(channels · width_mult)``, at least ``MIN_CHANNELS`` (4)."""
+    return max(MIN_CHANNELS, int(round(channels * width_mult)))
+
+
+def conv(c_in: int, c_out: int, kernel: int, stride: int = 1, *, bn: bool = False,
+         act: nn.Module | None = None) -> nn.Sequential:
+    """Conv2d with 'same'-style padding (kernel // 2), optional batch norm, then ``act`` (ReLU by default)."""
+    layers: list[nn.Module] = [nn.Conv2d(c_in, c_out, kernel, stride, padding=kernel // 2)]
+    if bn:
+        layers.append(nn.BatchNorm2d(c_out))
+    layers.append(act if act is not None else nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+def upconv(c_in: int, c_out: int) -> nn.Sequential:
+    """Transposed conv that doubles H and W (kernel 3, stride 2), then ReLU."""
+    return nn.Sequential(nn.ConvTranspose2d(c_in, c_out, 3, stride=2, padding=1, output_padding=1),
+                         nn.ReLU(inplace=True))
+
+
+def crop_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """Crop the bottom/right of ``x`` to the spatial size of ``ref`` (an up-sampled map is never smaller)."""
+    return x[..., : ref.shape[-2], : ref.shape[-1]]
+
+
+def init_weights(module: nn.Module) -> None:
+    """Xavier-uniform weights and zero biases for every conv, transposed conv, linear and LSTM layer."""
+    for m in module.modules():
+        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)):
+            nn.init.xavier_uniform_(m.weight)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.LSTM):
+            for name, p in m.named_parameters():
+                if name.startswith("weight"):
+                    nn.init.xavier_uniform_(p)
+                else:
+                    nn.init.zeros_(p)

@@ -1,0 +1,105 @@
+"""Pose networks with an explainability-mask decoder (SfMLearner's PoseExpNet layout).
+
+Conventions: poses are 6-vectors (translation, axis-angle in radians) of
+``T_src_tgt`` (target camera → source camera), scaled by 0.01 at the output
+as SfMLearner does, so an untrained net predicts near-identity motion. Masks
+are sigmoid maps in (0, 1) at 4 scales, finest first, each the size of the
+matching DispNet scale (encoder stride 2^s; scale 0 = input size).
+"""
+
+from __future__ import annotations
+
+from typing import List, Optional, Tuple
+
+import torch
+import torch.nn as nn
+
+from .common import conv, crop_like, init_weights, scaled, upconv
+
+POSE_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
+POSE_KERNELS = (7, 5, 3, 3, 3, 3, 3)
+MASK_UP_CHANNELS = (256, 128, 64, 32, 16)
+POSE_SCALE = 0.01
+
+
+class _PoseExpBackbone(nn.Module):
+    """7 stride-2 convs + pose head (``n_poses`` × 6) + optional mask decoder (``n_poses`` channels)."""
+
+    def __init__(self, c_in: int, n_poses: int, width_mult: float, explainability: bool) -> None:
+        super().__init__()
+        enc = [scaled(c, width_mult) for c in POSE_CHANNELS]
+        layers, c_prev = [], c_in
+        for c, k in zip(enc, POSE_KERNELS):
+            layers.append(conv(c_prev, c, k, 2))
+            c_prev = c
+        self.encoder = nn.ModuleList(layers)
+        self.pose_head = nn.Conv2d(enc[6], 6 * n_poses, 1)
+        self.n_poses = n_poses
+        self.explainability = explainability
+        if explainability:
+            up = [scaled(c, width_mult) for c in MASK_UP_CHANNELS]
+            self.upconvs = nn.ModuleList()
+            c_prev = enc[4]
+            for c in up:
+                self.upconvs.append(upconv(c_prev, c))
+                c_prev = c
+            self.mask_heads = nn.ModuleList([nn.Conv2d(c, n_poses, 3, padding=1) for c in up[1:]])
+        init_weights(self)
+
+    def forward(self, x: torch.Tensor, with_mask: bool = True
+                ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
+        feats, h = [], x
+        for layer in self.encoder:
+            h = layer(h)
+            feats.append(h)
+        pose = POSE_SCALE * self.pose_head(h).mean(dim=(2, 3)).reshape(-1, self.n_poses, 6)
+        if not (with_mask and self.explainability):
+            return pose, None
+        refs = [feats[3], feats[2], feats[1], feats[0], x]  # sizes at strides 16, 8, 4, 2, 1
+        m, masks = feats[4], []
+        for i, up in enumerate(self.upconvs):
+            m = crop_like(up(m), refs[i])
+            if i >= 1:
+                masks.append(torch.sigmoid(self.mask_heads[i - 1](m)))
+        return pose, masks[::-1]
+
+
+class PoseNet(nn.Module):
+    """Sequential model's PoseNet: (previous frame, current frame, current disparity) → T_prev_cur.
+
+    ``forward(prev B×3×H×W, cur B×3×H×W, disp B×1×H×W, with_mask=True)`` returns
+    ``(pose B×6, masks)`` where the pose vector is ``T_src_tgt`` with src = prev,
+    tgt = cur and masks are 4 maps B×1×h×w on the current (target) frame, or
+    None. The disparity is divided by its per-image mean before it enters the
+    network, so the pose does not depend on the (arbitrary) depth scale.
+    """
+
+    def __init__(self, width_mult: float = 1.0, explainability: bool = True) -> None:
+        super().__init__()
+        self.net = _PoseExpBackbone(7, 1, width_mult, explainability)
+
+    def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
+                ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
+        disp_n = disp / disp.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
+        pose, masks = self.net(torch.cat([prev, cur, disp_n], 1), with_mask)
+        return pose[:, 0], masks
+
+
+class SfMPoseNet(nn.Module):
+    """SfMLearner's snippet PoseExpNet: target + ``n_sources`` sources stacked on the channel axis.
+
+    ``forward(target B×3×H×W, sources B×S×3×H×W)`` returns ``(poses B×S×6, masks)``:
+    pose s is ``T_src_tgt`` of source s, masks are 4 maps B×S×h×w (one channel per source) or None.
+    """
+
+    def __init__(self, n_sources: int = 2, width_mult: float = 1.0, explainability: bool = True) -> None:
+        super().__init__()
+        self.n_sources = n_sources
+        self.net = _PoseExpBackbone(3 * (1 + n_sources), n_sources, width_mult, explainability)
+
+    def forward(self, target: torch.Tensor, sources: torch.Tensor, with_mask: bool = True
+                ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
+        if sources.shape[1] != self.n_sources:
+            raise ValueError(f"SfMPoseNet was built for {self.n_sources} sources, got {sources.shape[1]}")
+        x = torch.cat([target, sources.flatten(1, 2)], 1)
+        return self.net(x, with_mask)
