@@ -1,0 +1,291 @@
+"""The configuration of a training run: one flat dataclass, JSON in and out.
+
+Sources, later ones win: the defaults below, the saved ``<out>/config.json``
+(when resuming), ``--config FILE`` (a JSON object of these keys, or a saved
+``config.json``), the command-line options, then ``--set KEY=VALUE``.
+``--set`` accepts every field below, ``w_<term>`` or ``loss.<term>`` for a
+loss weight (a field of ``savo.train.system.LossWeights``, e.g.
+``w_smooth=0.05``, ``loss.intervals=[2,4]``), and ``model.<field>`` for any
+other field of ``ModelConfig``. Values are parsed by the field's type; dict
+entries as JSON (falling back to a string).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
+
+from savo.errors import ConfigError, file_error
+
+CRITIC_OPTIMIZERS = ("auto", "adam", "rmsprop", "sgd")
+LR_SCHEDULES = ("constant", "step", "cosine")
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass
+class TrainConfig:
+    """Every option of ``savo train``. Sizes are (W, H) pixels; learning rates per step."""
+
+    # data
+    data: Optional[str] = None          # prep output folder
+    out: Optional[str] = None           # run folder
+    train_split: str = "train"
+    val_split: str = "val"              # validation is skipped when the shard set has none
+    seq_len: int = 9                    # frames per window (intervals 2, 4, 8 need 9)
+    size: Optional[Tuple[int, int]] = None  # training size (W, H); None = the shards' size
+    batch_size: int = 4
+    workers: int = 0                    # DataLoader worker processes per rank
+    flip: float = 0.5                   # horizontal flip probability
+    jitter: float = 0.1                 # colour jitter amplitude
+    max_scale: float = 1.0              # scale-and-crop upper bound (1 = off)
+    # model
+    ablation: str = "full"              # preset name (DESIGN.md)
+    width_mult: float = 1.0
+    model: Dict[str, Any] = field(default_factory=dict)   # other ModelConfig fields
+    # loss weights (fields of LossWeights; unset ones keep the preset's defaults)
+    loss: Dict[str, Any] = field(default_factory=dict)
+    # optimisation
+    lr: float = 2e-4                    # Adam, generator (depth, pose, flow encoder, LSTM)
+    beta1: float = 0.9
+    beta2: float = 0.999
+    weight_decay: float = 0.0
+    critic_optimizer: str = "auto"      # auto: RMSprop for WGAN, Adam for PatchGAN
+    critic_lr: Optional[float] = None   # None: 5e-5 for WGAN, lr for PatchGAN
+    critic_steps: int = 1               # critic updates per generator step
+    wgan_clip: float = 0.01             # WGAN weight clipping bound
+    grad_clip: float = 0.0              # max gradient norm (0 = off)
+    lr_schedule: str = "constant"       # constant | step | cosine
+    lr_step: int = 0                    # step schedule: period in steps (0 = steps // 3)
+    lr_gamma: float = 0.5               # step schedule: factor per period
+    # schedule
+    steps: int = 1000                   # generator steps
+    epochs: Optional[int] = None        # if set: steps = epochs × batches per epoch
+    log_every: int = 10
+    ckpt_every: int = 500
+    val_every: int = 500
+    val_batches: int = 20
+    # runtime
+    device: str = "auto"                # auto | cpu | cuda
+    seed: int = 0
+    amp: bool = True                    # mixed precision (CUDA only)
+    skip_nonfinite: bool = False        # skip (and count) batches with a non-finite loss
+    resume: bool = False
+
+    # ------------------------------------------------------------------ checks
+    def validate(self) -> "TrainConfig":
+        """Raise ConfigError naming the first invalid key; return self."""
+        def need(key: str, ok: bool, what: str) -> None:
+            if not ok:
+                raise ConfigError(f"Option {key} = {getattr(self, key)!r} is invalid: it must be {what}; "
+                                  f"fix it on the command line or with --set {key}=VALUE.")
+
+        positive_int = ("seq_len", "batch_size", "steps", "log_every", "ckpt_every", "val_every",
+                        "val_batches", "critic_steps")
+        for key in positive_int:
+            v = getattr(self, key)
+            need(key, isinstance(v, int) and not isinstance(v, bool) and v >= 1, "a positive integer")
+        need("seq_len", self.seq_len >= 2, "at least 2")
+        for key in ("workers", "lr_step", "seed"):
+            v = getattr(self, key)
+            need(key, isinstance(v, int) and not isinstance(v, bool) and v >= 0, "a non-negative integer")
+        need("epochs", self.epochs is None or (isinstance(self.epochs, int) and self.epochs >= 1),
+             "a positive integer or null")
+        for key in ("lr", "width_mult", "lr_gamma"):
+            v = getattr(self, key)
+            need(key, _is_number(v) and v > 0, "a positive number")
+        need("critic_lr", self.critic_lr is None or (_is_number(self.critic_lr) and self.critic_lr > 0),
+             "a positive number or null")
+        for key in ("weight_decay", "grad_clip", "wgan_clip", "jitter"):
+            v = getattr(self, key)
+            need(key, _is_number(v) and v >= 0, "a non-negative number")
+        for key in ("beta1", "beta2", "flip"):
+            v = getattr(self, key)
+            need(key, _is_number(v) and 0 <= v < 1 or (key == "flip" and v == 1), "in [0, 1)")
+        need("jitter", self.jitter < 1, "below 1")
+        need("max_scale", _is_number(self.max_scale) and self.max_scale >= 1, "a number >= 1")
+        need("critic_optimizer", self.critic_optimizer in CRITIC_OPTIMIZERS, f"one of {', '.join(CRITIC_OPTIMIZERS)}")
+        need("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}")
+        need("device", self.device in DEVICES, f"one of {', '.join(DEVICES)}")
+        need("size", self.size is None or (len(self.size) == 2 and all(isinstance(v, int) and v >= 16
+                                                                        for v in self.size)),
+             "null or [W, H] with sides of at least 16 px")
+        for key in ("amp", "skip_nonfinite", "resume"):
+            need(key, isinstance(getattr(self, key), bool), "true or false")
+        need("ablation", isinstance(self.ablation, str) and bool(self.ablation), "a preset name")
+        need("data", self.data is not None, "the prep output folder (--data)")
+        need("out", self.out is not None, "the run folder (--out)")
+        return self
+
+    def to_dict(self) -> Dict[str, Any]:
+        """Plain-JSON dict of every field (size as a list)."""
+        d = dataclasses.asdict(self)
+        d["size"] = list(self.size) if self.size is not None else None
+        return d
+
+    def replace(self, **changes: Any) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+FIELD_TYPES: Dict[str, str] = {f.name: str(f.type) for f in dataclasses.fields(TrainConfig)}
+
+
+def _coerce(key: str, value: Any, source: str) -> Any:
+    """Coerce ``value`` (JSON value or command-line string) to the type of field ``key``."""
+    kind = FIELD_TYPES[key]
+    text = value.strip() if isinstance(value, str) else None
+
+    def bad(what: str) -> ConfigError:
+        return ConfigError(f"{source}: {key} = {value!r} is not {what}; give {key} a value of that kind.")
+
+    if text is not None and text.lower() in ("none", "null") and kind.startswith("Optional"):
+        return None
+    if value is None:
+        if kind.startswith("Optional"):
+            return None
+        raise bad("allowed to be null")
+    if "Tuple[int, int]" in kind:
+        if text is not None:
+            try:
+                if "x" in text.lower():
+                    return tuple(int(v) for v in text.lower().split("x"))
+                value = json.loads(text)
+            except ValueError:
+                raise bad("a size WxH") from None
+        if isinstance(value, (list, tuple)) and len(value) == 2 and all(isinstance(v, int) for v in value):
+            return (int(value[0]), int(value[1]))
+        raise bad("a size WxH")
+    if kind.startswith("Dict"):
+        if text is not None:
+            try:
+                value = json.loads(text)
+            except ValueError:
+                raise bad("a JSON object") from None
+        if not isinstance(value, dict):
+            raise bad("a JSON object")
+        return dict(value)
+    if "bool" in kind:
+        if isinstance(value, bool):
+            return value
+        if text is not None and text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text is not None and text.lower() in ("0", "false", "no", "off"):
+            return False
+        raise bad("true or false")
+    if "int" in kind:
+        if isinstance(value, bool):
+            raise bad("an integer")
+        if isinstance(value, int):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        try:
+            return int(text) if text is not None else int(value)
+        except (TypeError, ValueError):
+            raise bad("an integer") from None
+    if "float" in kind:
+        if isinstance(value, bool):
+            raise bad("a number")
+        try:
+            return float(text) if text is not None else float(value)
+        except (TypeError, ValueError):
+            raise bad("a number") from None
+    if not isinstance(value, str):
+        raise bad("a string")
+    return value
+
+
+def _json_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def apply_values(config: TrainConfig, values: Mapping[str, Any], source: str) -> TrainConfig:
+    """Return ``config`` with ``values`` applied; loss/model keys merge into their dicts."""
+    changes: Dict[str, Any] = {}
+    loss = dict(config.loss)
+    model = dict(config.model)
+    for key, value in values.items():
+        if key.startswith("w_") or key.startswith("loss."):
+            name = key[2:] if key.startswith("w_") else key[5:]
+            loss[name] = _json_value(value) if isinstance(value, str) else value
+        elif key.startswith("model."):
+            model[key[6:]] = _json_value(value) if isinstance(value, str) else value
+        elif key in FIELD_TYPES:
+            coerced = _coerce(key, value, source)
+            if key == "loss":
+                loss.update(coerced)
+            elif key == "model":
+                model.update(coerced)
+            else:
+                changes[key] = coerced
+        else:
+            raise ConfigError(f"{source}: unknown option {key!r}; the options are the fields of "
+                              f"savo.train.config.TrainConfig, w_<loss term> and model.<field>.")
+    return dataclasses.replace(config, loss=loss, model=model, **changes)
+
+
+def parse_overrides(items: Iterable[str]) -> Dict[str, str]:
+    """``["lr=1e-4", "w_smooth=0.05"]`` -> dict; ConfigError for an item without '='."""
+    out: Dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set {item!r} is not KEY=VALUE; write it as e.g. --set lr=1e-4.")
+        out[key.strip()] = value
+    return out
+
+
+def load_config_file(path: Path) -> Dict[str, Any]:
+    """The option dict of a ``--config`` JSON file (flat keys, or a saved run's config.json)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise file_error(path, f"cannot be read ({exc.strerror})", fix="check the --config path",
+                         cls=ConfigError) from exc
+    except ValueError as exc:
+        raise file_error(path, f"is not valid JSON ({exc})", line=getattr(exc, "lineno", None),
+                         fix="fix the JSON syntax", cls=ConfigError) from exc
+    if not isinstance(data, dict):
+        raise file_error(path, "does not hold a JSON object", fix="write the options as {\"key\": value}",
+                         cls=ConfigError)
+    if "config" in data and isinstance(data["config"], dict):  # a saved config.json
+        return dict(data["config"])
+    return data
+
+
+def build_config(*, cli: Mapping[str, Any], config_file: Optional[Path] = None,
+                 overrides: Iterable[str] = (), base: Optional[Mapping[str, Any]] = None) -> TrainConfig:
+    """Merge defaults, ``base`` (a saved run), ``config_file``, ``cli`` (None = not given), ``overrides``."""
+    config = TrainConfig()
+    if base:
+        config = apply_values(config, base, "the run's config.json")
+    if config_file is not None:
+        config = apply_values(config, load_config_file(config_file), str(config_file))
+    given = {k: v for k, v in cli.items() if v is not None}
+    for key in ("data", "out"):
+        if key in given:
+            given[key] = str(given[key])
+    config = apply_values(config, given, "command line")
+    config = apply_values(config, parse_overrides(overrides), "--set")
+    return config.validate()
+
+
+def config_from_dict(values: Mapping[str, Any]) -> TrainConfig:
+    """Rebuild a TrainConfig from :meth:`TrainConfig.to_dict` output (no validation of paths)."""
+    return apply_values(TrainConfig(), values, "checkpoint configuration")
+
+
+def dataclass_dict(obj: Any) -> Dict[str, Any]:
+    """A dataclass as a JSON-ready dict (tuples as lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(obj), default=list))
