@@ -100,7 +100,7 @@ def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], 
     rows, ratios = [], []
     for i, (gt, pred) in enumerate(zip(gts, preds)):
         gt = np.asarray(gt, dtype=np.float64)
-        pred = np.asarray(pred, dtype=np.float32)
+        pred = np.asarray(pred, dtype=np.float64)
         if gt.ndim != 2 or pred.ndim != 2:
             raise DataError(f"Depth map {i} has shapes {gt.shape} (gt) and {pred.shape} (pred); pass H×W maps.")
         if pred.shape != gt.shape:
@@ -109,7 +109,7 @@ def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], 
         if not mask.any():
             raise DataError(f"Ground-truth depth map {i} has no valid pixel inside the {crop} crop and "
                             f"{min_depth:g}..{max_depth:g} m; check the velodyne file of that frame.")
-        g, p = gt[mask], pred[mask].astype(np.float64)
+        g, p = gt[mask], pred[mask]
         if median_scaling:
             ratio = float(np.median(g) / max(np.median(p), 1e-12))
             ratios.append(ratio)

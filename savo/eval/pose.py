@@ -168,9 +168,15 @@ def snippet_ate(gt: np.ndarray, pred: np.ndarray, length: int = 5) -> Tuple[floa
 
 
 def _rotation_angle(rot: np.ndarray) -> np.ndarray:
-    """Rotation angle(s) in radians of (…, 3, 3) matrices, via the trace (KITTI devkit)."""
+    """Rotation angle(s) in radians of (…, 3, 3) matrices.
+
+    ``atan2(|vee(R − Rᵀ)| / 2, (tr R − 1) / 2)``: the devkit's ``acos((tr R − 1) / 2)``
+    without its loss of precision near zero.
+    """
+    skew = rot - np.swapaxes(rot, -1, -2)
+    sin = 0.5 * np.linalg.norm(np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], axis=-1), axis=-1)
     cos = 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)
-    return np.arccos(np.clip(cos, -1.0, 1.0))
+    return np.arctan2(sin, cos)
 
 
 def kitti_errors(gt: np.ndarray, pred: np.ndarray, align: str = "sim3",

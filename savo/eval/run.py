@@ -1,7 +1,8 @@
 """`savo eval`: score a trajectory (from a file, a classical baseline, or a model) or depth maps.
 
 A *trajectory predictor* is any callable ``Stream -> (N, 4, 4) T_w_c`` (one pose
-per frame of the stream, in any scale); :func:`predictor_for` builds the ones
+per frame of the stream, in any scale), or ``Stream -> (poses, info)`` where the
+dict ``info`` is added to the results JSON; :func:`predictor_for` builds the ones
 of the command line (``--poses``, ``--method orb|zero``, ``--checkpoint`` via
 ``savo.eval.infer.predict_trajectory``). A *depth predictor* is any callable
 ``image_path -> H×W depth`` (metres up to scale) used by :func:`run_depth_eval`.
@@ -116,12 +117,16 @@ def zero_motion(stream) -> np.ndarray:
     return np.tile(np.eye(4), (len(stream), 1, 1))
 
 
-def orb_baseline(stream) -> np.ndarray:
-    """Monocular ORB VO over the stream's frames (unit step length), see :mod:`savo.eval.orb`."""
-    from savo.eval.orb import orb_vo
+def orb_baseline(stream) -> "tuple[np.ndarray, dict]":
+    """Monocular ORB VO over the stream's frames (unit step length), see :mod:`savo.eval.orb`.
+
+    Returns the poses and ``{"fallback_frames": [...], "median_inliers": n}``.
+    """
+    from savo.eval.orb import orb_vo_run
     from savo.kitti import stream_intrinsics
 
-    return orb_vo(stream.image_paths, stream_intrinsics(stream))
+    run = orb_vo_run(stream.image_paths, stream_intrinsics(stream))
+    return run.poses, {"fallback_frames": list(run.fallback_frames), "median_inliers": float(np.median(run.inliers))}
 
 
 def poses_file(path: "Path | str") -> TrajectoryPredictor:
@@ -248,12 +253,15 @@ def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: 
 
     out = Path(out)
     gt = ground_truth(stream)
-    pred = check_trajectory(predictor(stream), f"{method} trajectory")
+    predicted = predictor(stream)
+    pred, info = predicted if isinstance(predicted, tuple) else (predicted, {})
+    pred = check_trajectory(pred, f"{method} trajectory")
     if len(pred) != len(gt):
         raise DataError(f"The {method} trajectory has {len(pred)} poses and sequence {stream.sequence} "
                         f"{len(gt)} frames; the predictor must return one pose per frame.")
     result = {"sequence": stream.sequence, "method": method, "camera": stream.camera}
     result.update(score_trajectory(gt, pred, align, segment_lengths))
+    result.update(info)
     seq = stream.sequence
     out.mkdir(parents=True, exist_ok=True)
     write_poses(out / f"pred_{seq}.txt", pred)

@@ -1,0 +1,203 @@
+"""Pose metrics against hand-computed values, evo, and similarity invariance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from savo.errors import SavoError
+from savo.eval import pose as P
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def se3(R=np.eye(3), t=(0, 0, 0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def straight(n: int, step: float = 1.0) -> np.ndarray:
+    """Camera moving along +z, `step` metres per frame, no rotation."""
+    return np.stack([se3(t=(0, 0, step * i)) for i in range(n)])
+
+
+def random_traj(rng: np.random.Generator, n: int = 60) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    poses = [np.eye(4)]
+    for _ in range(n - 1):
+        step = se3(Rotation.from_rotvec(rng.normal(0, 0.05, 3)).as_matrix(), rng.normal([0, 0, 1], 0.2))
+        poses.append(poses[-1] @ step)
+    return np.stack(poses)
+
+
+def similarity(s: float, rotvec, t) -> tuple:
+    from scipy.spatial.transform import Rotation
+
+    return s, Rotation.from_rotvec(rotvec).as_matrix(), np.asarray(t, float)
+
+
+def test_straight_line_with_scale_error():
+    gt, pred = straight(31), straight(31, 0.5)
+    # none: position error 0.5·i, RMSE = 0.5·sqrt(mean(i²))
+    assert P.ate(gt, pred, "none") == pytest.approx(0.5 * math.sqrt(np.mean(np.arange(31.0) ** 2)))
+    for align in ("scale", "sim3"):
+        assert P.ate(gt, pred, align) == pytest.approx(0.0, abs=1e-9)
+    # se3 cannot fix scale: best shift leaves 0.5·(i − 15) → RMSE 0.5·std(i)
+    assert P.ate(gt, pred, "se3") == pytest.approx(0.5 * np.std(np.arange(31.0)))
+    # devkit segments of 5 and 10 m, a start every 10 frames: the segment ends at the first frame
+    # strictly beyond the length, so it spans L+1 metres; error 0.5·(L+1)/L → 0.6, 0.55, 0.6, 0.55, 0.6
+    k = P.kitti_errors(gt, pred, align="none", lengths=(5, 10))
+    assert k["segments"] == 5
+    assert k["t_err"] == pytest.approx(58.0)
+    assert k["r_err"] == pytest.approx(0.0, abs=1e-9)
+    assert P.kitti_errors(gt, pred, align="sim3", lengths=(5, 10))["t_err"] == pytest.approx(0.0, abs=1e-7)
+    r = P.rpe(gt, pred, align="none")
+    assert r["trans_rmse"] == pytest.approx(0.5) and r["trans_mean"] == pytest.approx(0.5)
+    assert P.rpe(gt, pred, align="sim3")["trans_rmse"] == pytest.approx(0.0, abs=1e-9)
+    # snippet ATE has its own scale per snippet
+    assert P.snippet_ate(gt, pred) == pytest.approx((0.0, 0.0), abs=1e-12)
+
+
+def test_constant_rotation_drift():
+    theta = math.radians(0.5)
+    step = se3(rot_y(theta), (0, 0, 1))
+    pred = [np.eye(4)]
+    for _ in range(30):
+        pred.append(pred[-1] @ step)
+    gt, pred = straight(31), np.stack(pred)
+    r = P.rpe(gt, pred, align="none")
+    assert r["rot_rmse"] == pytest.approx(0.5) and r["rot_mean"] == pytest.approx(0.5)
+    assert r["trans_rmse"] == pytest.approx(0.0, abs=1e-12)
+    # segments spanning k = L+1 steps rotate by k·θ: (3·6/5 + 2·11/10)/5 θ per metre
+    k = P.kitti_errors(gt, pred, align="none", lengths=(5, 10))
+    assert k["r_err"] == pytest.approx(1.16 * 0.5 * 100)
+
+
+def test_snippet_ate_hand_case():
+    gt = straight(4)
+    pred = np.stack([se3(t=p) for p in [(0, 0, 0), (1, 0, 1), (0, 0, 2), (0, 0, 3)]])
+    # snippet 0: scale 5/6, squared error 5/6; snippet 1 (relative to frame 1): scale 5/7, squared error 10/7
+    e1, e2 = math.sqrt(5 / 6) / 3, math.sqrt(10 / 7) / 3
+    mean, std = P.snippet_ate(gt, pred, length=3)
+    assert mean == pytest.approx((e1 + e2) / 2)
+    assert std == pytest.approx(abs(e1 - e2) / 2)
+
+
+def test_snippet_is_relative_to_first_frame():
+    gt = straight(8)
+    offset = se3(rot_y(1.0), (5, -2, 7))
+    # the same motion, started from another pose: relative snippets are identical
+    assert P.snippet_ate(gt, offset @ gt) == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+def test_gt_as_prediction_is_zero():
+    gt = random_traj(np.random.default_rng(0))
+    for align in P.ALIGNMENTS:
+        assert P.ate(gt, gt, align) == pytest.approx(0.0, abs=1e-9)
+        k = P.kitti_errors(gt, gt, align, lengths=(10, 20))
+        assert k["t_err"] == pytest.approx(0.0, abs=1e-6) and k["r_err"] == pytest.approx(0.0, abs=1e-4)
+    assert P.rpe(gt, gt)["rot_rmse"] == pytest.approx(0.0, abs=1e-5)
+    assert P.snippet_ate(gt, gt) == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+def test_aligned_metrics_invariant_to_similarity():
+    rng = np.random.default_rng(1)
+    gt = random_traj(rng)
+    pred = random_traj(rng)
+    s, R, t = similarity(3.7, [0.3, -1.2, 0.5], [10, -4, 2])
+    moved = P.apply_alignment(pred, s, R, t)
+    assert P.ate(gt, moved) == pytest.approx(P.ate(gt, pred), rel=1e-9)
+    assert P.ate(gt, P.apply_alignment(pred, 1.0, R, t), "se3") == pytest.approx(P.ate(gt, pred, "se3"), rel=1e-9)
+    a, b = P.kitti_errors(gt, moved, lengths=(10, 20)), P.kitti_errors(gt, pred, lengths=(10, 20))
+    assert a["t_err"] == pytest.approx(b["t_err"], rel=1e-7) and a["r_err"] == pytest.approx(b["r_err"], rel=1e-7)
+    assert P.rpe(gt, moved, align="sim3") == pytest.approx(P.rpe(gt, pred, align="sim3"), rel=1e-7)
+    assert P.snippet_ate(gt, moved) == pytest.approx(P.snippet_ate(gt, pred), rel=1e-9)
+    # and the un-aligned ATE does change
+    assert abs(P.ate(gt, moved, "none") - P.ate(gt, pred, "none")) > 1.0
+
+
+def test_umeyama_recovers_known_similarity():
+    rng = np.random.default_rng(2)
+    pred = rng.normal(size=(40, 3)) * 5
+    s, R, t = similarity(0.25, [0.1, 2.0, -0.4], [1, 2, 3])
+    gt = s * pred @ R.T + t
+    s2, R2, t2 = P.align_umeyama(gt, pred, "sim3")
+    assert s2 == pytest.approx(0.25) and np.allclose(R2, R) and np.allclose(t2, t)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_agrees_with_evo(seed):
+    from evo.core import metrics
+    from evo.core.trajectory import PosePath3D
+
+    rng = np.random.default_rng(seed)
+    gt = random_traj(rng)
+    pred = gt @ np.stack([random_traj(rng, 2)[1] @ se3(t=(0, 0, -1)) for _ in gt])  # noisy copy
+    pred = P.apply_alignment(pred, *similarity(2.0, [0.2, 0.4, 0.1], [1, 1, 1]))
+
+    def evo_ate(correct_scale: bool) -> float:
+        ref, est = PosePath3D(poses_se3=list(gt)), PosePath3D(poses_se3=list(pred))
+        est.align(ref, correct_scale=correct_scale)
+        ape = metrics.APE(metrics.PoseRelation.translation_part)
+        ape.process_data((ref, est))
+        return ape.get_statistic(metrics.StatisticsType.rmse)
+
+    assert P.ate(gt, pred, "sim3") == pytest.approx(evo_ate(True), rel=1e-6)
+    assert P.ate(gt, pred, "se3") == pytest.approx(evo_ate(False), rel=1e-6)
+
+    def evo_rpe(relation, delta, all_pairs) -> tuple:
+        rel = metrics.RPE(relation, delta=delta, delta_unit=metrics.Unit.frames, all_pairs=all_pairs)
+        rel.process_data((PosePath3D(poses_se3=list(gt)), PosePath3D(poses_se3=list(pred))))
+        return rel.get_statistic(metrics.StatisticsType.rmse), rel.get_statistic(metrics.StatisticsType.mean)
+
+    for delta, all_pairs in ((1, False), (3, True)):
+        ours = P.rpe(gt, pred, delta=delta, align="none")
+        t_rmse, t_mean = evo_rpe(metrics.PoseRelation.translation_part, delta, all_pairs)
+        r_rmse, r_mean = evo_rpe(metrics.PoseRelation.rotation_angle_deg, delta, all_pairs)
+        assert ours["trans_rmse"] == pytest.approx(t_rmse, rel=1e-6)
+        assert ours["trans_mean"] == pytest.approx(t_mean, rel=1e-6)
+        assert ours["rot_rmse"] == pytest.approx(r_rmse, rel=1e-5)
+        assert ours["rot_mean"] == pytest.approx(r_mean, rel=1e-5)
+
+
+def test_short_trajectory_gives_nan_and_note():
+    k = P.kitti_errors(straight(20), straight(20))
+    assert math.isnan(k["t_err"]) and math.isnan(k["r_err"]) and k["segments"] == 0
+    assert "shorter than the shortest segment" in k["note"]
+
+
+def test_bad_input():
+    gt = straight(10)
+    with pytest.raises(SavoError, match="10 poses and the prediction 9"):
+        P.ate(gt, gt[:9])
+    bad = gt.copy()
+    bad[3, :3, :3] *= 1.01
+    with pytest.raises(SavoError, match="Pose 3 of the predicted trajectory is not SE"):
+        P.rpe(gt, bad)
+    reflect = gt.copy()
+    reflect[2, 0, 0] = -1.0
+    with pytest.raises(SavoError, match="Pose 2 of the ground-truth trajectory is not SE"):
+        P.snippet_ate(reflect, gt)
+    with pytest.raises(SavoError, match="shape"):
+        P.ate(gt[:, :2], gt[:, :2])
+    with pytest.raises(SavoError, match="shape"):
+        P.ate(np.zeros((0, 4, 4)), np.zeros((0, 4, 4)))
+    nan = gt.copy()
+    nan[4, 0, 3] = np.nan
+    with pytest.raises(SavoError, match="NaN"):
+        P.ate(gt, nan)
+    with pytest.raises(SavoError, match="alignment"):
+        P.ate(gt, gt, "affine")
+    with pytest.raises(SavoError, match="snippet length"):
+        P.snippet_ate(gt[:3], gt[:3], length=5)
+    # KITTI files' 3x4 rows are accepted, and rounding at 7 digits passes the tolerance
+    rounded = np.round(P.check_trajectory(np.stack([se3(rot_y(0.3))] * 3)), 6)
+    assert P.check_trajectory(rounded[:, :3]).shape == (3, 4, 4)
