@@ -1,0 +1,125 @@
+"""Benchmark `savo prep` against the bound set by the flow itself.
+
+The bound: the same frames through decode + resize + flow alone (no HDF5, no
+checksums), split over one process per core. `savo prep` is run end to end
+(``--split test``, so every frame is stored) with 1 worker and with all
+cores; the figures are frames per second of source frames.
+
+Data: the real KITTI odometry snippets of ../shared/data (1226x370 and
+1241x376 gray), linked ``--repeat`` times into a temporary odometry tree so
+there are enough frames to keep every core busy.
+
+    python bench/prep.py [--size 416x128] [--repeat 4] [--flows farneback,coarse2fine]
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+SNIPPET = Path(os.environ.get("SAVO_SHARED_DATA", REPO.parent / "shared" / "data")) / "kitti_odometry_snippet"
+
+
+def build_tree(root: Path, repeat: int) -> Path:
+    """Odometry tree whose sequences link the snippet's frames (``repeat`` copies of each sequence)."""
+    for seq in sorted((SNIPPET / "sequences").iterdir()):
+        for r in range(repeat):
+            dst = root / "sequences" / f"{seq.name}r{r}"
+            (dst / "image_0").mkdir(parents=True)
+            shutil.copy(seq / "calib.txt", dst / "calib.txt")
+            for png in sorted((seq / "image_0").glob("*.png")):
+                (dst / "image_0" / png.name).symlink_to(png)
+    return root
+
+
+def _flow_only(args) -> int:
+    """Decode, resize, gray and flow over consecutive frames of one chunk; return the frame count."""
+    import cv2
+
+    from savo.kitti import read_image
+    from savo.prep.flow import load_backend
+    from savo.prep.frames import resize_frame, to_gray
+
+    paths, size, flow = args
+    cv2.setNumThreads(1)
+    backend = load_backend(flow)
+    last = None
+    for p in paths:
+        gray = to_gray(resize_frame(read_image(p), size))
+        if last is not None:
+            backend(last, gray)
+        last = gray
+    return len(paths)
+
+
+def _warm(_: int) -> int:
+    import cv2  # noqa: F401
+
+    import savo.kitti  # noqa: F401
+    import savo.prep.flow  # noqa: F401
+    return 0
+
+
+def bound_fps(root: Path, size, flow: str, processes: int) -> float:
+    """Frames/s of decode + resize + flow alone, streams split into one chunk per process.
+
+    The pool is started and its imports done before the clock starts, so the
+    bound is the flow's own cost (prep's figure includes its worker start-up).
+    """
+    streams = [sorted((d / "image_0").glob("*.png")) for d in sorted((root / "sequences").iterdir())]
+    chunks = []
+    per = -(-sum(len(s) for s in streams) // processes)
+    for s in streams:
+        for a in range(0, len(s), per):
+            chunks.append((s[a:a + per], size, flow))
+    with mp.get_context("spawn").Pool(processes) as pool:
+        pool.map(_warm, range(processes), chunksize=1)
+        start = time.perf_counter()
+        n = sum(pool.map(_flow_only, chunks, chunksize=1))
+        return n / (time.perf_counter() - start)
+
+
+def prep_fps(root: Path, size, flow: str, workers: int, out: Path) -> float:
+    """Frames/s of `savo prep` end to end (test split, every frame stored)."""
+    from savo.prep import PrepConfig, prep
+
+    shutil.rmtree(out, ignore_errors=True)
+    start = time.perf_counter()
+    summary = prep(PrepConfig(data_root=root, layout="odometry", out=out, split="test", size=size, flow=flow,
+                              workers=workers, shard_frames=60), progress=False)
+    return summary.counts["frames"] / (time.perf_counter() - start)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", default="416x128")
+    ap.add_argument("--repeat", type=int, default=4)
+    ap.add_argument("--flows", default="farneback,coarse2fine")
+    ap.add_argument("--workers", type=int, default=os.cpu_count())
+    args = ap.parse_args()
+    size = tuple(int(v) for v in args.size.split("x"))
+    with tempfile.TemporaryDirectory() as tmp:
+        root = build_tree(Path(tmp) / "odo", args.repeat)
+        n = sum(1 for _ in root.rglob("*.png"))
+        print(f"{n} frames (KITTI odometry snippets x{args.repeat}) -> {size[0]}x{size[1]}, "
+              f"{os.cpu_count()} cores, {args.workers} workers")
+        print(f"{'flow':12s} {'workers':>7s} {'bound f/s':>10s} {'prep f/s':>9s} {'prep/bound':>10s}")
+        for flow in args.flows.split(","):
+            rows = {}
+            for w in sorted({1, args.workers}):
+                b = bound_fps(root, size, flow, w)
+                p = prep_fps(root, size, flow, w, Path(tmp) / "out")
+                rows[w] = p
+                print(f"{flow:12s} {w:7d} {b:10.1f} {p:9.1f} {p / b:10.1%}")
+            if len(rows) > 1:
+                print(f"{flow:12s} speed-up 1 -> {args.workers} workers: {rows[args.workers] / rows[1]:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
