@@ -1,0 +1,178 @@
+"""``savo synth``: render drives and write them in KITTI's raw or odometry layout.
+
+Layouts (what ``savo.kitti`` and real-KITTI tools read):
+
+raw       ``<out>/2011_09_26/calib_{cam_to_cam,velo_to_cam,imu_to_velo}.txt`` and per drive
+          ``2011_09_26_drive_<NNNN>_sync/`` with ``image_02/data/%010d.png`` (+ ``image_03``),
+          ``oxts/data/%010d.txt``, ``oxts/dataformat.txt``, ``velodyne_points/data/%010d.bin``,
+          a ``timestamps.txt`` beside each ``data/``, and dense depth ``depth_02/data/%010d.png``.
+odometry  ``<out>/sequences/NN/image_2/%06d.png`` (+ ``image_3``), ``calib.txt``, ``times.txt``,
+          dense depth ``depth_2/%06d.png``, and ``<out>/poses/NN.txt``: image_2 poses (in these
+          sequences camera 0 coincides with camera 2, see :func:`savo.synth.calib.odometry_calib`).
+
+Conventions: poses ``T_w_c`` with the first frame's camera as world; depth
+PNGs are uint16 depth x 256 with 0 = no depth (sky). Each drive is written
+into a temporary folder beside its final name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import calendar
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from savo import kitti
+from savo.errors import ConfigError, file_error
+from savo.synth import calib
+from savo.synth.drive import Drive, make_drive, render_frame
+from savo.synth.sensors import OXTS_DATAFORMAT, oxts_packets, scan
+
+MIN_SIZE = (32, 16)
+RAW_DATE = "2011_09_26"
+_START_POSIX = calendar.timegm((2011, 9, 26, 13, 0, 0))
+
+
+@dataclass(frozen=True)
+class SynthSummary:
+    """What ``synthesize`` wrote."""
+    out: Path
+    layout: str
+    names: tuple[str, ...]
+    frames: int
+    size: tuple[int, int]
+    stereo: bool
+
+    def __str__(self) -> str:
+        cams = "left and right cameras" if self.stereo else "left camera"
+        return (f"wrote {len(self.names)} synthetic {self.layout} drive(s) of {self.frames} frames at "
+                f"{self.size[0]}x{self.size[1]} ({cams}) to {self.out}: {', '.join(self.names)}")
+
+
+def _check(out: Path, layout: str, drives: int, frames: int, size, overwrite: bool) -> tuple[int, int]:
+    if layout not in ("raw", "odometry"):
+        raise ConfigError(f"--layout {layout!r} is not a KITTI layout; use raw or odometry.")
+    if drives < 1:
+        raise ConfigError(f"--drives {drives} asks for no drive; give 1 or more.")
+    if drives > 9999 or (layout == "odometry" and drives > 100):
+        raise ConfigError(f"--drives {drives} is more than the layout can number; give at most "
+                          f"{100 if layout == 'odometry' else 9999}.")
+    if frames < 1:
+        raise ConfigError(f"--frames {frames} asks for no frame; give 1 or more (10 per second of driving).")
+    W, H = (int(size[0]), int(size[1]))
+    if W < MIN_SIZE[0] or H < MIN_SIZE[1]:
+        raise ConfigError(f"--size {W}x{H} is too small to render; give at least {MIN_SIZE[0]}x{MIN_SIZE[1]} "
+                          "(KITTI is 1242x375, training uses 416x128).")
+    if out.exists() and not out.is_dir():
+        raise file_error(out, "is a file, not a folder", fix="give a folder for --out", cls=ConfigError)
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise file_error(out, "is not empty", fix="give an empty or new folder, or pass --overwrite to replace "
+                         "its contents", cls=ConfigError)
+    return W, H
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _depth_png(depth: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(depth.astype(np.float64) * 256.0), 0, 65535).astype(np.uint16)
+
+
+def _frame_times(seed: int, drive: int, n: int) -> np.ndarray:
+    """POSIX seconds of the frames: 10 Hz with sub-millisecond seeded jitter, drives 10 min apart."""
+    jitter = np.random.default_rng([seed, drive, 4]).uniform(-3e-4, 3e-4, n)
+    return _START_POSIX + 600.0 * drive + 25.0 + np.arange(n) * 0.1 + jitter
+
+
+def _render_all(d: Drive, cams: tuple[int, ...], bar):
+    """Yield (index, {cam: (rgb, depth)}) for every frame."""
+    poses = {c: d.poses(c) for c in cams}
+    for i in range(len(d.T_w_c2)):
+        yield i, {c: render_frame(d, i, poses[c][i], c) for c in cams}
+        bar.update(1)
+
+
+def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], bar) -> None:
+    n = len(d.T_w_c2)
+    folders = {c: tmp / f"image_0{c}" / "data" for c in cams}
+    for f in (*folders.values(), tmp / "depth_02" / "data", tmp / "oxts" / "data", tmp / "velodyne_points" / "data"):
+        f.mkdir(parents=True)
+    times = _frame_times(d.seed, d.drive, n)
+    for i, views in _render_all(d, cams, bar):
+        name = f"{i:010d}"
+        for c, (rgb, _) in views.items():
+            kitti.write_png(folders[c] / f"{name}.png", rgb)
+        rgb2, depth2 = views[2]
+        kitti.write_png(tmp / "depth_02" / "data" / f"{name}.png", _depth_png(depth2))
+        kitti.write_velodyne(tmp / "velodyne_points" / "data" / f"{name}.bin", scan(depth2, rgb2, d.size))
+    for i, packet in enumerate(oxts_packets(d.T_w_c2, d.size, d.seed, d.drive)):
+        kitti.write_oxts(tmp / "oxts" / "data" / f"{i:010d}.txt", packet)
+    _write_text(tmp / "oxts" / "dataformat.txt", OXTS_DATAFORMAT)
+    for sub in [f"image_0{c}" for c in cams] + ["depth_02", "oxts", "velodyne_points"]:
+        kitti.write_timestamps(tmp / sub / "timestamps.txt", times)
+
+
+def _write_odometry_sequence(tmp: Path, d: Drive, cams: tuple[int, ...], bar) -> None:
+    folders = {c: tmp / f"image_{c}" for c in cams}
+    for f in (*folders.values(), tmp / "depth_2"):
+        f.mkdir(parents=True)
+    for i, views in _render_all(d, cams, bar):
+        for c, (rgb, _) in views.items():
+            kitti.write_png(folders[c] / f"{i:06d}.png", rgb)
+        kitti.write_png(tmp / "depth_2" / f"{i:06d}.png", _depth_png(views[2][1]))
+    kitti.write_odometry_calib(tmp / "calib.txt", calib.odometry_calib(d.size))
+    kitti.write_times(tmp / "times.txt", np.arange(len(d.T_w_c2)) * 0.1)
+
+
+def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, size=(1242, 375), seed: int = 0,
+               stereo: bool = False, overwrite: bool = False, progress: bool = True) -> SynthSummary:
+    """Render ``drives`` drives of ``frames`` frames at ``size`` = (W, H) and write them under ``out``.
+
+    Bad options (layout, counts, a size under 32x16, a non-empty ``out`` without
+    ``overwrite``) raise a SavoError before anything is written. Same arguments, same bytes.
+    """
+    from tqdm import tqdm
+
+    out = Path(out)
+    W, H = _check(out, layout, drives, frames, size, overwrite)
+    if out.is_dir() and overwrite:
+        for child in out.iterdir():
+            shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    cams = (2, 3) if stereo else (2,)
+    names = []
+    with tqdm(total=drives * frames, unit="frame", desc="savo synth", disable=not progress) as bar:
+        if layout == "raw":
+            date_dir = out / RAW_DATE
+            date_dir.mkdir(exist_ok=True)
+            kitti.write_cam_to_cam(date_dir / "calib_cam_to_cam.txt", calib.cam_to_cam((W, H)))
+            kitti.write_velo_to_cam(date_dir / "calib_velo_to_cam.txt", calib.T_cam0_velo())
+            kitti.write_imu_to_velo(date_dir / "calib_imu_to_velo.txt", calib.T_velo_imu())
+        for k in range(drives):
+            d = make_drive(seed, k, frames, (W, H))
+            if layout == "raw":
+                name = f"{RAW_DATE}_drive_{k + 1:04d}_sync"
+                final = out / RAW_DATE / name
+            else:
+                name = f"{k:02d}"
+                final = out / "sequences" / name
+            tmp = final.with_name(final.name + ".partial")
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            tmp.mkdir(parents=True)
+            if layout == "raw":
+                _write_raw_drive(tmp, d, cams, bar)
+            else:
+                _write_odometry_sequence(tmp, d, cams, bar)
+                (out / "poses").mkdir(exist_ok=True)
+                T0 = np.linalg.inv(d.T_w_c2[0])
+                kitti.write_poses(out / "poses" / f"{name}.txt", T0 @ d.T_w_c2)
+            os.replace(tmp, final)
+            names.append(name)
+    return SynthSummary(out, layout, tuple(names), frames, (W, H), stereo)
