@@ -147,15 +147,24 @@ def poses_file(path: "Path | str") -> TrajectoryPredictor:
     return predict
 
 
-def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto") -> TrajectoryPredictor:
-    """A predictor running a savo checkpoint through ``savo.eval.infer.predict_trajectory``."""
+def _infer_module():
+    """``savo.eval.infer`` (checkpoint inference), or None while it is not built."""
+    import importlib
+
     try:
-        from savo.eval import infer
+        return importlib.import_module("savo.eval.infer")
     except ModuleNotFoundError as exc:
         if exc.name != "savo.eval.infer":
             raise
+        return None
+
+
+def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto") -> TrajectoryPredictor:
+    """A predictor running a savo checkpoint through ``savo.eval.infer.predict_trajectory``."""
+    infer = _infer_module()
+    if infer is None or not hasattr(infer, "predict_trajectory"):
         raise NotBuiltError("`savo eval --checkpoint` is not built yet; score a pose file with --poses "
-                            "or a baseline with --method orb.") from exc
+                            "or a baseline with --method orb.")
     return lambda stream: infer.predict_trajectory(Path(checkpoint), stream, device=device)
 
 
@@ -275,12 +284,7 @@ def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: 
 # --------------------------------------------------------------------------- depth
 def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> DepthPredictor:
     """A depth predictor from a savo checkpoint, via ``savo.eval.infer.depth_predictor``."""
-    try:
-        from savo.eval import infer
-    except ModuleNotFoundError as exc:
-        if exc.name != "savo.eval.infer":
-            raise
-        infer = None
+    infer = _infer_module()
     if infer is None or not hasattr(infer, "depth_predictor"):
         raise NotBuiltError("`savo eval --depth --checkpoint` is not built yet (checkpoint inference comes "
                             "with savo.eval.infer).")

@@ -126,3 +126,31 @@ def test_ground_truth_and_missing_frames(tmp_path, raw_calib):
     split.write_text("2011_09_26/2011_09_26_drive_0001_sync 5 l\n2011_09_26/2011_09_26_drive_0001_sync 6 l\n")
     with pytest.raises(SavoError, match=r"split.txt, line 2: frame 6 of .* does not exist"):
         D.check_split_frames(root, D.parse_split_file(split), split)
+
+
+def test_depth_protocol_gt_as_prediction(tmp_path, raw_calib):
+    import json
+
+    from savo.eval.run import run_depth_eval
+
+    rng = np.random.default_rng(0)
+    scan = np.concatenate([rng.uniform([5, -8, -1.5], [60, 8, 1.0], (4000, 3)), np.ones((4000, 1))], 1)
+    root = tmp_path / "raw"
+    _raw_frame(root, raw_calib, 0, scan.astype(np.float32))
+    split = tmp_path / "split.txt"
+    split.write_text("2011_09_26/2011_09_26_drive_0001_sync/image_02/data/0000000000.png\n")
+    entry = D.parse_split_file(split)[0]
+    gt = D.depth_ground_truth(root, entry)
+    assert np.count_nonzero(gt[D.crop_mask(gt.shape)]) > 100
+    seen = []
+
+    def predict(path):
+        seen.append(path)
+        return np.where(gt > 0, gt, 20.0) * 3.0  # right up to scale
+
+    result = run_depth_eval(root, split, predict, tmp_path / "out")
+    assert seen == [entry.image_path(root)]
+    assert result["abs_rel"] == pytest.approx(0.0, abs=1e-6) and result["a1"] == 1.0
+    assert result["scale_median"] == pytest.approx(1 / 3)
+    saved = json.loads((tmp_path / "out" / "depth.json").read_text())
+    assert set(D.DEPTH_KEYS) <= set(saved) and saved["images"] == 1
