@@ -21,7 +21,7 @@ import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Callable, Dict, Mapping, Optional, Sequence
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from savo.errors import ConfigError, DataError, NotBuiltError, file_error
 from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, check_pair, check_trajectory,
                             kitti_errors, rpe, snippet_ate)
 
-TrajectoryPredictor = Callable[["object"], np.ndarray]
+TrajectoryPredictor = Callable[[Any], Union[np.ndarray, Tuple[np.ndarray, Dict[str, Any]]]]
 DepthPredictor = Callable[[Path], np.ndarray]
 TABLE_KEYS = ("ate", "snippet_ate_mean", "snippet_ate_std", "t_err", "r_err", "rpe_trans", "rpe_rot")
 

@@ -8,7 +8,6 @@ import shutil
 import numpy as np
 import pytest
 
-from savo.errors import SavoError
 from savo.eval import pose as P
 from savo.eval.run import compare, evaluate_sequence, find_sequence, orb_baseline, zero_motion
 
