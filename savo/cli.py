@@ -164,6 +164,16 @@ def prep(**opts):
               help="JSON file of options (command-line options win).")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Any other option of the configuration, e.g. --set w_smooth=0.05.")
+@click.option("--epochs", type=int, default=None, help="Train for this many epochs instead of --steps.")
+@click.option("--lr", type=float, default=None, help="Generator learning rate (Adam) [default: 2e-4].")
+@click.option("--critic-steps", type=int, default=None, help="Critic updates per generator step.")
+@click.option("--grad-clip", type=float, default=None, help="Clip the gradient norm to this (0 = off).")
+@click.option("--log-every", type=int, default=None, help="Steps between metrics.csv rows [default: 10].")
+@click.option("--val-every", type=int, default=None, help="Steps between validations [default: 500].")
+@click.option("--ckpt-every", type=int, default=None, help="Steps between checkpoints [default: 500].")
+@click.option("--workers", type=int, default=None, help="DataLoader workers per process [default: 0].")
+@click.option("--skip-nonfinite", is_flag=True, default=None,
+              help="Skip (and count) batches whose loss is NaN or infinite instead of stopping.")
 def train(**opts):
     """Train depth and ego-motion networks on prep shards.
 
@@ -172,6 +182,7 @@ def train(**opts):
       savo train --data cache/kitti --ablation full --out runs/full
       savo train --data cache/kitti --ablation sfmlearner --out runs/sfm --steps 2000 --batch-size 4
       savo train --out runs/full --resume
+      torchrun --nproc_per_node 2 -m savo.cli train --data cache/kitti --ablation full --out runs/ddp
     """
     command = _library("savo.train", "run_train_command", "train")
     click.echo(command(**opts))

@@ -55,8 +55,7 @@ class TrainConfig:
     weight_decay: float = 0.0
     critic_optimizer: str = "auto"      # auto: RMSprop for WGAN, Adam for PatchGAN
     critic_lr: Optional[float] = None   # None: 5e-5 for WGAN, lr for PatchGAN
-    critic_steps: int = 1               # critic updates per generator step
-    wgan_clip: float = 0.01             # WGAN weight clipping bound
+    critic_steps: int = 1               # critic updates per generator step (WGAN clip: w_wgan_clip)
     grad_clip: float = 0.0              # max gradient norm (0 = off)
     lr_schedule: str = "constant"       # constant | step | cosine
     lr_step: int = 0                    # step schedule: period in steps (0 = steps // 3)
@@ -99,7 +98,7 @@ class TrainConfig:
             need(key, _is_number(v) and v > 0, "a positive number")
         need("critic_lr", self.critic_lr is None or (_is_number(self.critic_lr) and self.critic_lr > 0),
              "a positive number or null")
-        for key in ("weight_decay", "grad_clip", "wgan_clip", "jitter"):
+        for key in ("weight_decay", "grad_clip", "jitter"):
             v = getattr(self, key)
             need(key, _is_number(v) and v >= 0, "a non-negative number")
         for key in ("beta1", "beta2", "flip"):

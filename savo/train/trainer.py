@@ -357,10 +357,7 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
             c_loss.backward()
             average_gradients(critic_params, ctx)
             critic_opt.step()
-            if preset.gan == "wgan" and config.wgan_clip > 0:
-                with torch.no_grad():
-                    for p in critic_params:
-                        p.clamp_(-config.wgan_clip, config.wgan_clip)
+            system.after_critic_step(weights)  # WGAN weight clipping (LossWeights.wgan_clip)
             value = float(c_loss.detach())
         critic_sched.step()
         return value
@@ -382,7 +379,7 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
                 batch = _to_device(batch, device)
                 with autocast():
                     res = compute_losses(system, batch, weights)
-                values = {"total": res.total, **res.terms}
+                values = {**{k: v for k, v in res.terms.items() if k != "total"}, "total": res.total}
                 bad = [k for k, v in values.items() if not torch.isfinite(v.detach()).all()]
                 if not all_true(not bad, ctx):
                     if not config.skip_nonfinite:
@@ -402,7 +399,8 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
                         torch.nn.utils.clip_grad_norm_(gen_params, config.grad_clip)
                     scaler.step(gen_opt)
                     scaler.update()
-                    logged = {k: float(v.detach()) for k, v in values.items()}
+                    order = ["total"] + [k for k in values if k != "total"]
+                    logged = {k: float(values[k].detach()) for k in order}
                     if critic_opt is not None:
                         logged["critic"] = critic_update(batch, res)
                     for k, v in logged.items():
@@ -460,8 +458,10 @@ def _sample_picture(system, dataset, compute_losses, weights, device, path: Path
     with torch.no_grad():
         preds = compute_losses(system, batch, weights).preds
     system.train(was_training)
-    disp = preds["disp"][:, 1, 0].float().cpu().numpy()
-    target = batch["rgb"][:, 1].permute(0, 2, 3, 1).float().cpu().numpy()
+    # the first target of each window: frame 1 (sequential presets) or the centre frame (sfmlearner)
+    centre = 1 if system.preset.sequential else batch["rgb"].shape[1] // 2
+    disp = preds["disp"][:, centre, 0].float().cpu().numpy()
+    target = preds["target"][:, 0].permute(0, 2, 3, 1).float().cpu().numpy()
     warped = preds.get("warped")
     if warped is not None:
         warped = warped[:, 0].permute(0, 2, 3, 1).float().cpu().numpy()

@@ -124,3 +124,14 @@ def plane():
 def make_shards():
     """The shard-set writer (see :func:`write_shard_set`)."""
     return write_shard_set
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny networks run fastest (and steadiest on a shared machine) on one thread."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
