@@ -168,7 +168,8 @@ def inverse_warp(src: torch.Tensor, tgt_depth: torch.Tensor, T_src_tgt: torch.Te
     Returns:
         ``(warped, valid)``: warped B×C×H×W (bilinear, zeros outside) and valid
         B×1×H×W float, 1 where the target pixel lands in front of the source
-        camera and inside the source image (pixel centres from 0 to W−1, H−1).
+        camera and inside the source image (pixel centres from 0 to W−1, H−1,
+        with a 1e-3 px tolerance for round-off).
 
     Conventions: see the module docstring (align_corners=True sampling).
     """
@@ -176,7 +177,8 @@ def inverse_warp(src: torch.Tensor, tgt_depth: torch.Tensor, T_src_tgt: torch.Te
     pts_src = transform_points(T_src_tgt, backproject(tgt_depth, K))
     uv, z = project(pts_src, K)
     u, v = uv[..., 0], uv[..., 1]
-    valid = (z[:, 0] > 1e-3) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    tol = 1e-3  # px: keeps the border pixels of an identity warp despite round-off
+    valid = (z[:, 0] > 1e-3) & (u >= -tol) & (u <= w - 1 + tol) & (v >= -tol) & (v <= h - 1 + tol)
     grid = torch.stack([2.0 * u / max(w - 1, 1) - 1.0, 2.0 * v / max(h - 1, 1) - 1.0], dim=-1)
     warped = F.grid_sample(src, grid.to(src.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
     return warped, valid[:, None].to(src.dtype)

@@ -1,0 +1,178 @@
+"""Networks: shapes at several sizes, disparity range, initialisation, gradients per preset, streaming LSTM."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn as nn
+
+from savo.errors import ConfigError
+from savo.train.models import (DispNet, FlowEncoder, PatchGAN, PoseNet, SequenceModel, SfMDispNet, SfMPoseNet,
+                               WGANCritic)
+from savo.train.presets import PRESETS, get_preset
+from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
+
+SIZES = [(64, 32), (96, 48), (61, 37)]  # W, H; the last is odd on purpose
+
+
+def _batch(b=2, n=3, w=64, h=32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    K = torch.tensor([[0.8 * w, 0, 0.5 * w], [0, 0.8 * w, 0.5 * h], [0, 0, 1.0]]).expand(b, 3, 3).clone()
+    return {"rgb": torch.rand(b, n, 3, h, w, generator=g), "flow": torch.randn(b, n - 1, 2, h, w, generator=g),
+            "K": K}
+
+
+@pytest.mark.parametrize("w,h", SIZES)
+def test_network_output_shapes(w, h):
+    x = torch.rand(2, 3, h, w)
+    disps = DispNet(0.25, code_dim=16)(x, torch.randn(2, 16))
+    sizes = [(h, w)]
+    for _ in range(3):
+        sizes.append((math.ceil(sizes[-1][0] / 2), math.ceil(sizes[-1][1] / 2)))
+    assert [tuple(d.shape) for d in disps] == [(2, 1) + s for s in sizes]
+    pose, masks = PoseNet(0.25)(x, x, disps[0])
+    assert pose.shape == (2, 6) and [tuple(m.shape) for m in masks] == [(2, 1) + s for s in sizes]
+    poses, masks = SfMPoseNet(4, 0.25)(x, torch.stack([x] * 4, 1))
+    assert poses.shape == (2, 4, 6) and [tuple(m.shape) for m in masks] == [(2, 4) + s for s in sizes]
+    assert [tuple(d.shape) for d in SfMDispNet(0.25)(x)] == [(2, 1) + s for s in sizes]
+    assert FlowEncoder(0.25)(torch.randn(2, 2, h, w)).shape == (2, 32)
+    assert WGANCritic(0.25)(x).shape == (2,)
+    p = PatchGAN(0.25)(x)
+    assert p.shape[:2] == (2, 1) and p.shape[2] >= 1 and p.shape[3] >= 1
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+@pytest.mark.parametrize("w,h", [(64, 32), (80, 48)])
+def test_every_preset_prediction_shapes(name, w, h):
+    n = 3
+    system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(w, h), seq_len=n))
+    with torch.no_grad():
+        out = compute_losses(system, _batch(2, n, w, h), LossWeights())
+    p = out.preds
+    assert p["disp"].shape == (2, n, 1, h, w)
+    assert p["T_src_tgt"].shape == (2, n - 1, 4, 4)
+    assert p["warped"].shape == (2, n - 1, 3, h, w)
+    assert p["valid"].shape == p["mask"].shape == (2, n - 1, 1, h, w)
+    assert torch.isfinite(out.total)
+
+
+def test_disparity_range_even_when_saturated():
+    net = DispNet(0.25, code_dim=8)
+    x = torch.rand(1, 3, 32, 64)
+    for bias, expected in ((60.0, 10.01), (-60.0, 0.01)):
+        with torch.no_grad():
+            for head in net.heads:
+                head.bias.fill_(bias)
+            disps = net(x, torch.randn(1, 8))
+        for d in disps:
+            assert float(d.min()) >= 0.01 - 1e-6 and float(d.max()) <= 10.01 + 1e-5
+            np.testing.assert_allclose(d.numpy(), expected, rtol=1e-5)
+    with torch.no_grad():
+        for head in net.heads:
+            head.bias.zero_()
+        d = net(x * 50, torch.randn(1, 8) * 50)[0]
+    assert 0.01 <= float(d.min()) and float(d.max()) <= 10.01
+
+
+def test_xavier_uniform_weights_and_zero_biases():
+    net = DispNet(1.0, code_dim=128)
+    conv = net.encoder[3][0][0]  # 3×3 conv, 128 → 256
+    fan_in, fan_out = 128 * 9, 256 * 9
+    bound = math.sqrt(6 / (fan_in + fan_out))
+    w = conv.weight.detach()
+    assert float(w.abs().max()) <= bound
+    assert abs(float(w.std()) - bound / math.sqrt(3)) < 0.02 * bound
+    for m in [net, PoseNet(), FlowEncoder(), SequenceModel(128), WGANCritic(0.5)]:
+        for mod in m.modules():
+            if isinstance(mod, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)) and mod.bias is not None:
+                assert float(mod.bias.detach().abs().max()) == 0.0
+
+
+def test_default_widths_are_the_papers():
+    d = DispNet()
+    assert [blk[0][0].out_channels for blk in d.encoder] == [32, 64, 128, 256, 512, 512, 512]
+    assert [blk[0][0].kernel_size[0] for blk in d.encoder] == [7, 5, 3, 3, 3, 3, 3]
+    p = PoseNet().net
+    assert [c[0].out_channels for c in p.encoder] == [16, 32, 64, 128, 256, 256, 256]
+    assert p.encoder[0][0].in_channels == 7
+    f = FlowEncoder()
+    convs = [m for m in f.modules() if isinstance(m, nn.Conv2d)]
+    assert [c.out_channels for c in convs[::2]] == [16, 32, 64, 128, 128, 128]
+    assert [c.stride[0] for c in convs] == [2, 1] * 6 and f.code_dim == 128
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in f.modules()) == 12
+    assert SequenceModel(128).lstm.hidden_size == 128
+    assert [c[0].out_channels for c in DispNet(0.25).encoder[0]] == [8, 8]  # width multiplier
+
+
+def _used_modules(system: SavoSystem):
+    names = {"disp_net", "pose_net"}
+    if system.preset.flow_code:
+        names.add("flow_encoder")
+    if system.preset.lstm:
+        names.add("sequence")
+    return names
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_gradients_reach_every_used_parameter_and_no_other(name):
+    torch.manual_seed(0)
+    n = 5 if get_preset(name).trajectory else 3
+    system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n))
+    # the modules a preset does not use are not built at all
+    assert (system.flow_encoder is None) != system.preset.flow_code
+    assert (system.sequence is None) != system.preset.lstm
+    assert (system.discriminator is None) == (system.preset.gan is None)
+    assert isinstance(system.pose_net, SfMPoseNet if name == "sfmlearner" else PoseNet)
+    batch = _batch(2, n)
+    out = compute_losses(system, batch, LossWeights())
+    out.total.backward()
+    gen = {id(p) for p in system.generator_parameters()}
+    for pname, p in system.named_parameters():
+        if id(p) in gen:
+            assert p.grad is not None and float(p.grad.abs().sum()) > 0, pname
+        else:
+            assert p.grad is None, pname  # the generator step leaves the discriminator alone
+    top = {k for k, m in system.named_children() if m is not None and any(True for _ in m.parameters())}
+    assert top == _used_modules(system) | ({"discriminator"} if system.discriminator is not None else set())
+    if system.discriminator is not None:
+        system.zero_grad(set_to_none=True)
+        critic_loss(system, batch, out, LossWeights()).backward()
+        for pname, p in system.named_parameters():
+            if id(p) in gen:
+                assert p.grad is None, pname
+            elif pname == "discriminator.head.bias" and system.preset.gan == "wgan":
+                assert p.grad is not None  # mean D(fake) − mean D(real): exactly 0 for a constant offset
+            else:
+                assert p.grad is not None and float(p.grad.abs().sum()) > 0, pname
+
+
+def test_streaming_lstm_equals_one_long_call():
+    torch.manual_seed(1)
+    lstm = SequenceModel(12, hidden=16)
+    codes = torch.randn(3, 9, 12)
+    full, (h_full, c_full) = lstm(codes)
+    outs, state = [], None
+    for chunk in (codes[:, :1], codes[:, 1:4], codes[:, 4:5], codes[:, 5:]):
+        o, state = lstm(chunk, state)
+        outs.append(o)
+    torch.testing.assert_close(torch.cat(outs, 1), full, atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(state[0], h_full)
+    # and the state matters: restarting from zeros gives other outputs
+    fresh, _ = lstm(codes[:, 5:])
+    assert float((fresh - full[:, 5:]).abs().max()) > 1e-3
+
+
+def test_model_config_and_preset_errors():
+    with pytest.raises(ConfigError, match="sfmlearner.*full"):
+        get_preset("ful")
+    with pytest.raises(ConfigError):
+        ModelConfig(size=(16, 16))
+    with pytest.raises(ConfigError):
+        ModelConfig(width_mult=0)
+    with pytest.raises(ConfigError):
+        LossWeights(ssim_window=4)
+    with pytest.raises(ValueError):
+        DispNet(0.25, code_dim=8)(torch.rand(1, 3, 32, 32))  # conditioned net needs its code
