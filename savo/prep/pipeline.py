@@ -213,11 +213,15 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     processed = 0
     with tqdm(total=sum(len(t.image_paths) for t in pending), unit="frame", desc="prep",
               disable=not progress) as bar:
-        for result in _parallel(config, pending, opts):
-            _record(manifest, by_id[result["task_id"]], result, out)
-            write_manifest(out, manifest)
-            processed += result["counts"]["frames"]
-            bar.update(result["counts"]["frames"])
+        try:
+            for result in _parallel(config, pending, opts):
+                _record(manifest, by_id[result["task_id"]], result, out)
+                write_manifest(out, manifest)
+                processed += result["counts"]["frames"]
+                bar.update(result["counts"]["frames"])
+        except BaseException:  # failed or interrupted: finished shards stay, half-written ones go
+            _remove_temps(out)
+            raise
 
     task_ids = {t.task_id for t in tasks}
     counts = {k: sum(manifest["tasks"][i]["counts"][k] for i in task_ids) for k in COUNT_KEYS}
