@@ -56,7 +56,9 @@ def fbm(x: np.ndarray, y: np.ndarray, fp: np.ndarray, seed: int, base_freq: floa
     amp = 0.5
     freq = base_freq
     for o in range(octaves):
-        out += amp * fade(freq, fp) * (value_noise(x, y, freq, seed * 131 + o) - 0.5)
+        w = fade(freq, fp)
+        if w.any():                                   # skip octaves finer than every footprint
+            out += amp * w * (value_noise(x, y, freq, seed * 131 + o) - 0.5)
         amp *= 0.55
         freq *= 2.3
     return out

@@ -91,28 +91,32 @@ def cast(world: World, T_w_c: np.ndarray, K: np.ndarray, size: tuple[int, int]):
     Dn = Dh / L[:, None]
     slope = -yv[:, None] / L[None, :]                        # (H, W) dz per horizontal metre
     boxes, tin, tout, axis = _column_hits(world, C, Dn, slope[0])
-    best = np.full((H, W), np.inf)
+    best = np.full((H, W), np.inf, np.float32)
     box = np.full((H, W), -1, np.int64)
     face = np.full((H, W), 3, np.int8)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_s = 1.0 / slope
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv_s = (1.0 / slope).astype(np.float32)          # +-inf on a row exactly at the horizon
+        up = (slope > 0)[:, :1]                           # (H, 1): the sign of the slope is per row
+        level = (slope == 0)[:, :1]
+        tin32, tout32 = tin.astype(np.float32), tout.astype(np.float32)
         for k in range(tin.shape[1]):
-            z = world.box_z[boxes[:, k]]
-            ta = (z[:, 0][None] - C[2]) * inv_s
-            tb = (z[:, 1][None] - C[2]) * inv_s
-            lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
-            flat = ~np.isfinite(inv_s) | (slope == 0)
-            if flat.any():
-                inside = (z[:, 0][None] <= C[2]) & (C[2] <= z[:, 1][None])
-                lo = np.where(flat, np.where(inside, -np.inf, np.inf), lo)
-                hi = np.where(flat, np.inf, hi)
-            t_in = tin[:, k][None]
+            z = world.box_z[boxes[:, k]] - C[2]
+            A, B = z[:, 0].astype(np.float32)[None], z[:, 1].astype(np.float32)[None]
+            # z-slab entry/exit distances: rising rays meet z0 first, falling rays z1
+            lo = np.where(up, A * inv_s, B * inv_s)
+            hi = np.where(up, B * inv_s, A * inv_s)
+            if level.any():
+                inside = (A <= 0) & (B >= 0)
+                lo = np.where(level, np.where(inside, -np.inf, np.inf), lo)
+                hi = np.where(level, np.inf, hi)
+            t_in = tin32[:, k][None]
             th = np.maximum(t_in, lo)
-            ok = (th <= np.minimum(tout[:, k][None], hi)) & (th < best)
+            ok = (th <= np.minimum(tout32[:, k][None], hi)) & (th < best)
             best = np.where(ok, th, best)
             box = np.where(ok, boxes[:, k][None], box)
             face = np.where(ok, np.where(lo > t_in, 2, axis[:, k][None]), face)
-        tg = np.where(slope < 0, -C[2] * inv_s, np.inf)
+        best = best.astype(np.float64)
+        tg = np.where(slope < 0, -C[2] / slope, np.inf)
     ground = (tg < best) & (tg < MAX_RANGE)
     best = np.where(ground, tg, best)
     box = np.where(ground, -1, box)

@@ -1,0 +1,81 @@
+"""Benchmark of ``savo synth``: frames rendered per second at 416x128 and 1242x375, and the demo-sized dataset.
+
+Run from the project root:  python bench/synth.py [--frames 40] [--demo-frames 300] [--pictures docs/images]
+
+Rendering is single-process numpy; on a shared machine run it when the load is low
+and read the figures as upper bounds of the time taken.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def render_rate(size: tuple[int, int], frames: int) -> float:
+    """Frames per second of rendering one drive (RGB + depth, left camera) at ``size``."""
+    from savo.synth.drive import make_drive
+
+    d = make_drive(0, 0, frames, size)
+    t = time.perf_counter()
+    for _ in d.frames():
+        pass
+    return frames / (time.perf_counter() - t)
+
+
+def demo_time(frames: int) -> float:
+    """Seconds ``synthesize`` takes to write ``frames`` frames at 416x128 in the raw layout (2 drives)."""
+    from savo.synth import synthesize
+
+    out = Path(tempfile.mkdtemp(prefix="savo_synth_bench_"))
+    try:
+        t = time.perf_counter()
+        synthesize(out, "raw", drives=2, frames=frames // 2, size=(416, 128), seed=0, progress=False)
+        return time.perf_counter() - t
+    finally:
+        shutil.rmtree(out)
+
+
+def save_pictures(folder: Path, frame: int = 20) -> None:
+    """Write ``synth_frame.png`` (RGB) and ``synth_depth.png`` (inverse depth, sky black) at 1242x375."""
+    import cv2
+
+    from savo.kitti import write_png
+    from savo.synth.drive import make_drive, render_frame
+
+    d = make_drive(0, 0, frame + 1, (1242, 375))
+    rgb, depth = render_frame(d, frame, d.poses(2)[frame], 2)
+    inv = np.where(depth > 0, 1.0 / np.maximum(depth, 1e-3), 0.0)
+    grey = np.clip(inv / inv.max() * 255.0, 0, 255).astype(np.uint8)
+    colour = cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_MAGMA), cv2.COLOR_BGR2RGB)
+    colour[depth == 0] = 0
+    folder.mkdir(parents=True, exist_ok=True)
+    write_png(folder / "synth_frame.png", rgb)
+    write_png(folder / "synth_depth.png", colour)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=40, help="frames per size for the render rate")
+    ap.add_argument("--demo-frames", type=int, default=300, help="frames of the demo-sized dataset (0: skip)")
+    ap.add_argument("--pictures", type=Path, default=None, help="also write the docs pictures into this folder")
+    args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+    for size, n in (((416, 128), args.frames), ((1242, 375), max(3, args.frames // 8))):
+        print(f"render {size[0]}x{size[1]}: {render_rate(size, n):.1f} frames/s ({n} frames)")
+    if args.demo_frames:
+        sec = demo_time(args.demo_frames)
+        print(f"synthesize raw 416x128, {args.demo_frames} frames (RGB, depth, LiDAR, OXTS): {sec:.1f} s")
+    if args.pictures:
+        save_pictures(args.pictures)
+        print(f"wrote {args.pictures}/synth_frame.png and synth_depth.png")
+
+
+if __name__ == "__main__":
+    main()
