@@ -151,6 +151,13 @@ def _record(manifest: Dict[str, Any], task: Task, result: Dict[str, Any], out: P
     manifest["tasks"][task.task_id] = {"shards": rels, "counts": result["counts"]}
 
 
+def available_cores() -> int:
+    """CPU cores this process may run on (the affinity mask where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def _parallel(config: PrepConfig, tasks: List[Task], opts: WorkerOptions):
     """Yield task results as they finish (joblib; loky processes or a dask cluster)."""
     import joblib
@@ -172,7 +179,7 @@ def _parallel(config: PrepConfig, tasks: List[Task], opts: WorkerOptions):
         finally:
             client.close()
         return
-    n_jobs = min(config.workers or os.cpu_count() or 1, max(len(tasks), 1))
+    n_jobs = min(config.workers or available_cores(), max(len(tasks), 1))
     yield from joblib.Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(calls)
 
 
@@ -204,7 +211,7 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     manifest["complete"] = False
     write_manifest(out, manifest)
 
-    workers = config.workers or os.cpu_count() or 1
+    workers = config.workers or available_cores()
     opts = WorkerOptions(size=tuple(config.size), flow=config.flow, flow_params=dict(backend.params),
                          drop_static=config.split == "train", min_flow=config.min_flow, window=config.window,
                          skip_bad_frames=config.skip_bad_frames, config_hash=chash, savo_version=__version__,
