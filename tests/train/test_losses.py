@@ -1,0 +1,181 @@
+"""Loss terms: zero where they should be, hand-computed values, growth with the error, GAN directions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn as nn
+
+from savo.geometry import invert_se3, pose_vec_to_mat
+from savo.train import losses as L
+
+
+def _img(b=2, h=24, w=32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    coarse = torch.rand(b, 3, h // 4, w // 4, generator=g)
+    return nn.functional.interpolate(coarse, size=(h, w), mode="bilinear", align_corners=False)
+
+
+def test_photometric_zero_for_identical_and_grows_with_noise():
+    a = _img()
+    ones = torch.ones(2, 1, 24, 32)
+    assert float(L.appearance_loss(a, a, ones)) == pytest.approx(0.0, abs=1e-6)
+    g = torch.Generator().manual_seed(1)
+    noise = torch.randn(a.shape, generator=g)
+    vals = [float(L.appearance_loss(a, (a + s * noise).clamp(0, 1), ones)) for s in (0.01, 0.05, 0.1, 0.3)]
+    assert all(x < y for x, y in zip(vals, vals[1:])) and vals[0] > 0
+
+
+def test_photometric_hand_value_on_constant_images():
+    # constant images: σ = 0, so SSIM = (2ab + C1) / (a² + b² + C1), C1 = 0.01²
+    a, b = 0.2, 0.6
+    x, y = torch.full((1, 3, 9, 9), a), torch.full((1, 3, 9, 9), b)
+    c1 = 0.01 ** 2
+    ssim = (2 * a * b + c1) / (a * a + b * b + c1)
+    expected = 0.15 * abs(a - b) + 0.85 * (1 - ssim) / 2
+    np.testing.assert_allclose(L.photometric_map(x, y, 0.85).numpy(), expected, rtol=1e-4)
+    np.testing.assert_allclose(L.photometric_map(x, y, 0.0).numpy(), abs(a - b), rtol=1e-6)
+
+
+def test_appearance_ignores_invalid_and_explained_pixels():
+    a = _img(b=1)
+    bad = a.clone()
+    bad[..., :, 16:] = 1 - bad[..., :, 16:]  # wrong on the right half only
+    left = torch.zeros(1, 1, 24, 32)
+    left[..., :, :12] = 1
+    # invalid right half: no penalty (the 3×3 SSIM window reaches 1 px past the edge, hence 12 not 16)
+    assert float(L.appearance_loss(a, bad, left)) == pytest.approx(0.0, abs=1e-6)
+    full = torch.ones(1, 1, 24, 32)
+    err = float(L.appearance_loss(a, bad, full))
+    assert err > 0.05
+    # a mask of 0.5 everywhere halves the loss; normalisation is by valid pixels, not mask
+    assert float(L.appearance_loss(a, bad, full, 0.5 * full)) == pytest.approx(err / 2, rel=1e-5)
+
+
+def test_mask_regulariser_values():
+    assert float(L.mask_regulariser(torch.ones(2, 1, 4, 4))) == pytest.approx(0.0, abs=1e-6)
+    assert float(L.mask_regulariser(torch.full((2, 1, 4, 4), 0.5))) == pytest.approx(math.log(2), rel=1e-6)
+    assert float(L.mask_regulariser(torch.full((1, 1, 4, 4), 0.1))) == pytest.approx(-math.log(0.1), rel=1e-5)
+
+
+def test_smoothness_zero_for_constant_scale_invariant_and_edge_aware():
+    img = _img(b=1)
+    assert float(L.smoothness_loss(torch.full((1, 1, 24, 32), 3.0), img)) == 0.0
+    d = 1 + torch.rand(1, 1, 24, 32, generator=torch.Generator().manual_seed(2))
+    s = float(L.smoothness_loss(d, img))
+    assert s > 0 and float(L.smoothness_loss(5 * d, img)) == pytest.approx(s, rel=1e-5)
+    assert float(L.smoothness_loss(1 + 2 * (d - 1), img)) > s  # rougher disparity costs more
+    # a disparity step that sits on an image edge is cheaper than the same step on a flat image
+    step = torch.ones(1, 1, 24, 32)
+    step[..., 16:] = 2.0
+    edge_img = torch.zeros(1, 3, 24, 32)
+    edge_img[..., 16:] = 1.0
+    assert float(L.smoothness_loss(step, edge_img)) < 0.5 * float(L.smoothness_loss(step, torch.zeros_like(edge_img)))
+
+
+def _consecutive(b=2, n=8, seed=0, scale=0.1):
+    g = torch.Generator().manual_seed(seed)
+    return pose_vec_to_mat(torch.randn(b, n, 6, generator=g, dtype=torch.float64) * scale)
+
+
+def test_compose_chain_against_numpy():
+    T = _consecutive()
+    got = L.compose_chain(T, torch.tensor([0, 3]), 4)
+    Tn = T.numpy()
+    for j, a in enumerate([0, 3]):
+        ref = Tn[:, a] @ Tn[:, a + 1] @ Tn[:, a + 2] @ Tn[:, a + 3]
+        np.testing.assert_allclose(got[:, j].numpy(), ref, atol=1e-12)
+    np.testing.assert_allclose(L.compose_chain(T, 2, 1).numpy(), Tn[:, 2])
+
+
+def test_trajectory_zero_when_perfectly_composed_and_grows_with_error():
+    T = _consecutive()
+    direct = L.compose_chain(T, torch.arange(0, 5), 4)
+    assert float(L.trajectory_loss(direct, L.compose_chain(T, torch.arange(0, 5), 4))) < 1e-12
+    vals = []
+    for s in (0.01, 0.03, 0.1):
+        noisy = direct @ pose_vec_to_mat(torch.full((2, 5, 6), s, dtype=torch.float64))
+        vals.append(float(L.trajectory_loss(noisy, direct)))
+    assert vals[0] > 0 and vals[0] < vals[1] < vals[2]
+    # detaching the composition stops the gradient there, not into the direct poses
+    Tg = T.clone().requires_grad_(True)
+    dg = direct.clone().requires_grad_(True)
+    noisy = dg @ pose_vec_to_mat(torch.full((2, 5, 6), 0.05, dtype=torch.float64))
+    L.trajectory_loss(noisy, L.compose_chain(Tg, torch.arange(0, 5), 4), detach_composed=True).backward()
+    assert Tg.grad is None and float(dg.grad.abs().sum()) > 0
+
+
+def test_cycle_zero_for_exact_inverse():
+    T = _consecutive(n=3)
+    assert float(L.cycle_loss(T, invert_se3(T))) < 1e-12
+    off = invert_se3(T) @ pose_vec_to_mat(torch.full((2, 3, 6), 0.02, dtype=torch.float64))
+    assert float(L.cycle_loss(T, off)) == pytest.approx(0.02, rel=1e-6)
+
+
+class _TinyCritic(nn.Module):
+    def __init__(self, patch: bool = False):
+        super().__init__()
+        self.conv = nn.Conv2d(3, 4, 3, padding=1)
+        self.out = nn.Conv2d(4, 1, 1)
+        self.patch = patch
+
+    def forward(self, x):
+        s = self.out(torch.relu(self.conv(x)))
+        return s if self.patch else s.mean(dim=(1, 2, 3))
+
+
+@pytest.mark.parametrize("kind", ["wgan", "lsgan"])
+def test_gan_terms_move_critic_and_generator_in_opposite_directions(kind):
+    torch.manual_seed(0)
+    d_loss = L.wgan_critic_loss if kind == "wgan" else L.lsgan_discriminator_loss
+    g_loss = L.wgan_generator_loss if kind == "wgan" else L.lsgan_generator_loss
+    critic = _TinyCritic(patch=kind == "lsgan")
+    if kind == "lsgan":  # start between the targets 0 (fake) and 1 (real), where the two pull apart
+        with torch.no_grad():
+            critic.out.bias.fill_(0.5)
+    real = _img(b=4, h=16, w=16, seed=3)
+    fake = _img(b=4, h=16, w=16, seed=4).requires_grad_(True)
+    opt = torch.optim.SGD(critic.parameters(), lr=0.05)
+
+    def both():
+        with torch.no_grad():
+            return float(d_loss(critic(real), critic(fake))), float(g_loss(critic(fake)))
+
+    d0, g0 = both()
+    for _ in range(3):  # critic steps: its loss falls, the generator's rises
+        opt.zero_grad()
+        d_loss(critic(real), critic(fake.detach())).backward()
+        opt.step()
+    d1, g1 = both()
+    assert d1 < d0 and g1 > g0
+    for _ in range(3):  # generator steps on the fake images: its loss falls, the critic's rises
+        fake.grad = None
+        g_loss(critic(fake)).backward()
+        with torch.no_grad():
+            fake -= 0.5 * fake.grad
+    d2, g2 = both()
+    assert g2 < g1 and d2 > d1
+
+
+def test_lsgan_targets():
+    ones, zeros = torch.ones(2, 1, 3, 3), torch.zeros(2, 1, 3, 3)
+    assert float(L.lsgan_discriminator_loss(ones, zeros)) == 0.0
+    assert float(L.lsgan_discriminator_loss(zeros, ones)) == 1.0
+    assert float(L.lsgan_generator_loss(ones)) == 0.0 and float(L.lsgan_generator_loss(zeros)) == 1.0
+
+
+def test_gradient_penalty_of_linear_critics_and_weight_clipping():
+    real, fake = torch.rand(3, 3, 4, 4), torch.rand(3, 3, 4, 4)
+    lin = nn.Sequential(nn.Flatten(), nn.Linear(48, 1, bias=False))
+    with torch.no_grad():
+        lin[1].weight.copy_(torch.randn(1, 48))
+        lin[1].weight /= lin[1].weight.norm()  # ‖∇D‖ = 1 everywhere
+    assert float(L.gradient_penalty(lin, real, fake).detach()) == pytest.approx(0.0, abs=1e-10)
+    with torch.no_grad():
+        lin[1].weight *= 3.0
+    assert float(L.gradient_penalty(lin, real, fake).detach()) == pytest.approx(4.0, rel=1e-5)
+    L.clip_weights(lin, 0.01)
+    assert float(lin[1].weight.detach().abs().max()) <= 0.01

@@ -1,0 +1,152 @@
+"""SavoSystem: loss bookkeeping, frame pairing, bad batches, streaming inference, and a few training steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from savo.errors import ConfigError
+from savo.geometry import invert_se3, pose_vec_to_mat
+from savo.train.presets import PRESETS
+from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
+
+W, H = 64, 32
+
+
+def _plane_batch(plane, n: int, seeds=(1, 2)) -> dict:
+    seqs = [plane(n, (W, H), s) for s in seeds]
+    rgb = torch.stack([torch.from_numpy(s["rgb"]).permute(0, 3, 1, 2).float() / 255 for s in seqs])
+    flow = torch.stack([torch.from_numpy(s["flow"]).permute(0, 3, 1, 2).float() for s in seqs])
+    K = torch.stack([torch.from_numpy(s["K"]) for s in seqs])
+    return {"rgb": rgb, "flow": flow, "K": K}
+
+
+def _system(name, n=3, **kw) -> SavoSystem:
+    torch.manual_seed(0)
+    return SavoSystem(name, ModelConfig(width_mult=0.25, size=(W, H), seq_len=n, **kw))
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_a_few_steps_reduce_the_photometric_loss(plane, name):
+    batch = _plane_batch(plane, 3)
+    system = _system(name, explainability=False)  # no mask: the photometric term is the plain error
+    weights = LossWeights()
+    opt = torch.optim.Adam(system.generator_parameters(), lr=1e-3)
+    d_opt = torch.optim.Adam(system.discriminator.parameters(), lr=1e-4) if system.discriminator else None
+    history = []
+    for _ in range(12):
+        out = compute_losses(system, batch, weights)
+        history.append(float(out.terms["photometric"]))
+        opt.zero_grad()
+        out.total.backward()
+        opt.step()
+        if d_opt is not None:
+            d_opt.zero_grad()
+            critic_loss(system, batch, out, weights).backward()
+            d_opt.step()
+            system.after_critic_step(weights)
+    assert min(history[-3:]) < 0.95 * history[0], history
+
+
+def test_terms_per_preset_and_weighted_total(plane):
+    batch = _plane_batch(plane, 5)
+    for name, preset in PRESETS.items():
+        system = _system(name, n=5)
+        with torch.no_grad():
+            out = compute_losses(system, batch, LossWeights(cycle=0.3))
+        expected = {"photometric", "mask_reg", "smooth", "total"}
+        if preset.trajectory:
+            expected.add("trajectory")
+        if preset.gan:
+            expected.add("gan")
+        if preset.sequential:
+            expected.add("cycle")
+        assert set(out.terms) == expected, name
+    w = LossWeights(appearance=0.5, smooth=0.2, trajectory=0.3, gan=0.05, mask_reg=0.4, cycle=0.7)
+    system = _system("full", n=5)
+    with torch.no_grad():
+        out = compute_losses(system, batch, w)
+    t = {k: float(v) for k, v in out.terms.items()}
+    hand = (0.5 * (t["photometric"] + 0.4 * t["mask_reg"]) + 0.2 * t["smooth"] + 0.3 * t["trajectory"]
+            + 0.05 * t["gan"] + 0.7 * t["cycle"])
+    assert float(out.total) == pytest.approx(hand, rel=1e-5)
+    assert t["mask_reg"] == pytest.approx(np.log(2), rel=0.05)  # untrained masks sit near 0.5
+
+
+def test_sequential_pairing_is_previous_into_current(plane):
+    batch = _plane_batch(plane, 4)
+    system = _system("flow-lstm", n=4).eval()
+    with torch.no_grad():
+        out = compute_losses(system, batch)
+        pose, _ = system.pose_net(batch["rgb"][:, 1], batch["rgb"][:, 2], out.preds["disp"][:, 2], with_mask=False)
+    torch.testing.assert_close(out.preds["T_src_tgt"][:, 1], pose_vec_to_mat(pose), atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(out.preds["target"], batch["rgb"][:, 1:])
+
+
+def test_sfmlearner_snippet_and_consecutive_poses(plane):
+    batch = _plane_batch(plane, 5)
+    system = _system("sfmlearner", n=5)
+    with torch.no_grad():
+        out = compute_losses(system, batch)
+    p = out.preds
+    assert p["sources"] == [0, 1, 3, 4]
+    T_sc, T = p["T_src_tgt_snippet"], p["T_src_tgt"]  # T_{s,2} for s = 0, 1, 3, 4
+    torch.testing.assert_close(T[:, 1], T_sc[:, 1], atol=1e-6, rtol=1e-5)                  # T_{1,2}
+    torch.testing.assert_close(T[:, 2], invert_se3(T_sc[:, 2]), atol=1e-6, rtol=1e-5)      # T_{2,3}
+    torch.testing.assert_close(T[:, 0] @ T[:, 1], T_sc[:, 0], atol=1e-6, rtol=1e-5)        # T_{0,2}
+    torch.testing.assert_close(p["target"][:, 0], batch["rgb"][:, 2])
+
+
+def test_bad_batches_raise_config_errors(plane):
+    batch = _plane_batch(plane, 3)
+    system = _system("flow-lstm")
+    with pytest.raises(ConfigError, match="flow"):
+        compute_losses(system, {"rgb": batch["rgb"], "K": batch["K"]})
+    with pytest.raises(ConfigError, match="flow"):
+        compute_losses(system, dict(batch, flow=batch["flow"][:, :1]))
+    with pytest.raises(ConfigError, match="snippets of 5"):
+        compute_losses(_system("sfmlearner", n=5), batch)
+    with pytest.raises(ConfigError, match="no discriminator"):
+        critic_loss(system, batch, compute_losses(system, batch))
+
+
+def test_wgan_clipping_and_gradient_penalty(plane):
+    batch = _plane_batch(plane, 3)
+    system = _system("flow-wgan")
+    system.after_critic_step(LossWeights(wgan_clip=0.005))
+    assert max(float(p.detach().abs().max()) for p in system.discriminator.parameters()) <= 0.005
+    out = compute_losses(system, batch)
+    torch.manual_seed(3)
+    plain = float(critic_loss(system, batch, out, LossWeights()).detach())
+    torch.manual_seed(3)
+    gp = float(critic_loss(system, batch, out, LossWeights(gradient_penalty=10.0)).detach())
+    assert gp > plain  # the critic's gradients are far from unit norm after clipping
+    patch = _system("full")
+    before = [p.detach().clone() for p in patch.discriminator.parameters()]
+    patch.after_critic_step(LossWeights())  # no clipping for PatchGAN
+    assert all(torch.equal(a, b.detach()) for a, b in zip(before, patch.discriminator.parameters()))
+
+
+@pytest.mark.parametrize("name", ["flow-lstm", "flow-wgan", "sfmlearner"])
+def test_streaming_inference_matches_the_batched_predictions(plane, name):
+    n = 5
+    batch = _plane_batch(plane, n, seeds=(4,))
+    system = _system(name, n=n).eval()
+    with torch.no_grad():
+        out = compute_losses(system, batch)
+    state = system.init_state()
+    disps, poses = [], []
+    for t in range(n):
+        prev = batch["rgb"][:, t - 1] if t else None
+        flow = batch["flow"][:, t - 1] if t else None
+        d, T, state = system.predict_step(prev, batch["rgb"][:, t], flow, state)
+        disps.append(d)
+        poses.append(T)
+    torch.testing.assert_close(poses[0], torch.eye(4).expand(1, 4, 4))
+    if name == "sfmlearner":  # the last step sees the full snippet, exactly as in training
+        torch.testing.assert_close(poses[-1], out.preds["T_src_tgt"][:, -1], atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(disps[2], out.preds["disp"][:, 2], atol=1e-5, rtol=1e-4)
+    else:
+        torch.testing.assert_close(torch.stack(disps, 1), out.preds["disp"], atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(torch.stack(poses[1:], 1), out.preds["T_src_tgt"], atol=1e-5, rtol=1e-4)
