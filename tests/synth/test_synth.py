@@ -230,3 +230,47 @@ def test_cli_reports_bad_size(tmp_path, capsys):
     main(["synth", "--out", str(tmp_path / "y"), "--size", "64x32", "--frames", "2", "--layout", "odometry"])
     assert "wrote 1 synthetic odometry" in capsys.readouterr().out
     assert (tmp_path / "y" / "sequences" / "00" / "image_2" / "000001.png").is_file()
+
+
+def _projected(depth_t, T_w_t, T_w_t1, K):
+    """Where each pixel of frame t lands in frame t+1 (second, independent implementation)."""
+    H, W = depth_t.shape
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    pts = np.stack([(u - K[0, 2]) / K[0, 0] * depth_t, (v - K[1, 2]) / K[1, 1] * depth_t, depth_t, np.ones_like(u)], -1)
+    q = pts @ (np.linalg.inv(T_w_t1) @ T_w_t).T
+    return K[0, 0] * q[..., 0] / q[..., 2] + K[0, 2] - u, K[1, 1] * q[..., 1] / q[..., 2] + K[1, 2] - v
+
+
+def test_gt_flow_matches_reprojection(rendered):
+    _, depth, T, K = rendered
+    for t in (0, 4):
+        d = depth[t].astype(np.float64)
+        f = gt_flow(depth[t], T[t], T[t + 1], K)
+        du, dv = _projected(d, T[t], T[t + 1], K)
+        ok = d > 0
+        np.testing.assert_allclose(f[..., 0][ok], du[ok], atol=1e-3)
+        np.testing.assert_allclose(f[..., 1][ok], dv[ok], atol=1e-3)
+        assert np.abs(f[..., 0][ok]).max() > 1.0                 # the camera moves
+
+
+def test_stereo_pair_is_consistent(raw_root):
+    """Warping image_03 into image_02 with image_02's depth and the written P_rect baselines."""
+    s2, s3 = _stream(raw_root, "raw", "image_02"), _stream(raw_root, "raw", "image_03")
+    c2c = kitti.read_cam_to_cam(s2.calib_path / "calib_cam_to_cam.txt")
+    P2, P3 = c2c["P_rect_02"], c2c["P_rect_03"]
+    K = P2[:, :3]
+    T_c3_c2 = np.eye(4)
+    T_c3_c2[:3, 3] = np.linalg.solve(K, P3[:, 3]) - np.linalg.solve(K, P2[:, 3])
+    d2 = _depth_png(s2.calib_path / s2.sequence / "depth_02" / "data" / "0000000000.png")
+    _, d3, _, _ = render_drive(SEED, 1, SIZE, cam=3)
+    mae_w, mae_i, frac = _warp_errors(kitti.read_image(s2.image_paths[0]), kitti.read_image(s3.image_paths[0]),
+                                      d2, d3[0].astype(np.float64), np.eye(4), np.linalg.inv(T_c3_c2), K)
+    print(f"stereo: warp MAE {mae_w:.2f}, identity MAE {mae_i:.2f}, visible {frac:.2f}")
+    assert frac > 0.1 and mae_w < 2.0 and mae_w < 0.25 * mae_i
+
+
+def test_stops_are_static():
+    _, _, T, _ = render_drive(1, 120, (32, 16), noise=False)
+    step = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
+    assert (step == 0).sum() >= 5                             # at least one stop within 12 s
+    assert step.max() < 1.2                                   # at most ~11 m/s at 10 Hz
