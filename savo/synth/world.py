@@ -91,6 +91,7 @@ def build_world(seed: int, length: float) -> World:
     """A world whose centre line is ``length`` metres long (the drive uses s >= 60 m)."""
     rng = np.random.default_rng([seed, 7])
     xy, heading, s = _centre_line(rng, length)
+    curvature = np.gradient(heading, DS)
     tree = cKDTree(xy)
     boxes: list[tuple] = []           # (s, d, half_along, half_across, z0, z1, mat, colour, yaw_offset)
 
@@ -98,10 +99,16 @@ def build_world(seed: int, length: float) -> World:
         boxes.append((si, d, ha, hc, z0, z1, mat, color, yaw))
 
     for side in (-1, 1):
-        # pavement slabs, 2 m long, slightly overlapping
-        for si in np.arange(0, length, 2.0):
-            add(si, side * (ROAD_HALF + PAVE_W / 2), 1.1, PAVE_W / 2, 0.0, PAVE_H, PAVEMENT,
-                (0.55, 0.55, 0.53))
+        # pavement slabs, slightly overlapping: up to 10 m long on straights, shorter in bends so
+        # that the kerb stays within 2 cm of the curve (fewer boxes along a grazing ray)
+        si = 0.0
+        while si < length:
+            ahead = curvature[int(si / DS):int((si + 10.0) / DS) + 1]
+            k = np.abs(ahead).max() if ahead.size else 0.0
+            seg = 10.0 if k < 1e-6 else float(np.clip(np.sqrt(8 * 0.02 / k), 2.0, 10.0))
+            add(si + seg / 2, side * (ROAD_HALF + PAVE_W / 2), seg / 2 + 0.1, PAVE_W / 2, 0.0, PAVE_H,
+                PAVEMENT, (0.55, 0.55, 0.53))
+            si += seg
         # facades at varying set-backs
         si = rng.uniform(0, 10)
         while si < length:
