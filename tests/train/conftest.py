@@ -135,3 +135,9 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def one_window(tmp_path_factory) -> Path:
+    """A train split of exactly one 3-frame window (a fixed batch), no val split."""
+    return write_shard_set(tmp_path_factory.mktemp("one_window"), [("train", 3, 5)])

@@ -1,0 +1,192 @@
+"""The training loop: every preset learns, resume is exact, run-folder outputs, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from savo.cli import main
+from savo.errors import CheckpointError, ConfigError, ShardError
+from savo.train import run_train_command
+from savo.train.checkpoint import load_system
+from savo.train.config import build_config
+from savo.train.presets import PRESETS
+from savo.train.system import compute_losses
+from savo.train.trainer import NonFiniteLossError, train
+
+TINY = dict(batch_size=1, seq_len=3, width_mult=0.25, log_every=1)
+
+
+def _config(data, out, ablation, steps, overrides=(), **options):
+    return build_config(cli=dict(data=data, out=out, ablation=ablation, steps=steps, **{**TINY, **options}),
+                        overrides=overrides)
+
+
+def _rows(run):
+    with open(run / "metrics.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("preset", list(PRESETS))
+def test_every_preset_learns_on_a_fixed_batch(preset, one_window, tmp_path):
+    result = train(_config(one_window, tmp_path / "run", preset, 5, ["flip=0", "jitter=0"], lr=1e-3),
+                   progress=False)
+    rows = _rows(tmp_path / "run")
+    assert [int(r["step"]) for r in rows] == [1, 2, 3, 4, 5]
+    total = [float(r["total"]) for r in rows]
+    assert total[-1] < 0.98 * total[0], total
+    expected_terms = {"photometric", "mask_reg", "smooth"}
+    expected_terms |= {"trajectory"} if PRESETS[preset].trajectory else set()
+    expected_terms |= {"gan", "critic"} if PRESETS[preset].gan else set()
+    assert expected_terms <= set(rows[0])
+    assert result.steps == 5 and (tmp_path / "run" / "checkpoints" / "last.pt").is_file()
+
+
+def test_resume_continues_the_uninterrupted_curve(shard_set, tmp_path):
+    options = dict(data=shard_set, ablation="full", batch_size=2, seq_len=3, width_mult=0.25, log_every=1,
+                   val_every=2, ckpt_every=2, overrides=["max_scale=1.2", "jitter=0.2"], progress=False)
+    run_train_command(out=tmp_path / "straight", steps=7, **options)
+    run_train_command(out=tmp_path / "split", steps=4, **options)
+    # a crash after the checkpoint of step 4 leaves rows the resumed run must replace
+    with open(tmp_path / "split" / "metrics.csv", "a") as f:
+        f.write("5,9,9,9,9,9,9,9,,,,,,,\n")
+    run_train_command(out=tmp_path / "split", resume=True, steps=7, progress=False)  # crosses an epoch (5 steps)
+    straight, split = _rows(tmp_path / "straight"), _rows(tmp_path / "split")
+    assert [r["step"] for r in split] == [str(s) for s in range(1, 8)]
+    assert split == straight
+    a = torch.load(tmp_path / "straight" / "checkpoints" / "last.pt", weights_only=True)["models"]
+    b = torch.load(tmp_path / "split" / "checkpoints" / "last.pt", weights_only=True)["models"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
+    run = tmp_path / "run"
+    result = train(_config(shard_set, run, "flow-lstm-wgan", 4, val_every=2, ckpt_every=10), progress=False)
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["preset"] == {"name": "flow-lstm-wgan", "flow_code": True, "lstm": True, "gan": "wgan",
+                               "trajectory": False}
+    assert saved["config"]["size"] == [64, 32] and saved["loss_weights"]["smooth"] == 0.1
+    rows = _rows(run)
+    assert "val_total" in rows[1] and rows[1]["val_total"] != "" and rows[0]["val_total"] == ""
+    for name in ("loss_curves.png", "samples.png"):
+        assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    ckpt = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
+    assert ckpt["format"] == "savo-checkpoint" and ckpt["version"] == 1 and ckpt["step"] == 4
+    assert {"generator", "critic"} <= set(ckpt["optimizers"]) and {"python", "numpy", "torch"} <= set(ckpt["rng"])
+    assert (run / "checkpoints" / "best.pt").is_file() and result.best_val is not None
+    system, config = load_system(run / "checkpoints" / "last.pt", "cpu")
+    assert config["preset"]["name"] == "flow-lstm-wgan"
+    from savo.train.data import ShardWindows, collate_windows
+    batch = collate_windows([ShardWindows(shard_set, "val", seq_len=3)[0]])
+    result.system.eval()
+    with torch.no_grad():
+        assert torch.allclose(compute_losses(system, batch).total, compute_losses(result.system, batch).total)
+    assert not list(run.rglob("*.tmp"))
+
+
+def _nan_flows(path):
+    with h5py.File(path, "r+") as f:
+        f["flow"][...] = np.nan
+
+
+def test_nonfinite_loss_stops_naming_the_term_or_is_skipped(tmp_path, make_shards):
+    data = make_shards(tmp_path / "data", [("train", 5, 0), ("train", 5, 1)])
+    _nan_flows(data / "shards" / "train" / "01_image_02_000.h5")
+    # (without the explainability mask: its BCE regulariser raises on NaN instead of returning it)
+    no_mask = ["model.explainability=false"]
+    with pytest.raises(NonFiniteLossError, match="loss term 'photometric' is nan.*--skip-nonfinite"):
+        train(_config(data, tmp_path / "stop", "flow-lstm", 6, no_mask), progress=False)
+    result = train(_config(data, tmp_path / "skip", "flow-lstm", 6, no_mask + ["skip_nonfinite=true"]),
+                   progress=False)
+    assert result.skipped == 3  # one epoch: 3 good windows, 3 poisoned ones
+    assert all(torch.isfinite(p).all() for p in result.system.parameters())
+    assert len(_rows(tmp_path / "skip")) == 6
+
+
+def test_gradient_clipping_shrinks_the_first_update(one_window, tmp_path):
+    """Adam's first step moves each weight by about lr; gradients clipped far below Adam's eps barely move."""
+    from savo.train.trainer import _seed_everything, build_system
+
+    moved = {}
+    for clip in (0.0, 1e-9):
+        run = tmp_path / f"clip{clip}"
+        result = train(_config(one_window, run, "flow-lstm", 1, ["flip=0", "jitter=0", f"grad_clip={clip}"],
+                               lr=1e-3), progress=False)
+        _seed_everything(0)
+        init = build_system(json.loads((run / "config.json").read_text()))
+        moved[clip] = max(float((p.detach() - q).abs().max()) for p, q in zip(result.system.generator_parameters(),
+                                                                      init.generator_parameters()))
+    assert moved[0.0] == pytest.approx(1e-3, rel=0.05)
+    assert moved[1e-9] < 0.2e-3  # |g| <= 1e-9 per weight: step <= lr·1e-9/(1e-9 + eps)
+
+
+# ---------------------------------------------------------------------- bad input
+def test_unwritable_run_folder(one_window, tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ConfigError, match="cannot be written"):
+        train(_config(one_window, tmp_path / "file" / "run", "flow-lstm", 1), progress=False)
+
+
+def test_resume_refuses_another_preset_or_size(one_window, tmp_path):
+    run = tmp_path / "run"
+    train(_config(one_window, run, "flow-lstm", 1), progress=False)
+    with pytest.raises(ConfigError, match="already holds a training run.*--resume"):
+        train(_config(one_window, run, "flow-lstm", 2), progress=False)
+    with pytest.raises(CheckpointError, match="preset 'flow-lstm', not 'full'.*--ablation flow-lstm"):
+        run_train_command(out=run, resume=True, ablation="full", steps=2, progress=False)
+    with pytest.raises(CheckpointError, match="64x32, not 48x32.*--size 64x32"):
+        run_train_command(out=run, resume=True, size=(48, 32), steps=2, progress=False)
+    with pytest.raises(ConfigError, match="no config.json"):
+        run_train_command(out=tmp_path / "empty", resume=True, progress=False)
+
+
+def test_bad_options_name_the_key(one_window, tmp_path):
+    with pytest.raises(ConfigError, match="unknown option 'lrr'"):
+        _config(one_window, tmp_path, "full", 1, ["lrr=1"])
+    with pytest.raises(ConfigError, match="batch_size = 'two'"):
+        _config(one_window, tmp_path, "full", 1, ["batch_size=two"])
+    with pytest.raises(ConfigError, match="Option lr = -1.0 is invalid"):
+        _config(one_window, tmp_path, "full", 1, ["lr=-1"])
+    with pytest.raises(ConfigError, match="unknown loss weight w_smoothness"):
+        train(_config(one_window, tmp_path / "r", "full", 1, ["w_smoothness=1"]), progress=False)
+    with pytest.raises(ConfigError, match="unknown ablation preset 'nope'"):
+        train(_config(one_window, tmp_path / "r", "nope", 1), progress=False)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"lr": 1e-3,\n "steps": }')
+    with pytest.raises(ConfigError, match=r"bad\.json, line 2: is not valid JSON"):
+        build_config(cli={}, config_file=bad)
+    with pytest.raises(ConfigError, match="larger than the 1 training windows"):
+        train(_config(one_window, tmp_path / "r2", "full", 1, batch_size=2), progress=False)
+
+
+def test_config_file_and_set_layering(one_window, tmp_path):
+    cfg_file = tmp_path / "c.json"
+    cfg_file.write_text(json.dumps({"lr": 1e-3, "steps": 50, "loss": {"smooth": 0.2}, "size": [64, 32]}))
+    cfg = build_config(cli=dict(data=one_window, out=tmp_path / "r", ablation="full", steps=7),
+                       config_file=cfg_file, overrides=["w_smooth=0.05", "loss.intervals=[2]", "critic_lr=null"])
+    assert (cfg.lr, cfg.steps, cfg.size, cfg.critic_lr) == (1e-3, 7, (64, 32), None)
+    assert cfg.loss == {"smooth": 0.05, "intervals": [2]}
+
+
+def test_not_a_shard_set_fails_before_training(tmp_path):
+    with pytest.raises(ShardError, match="not a savo shard set"):
+        train(_config(tmp_path / "nothing", tmp_path / "run", "full", 1), progress=False)
+    assert not (tmp_path / "run" / "checkpoints" / "last.pt").exists()
+
+
+def test_cli_trains_and_reports_errors_in_one_line(one_window, tmp_path, capsys):
+    main(["train", "--data", str(one_window), "--ablation", "flow-wgan", "--out", str(tmp_path / "run"),
+          "--steps", "2", "--batch-size", "1", "--seq-len", "3", "--width-mult", "0.25", "--log-every", "1",
+          "--critic-steps", "2", "--lr", "1e-4", "--set", "flip=0"])
+    out = capsys.readouterr().out
+    assert "Trained flow-wgan for 2 steps" in out
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["config"]["critic_steps"] == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--data", str(tmp_path / "none"), "--ablation", "full", "--out", str(tmp_path / "r2")])
+    assert exc.value.code == 2
+    assert "not a savo shard set" in capsys.readouterr().err
