@@ -48,7 +48,8 @@ class SynthSummary:
 
     def __str__(self) -> str:
         cams = "left and right cameras" if self.stereo else "left camera"
-        return (f"wrote {len(self.names)} synthetic {self.layout} drive(s) of {self.frames} frames at "
+        what = "raw drive(s)" if self.layout == "raw" else "odometry sequence(s)"
+        return (f"wrote {len(self.names)} synthetic {what} of {self.frames} frames at "
                 f"{self.size[0]}x{self.size[1]} ({cams}) to {self.out}: {', '.join(self.names)}")
 
 
@@ -166,13 +167,17 @@ def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, siz
             if tmp.exists():
                 shutil.rmtree(tmp)
             tmp.mkdir(parents=True)
-            if layout == "raw":
-                _write_raw_drive(tmp, d, cams, bar)
-            else:
-                _write_odometry_sequence(tmp, d, cams, bar)
+            try:
+                if layout == "raw":
+                    _write_raw_drive(tmp, d, cams, bar)
+                else:
+                    _write_odometry_sequence(tmp, d, cams, bar)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)       # nothing half-written is left behind
+                raise
+            if layout == "odometry":
                 (out / "poses").mkdir(exist_ok=True)
-                T0 = np.linalg.inv(d.T_w_c2[0])
-                kitti.write_poses(out / "poses" / f"{name}.txt", T0 @ d.T_w_c2)
+                kitti.write_poses(out / "poses" / f"{name}.txt", np.linalg.inv(d.T_w_c2[0]) @ d.T_w_c2)
             os.replace(tmp, final)
             names.append(name)
     return SynthSummary(out, layout, tuple(names), frames, (W, H), stereo)

@@ -228,7 +228,7 @@ def test_cli_reports_bad_size(tmp_path, capsys):
     assert exc.value.code == 2 and "too small" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
     main(["synth", "--out", str(tmp_path / "y"), "--size", "64x32", "--frames", "2", "--layout", "odometry"])
-    assert "wrote 1 synthetic odometry" in capsys.readouterr().out
+    assert "wrote 1 synthetic odometry sequence" in capsys.readouterr().out
     assert (tmp_path / "y" / "sequences" / "00" / "image_2" / "000001.png").is_file()
 
 
@@ -274,3 +274,15 @@ def test_stops_are_static():
     step = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
     assert (step == 0).sum() >= 5                             # at least one stop within 12 s
     assert step.max() < 1.2                                   # at most ~11 m/s at 10 Hz
+
+
+def test_failed_drive_leaves_no_partial_folder(tmp_path, monkeypatch):
+    import savo.synth.write as w
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(w.kitti, "write_velodyne", boom)
+    with pytest.raises(RuntimeError):
+        synthesize(tmp_path / "out", "raw", drives=1, frames=2, size=(64, 32), progress=False)
+    assert not list((tmp_path / "out").rglob("*_sync*"))
