@@ -110,11 +110,12 @@ class ShardWriter:
                 "bytes": self.final.stat().st_size}
 
     def discard(self) -> None:
-        """Close and remove the temporary file."""
+        """Close and remove the temporary file (a close that fails, e.g. on a full disk, is ignored)."""
         try:
             self.file.close()
-        finally:
-            self.tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        self.tmp.unlink(missing_ok=True)
 
     def __enter__(self) -> "ShardWriter":
         return self
