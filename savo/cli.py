@@ -221,20 +221,38 @@ def eval_(**opts):
 
 # --------------------------------------------------------------------------- ablate
 @cli.command()
-@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True)
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True)
-@click.option("--steps", type=int, default=None)
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Prep output folder (shards) every preset trains on.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Results folder: <out>/<preset>/ runs and evaluations, tables.md, tables.csv.")
+@click.option("--steps", type=int, default=None, help="Generator steps of every preset.")
 @click.option("--test-root", type=click.Path(file_okay=False, path_type=Path), help="Odometry tree to score pose on.")
 @click.option("--seqs", default="09,10", show_default=True, help="Test sequences.")
 @click.option("--presets", default=None, help="Comma-separated subset of presets [default: all].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--batch-size", type=int, default=None)
+@click.option("--seq-len", type=int, default=None, help="Frames per training window.")
+@_size_option(None, "Training image size WxH (default: the shards' size).")
+@click.option("--width-mult", type=float, default=None, help="Channel width multiplier of every network.")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="JSON file of training options shared by every preset.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Any other training option.")
+@click.option("--split-file", type=click.Path(dir_okay=False, path_type=Path),
+              help="Eigen depth split; without it depth is scored on the dense depth of the test sequences.")
+@click.option("--depth-root", type=click.Path(file_okay=False, path_type=Path),
+              help="KITTI raw tree of --split-file [default: --test-root].")
+@click.option("--align", type=click.Choice(["none", "se3", "scale", "sim3"]), default="sim3", show_default=True)
+@click.option("--segment-lengths", default=None,
+              help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
+@click.option("--orb/--no-orb", default=True, show_default=True, help="Add the ORB baseline row.")
 def ablate(**opts):
     """Train every preset with one budget and seed, and print the paper's two tables.
 
     \b
     Example:
       savo ablate --data cache/kitti --out runs/ablate --steps 20000 --test-root ~/kitti/odometry
+      savo ablate --data cache/synth --out runs/ab --steps 200 --test-root synth --seqs 01 --presets sfmlearner,full
     """
     command = _library("savo.eval.ablate", "run_ablate_command", "ablate")
     click.echo(command(**opts))

@@ -1,0 +1,310 @@
+"""Running a trained checkpoint over frames: trajectories, depth maps, and depth against dense ground truth.
+
+Frames are prepared exactly as ``savo prep`` prepared the training shards: read,
+resized with ``cv2.INTER_AREA`` to the shard size recorded in the shard set's
+``manifest.json`` (whose path the checkpoint's configuration records as
+``data``), flow between consecutive resized grayscale frames with the flow
+backend and parameters recorded there; when the run trained at another size
+than the shards', frames and flow are then resized as the training loader
+does (:func:`savo.train.data.resize_window`). Camera intrinsics are not needed:
+no network takes K.
+
+Conventions: ``T_src_tgt`` (src = t−1, tgt = t) maps points of camera t into
+camera t−1, so the trajectory composes as ``T_w_c[t] = T_w_c[t−1] @ T_src_tgt``
+with ``T_w_c[0] = I`` (DESIGN.md writes ``@ inv(T_src_tgt)``, which contradicts
+its own definition of ``T_src_tgt``). Depth is ``1 / disparity`` (up to scale).
+
+Sequential presets run :meth:`SavoSystem.predict_step` frame by frame, carrying
+the LSTM state. ``sfmlearner`` has no state: for each step t−1 → t the snippet
+PoseNet runs on the L-frame snippet centred on frame t (shifted inwards at the
+ends of the stream, which is padded by repeating its last frame when shorter
+than L) and ``T_{t−1,t}`` is read off that snippet, so away from the ends it is
+the network's direct prediction for the source t−1 of target t.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from savo.errors import CheckpointError, DataError, file_error
+
+
+@dataclass(frozen=True)
+class FramePrep:
+    """How a run's frames were made: shard size (W, H), training size (W, H), flow backend and parameters."""
+
+    shard_size: Tuple[int, int]
+    train_size: Tuple[int, int]
+    flow: str
+    flow_params: Dict[str, Any]
+
+
+def resolve_device(device: str = "auto") -> str:
+    """``auto`` → ``cuda`` when available, else ``cpu``; other names pass through."""
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
+def frame_prep(description: Dict[str, Any], checkpoint: "Path | str") -> FramePrep:
+    """The FramePrep of a run description (config.json content), read from its shard set's manifest.
+
+    CheckpointError naming the checkpoint when the shard set it was trained on is gone or
+    records no flow backend.
+    """
+    cfg = description.get("config", {})
+    train_size = tuple(int(v) for v in (cfg.get("size") or description["model_config"]["size"]))
+    manifest_path = Path(str(cfg.get("data", ""))) / "manifest.json"
+    try:
+        prep = json.loads(manifest_path.read_text()).get("config", {})
+    except (OSError, ValueError) as exc:
+        raise file_error(checkpoint, f"was trained on {cfg.get('data')!r}, whose manifest.json (which names "
+                         f"the flow backend) cannot be read ({type(exc).__name__})",
+                         fix="run from the folder it was trained in or restore the shard set",
+                         cls=CheckpointError) from exc
+    if "flow" not in prep or "size" not in prep:
+        raise file_error(checkpoint, f"was trained on {cfg.get('data')!r}, whose manifest.json records no "
+                         "flow backend or size", fix="re-prep the data with `savo prep` and retrain",
+                         cls=CheckpointError)
+    return FramePrep(tuple(int(v) for v in prep["size"]), train_size, str(prep["flow"]),
+                     dict(prep.get("flow_params") or {}))
+
+
+class FrameSource:
+    """Turns image paths into network inputs (1×3×H×W in [0, 1] and 1×2×H×W flow, px of the training size)."""
+
+    def __init__(self, prep: FramePrep, device: str) -> None:
+        from savo.prep.flow import load_backend
+
+        self.prep = prep
+        self.device = device
+        self.backend = load_backend(prep.flow, **prep.flow_params)
+
+    def load(self, path: "Path | str") -> Tuple[np.ndarray, np.ndarray]:
+        """(rgb uint8 H×W×3 at the shard size, its grayscale)."""
+        from savo.kitti import read_image
+        from savo.prep.frames import resize_frame, to_gray
+
+        rgb = resize_frame(read_image(path), self.prep.shard_size)
+        return rgb, to_gray(rgb)
+
+    def tensors(self, rgb: np.ndarray, flow: Optional[np.ndarray]):
+        """Torch inputs at the training size from a shard-size frame and the flow into it (or None)."""
+        import torch
+
+        from savo.train.data import resize_window
+
+        x = torch.from_numpy(rgb).permute(2, 0, 1)[None].float().div_(255.0)
+        f = torch.from_numpy(np.ascontiguousarray(flow, dtype=np.float32)).permute(2, 0, 1)[None] \
+            if flow is not None else torch.zeros(1, 2, *x.shape[-2:])
+        if self.prep.train_size != self.prep.shard_size:
+            x, f, _ = resize_window(x, f, torch.eye(3), self.prep.train_size)
+        return x.to(self.device), (f.to(self.device) if flow is not None else None)
+
+    def sequence(self, paths: Sequence["Path | str"], desc: str = "", progress: bool = True):
+        """Yield (rgb tensor, flow tensor or None) for consecutive frames, with a progress bar."""
+        from tqdm import tqdm
+
+        last_gray = None
+        for path in tqdm(paths, desc=desc, unit="frame", disable=not progress, leave=False):
+            rgb, gray = self.load(path)
+            flow = self.backend(last_gray, gray) if last_gray is not None else None
+            last_gray = gray
+            yield self.tensors(rgb, flow)
+
+
+@dataclass
+class StreamRun:
+    """What one pass over a stream gives: T_w_c (N, 4, 4) and, if asked, disparities (N, H, W) at training size."""
+
+    poses: np.ndarray
+    disps: Optional[np.ndarray]
+
+
+def compose(T_src_tgt: Sequence[np.ndarray]) -> np.ndarray:
+    """(N, 4, 4) T_w_c from N−1 relative poses T_{t−1,t}: ``T_w_c[t] = T_w_c[t−1] @ T_{t−1,t}``, T_w_c[0] = I."""
+    poses = [np.eye(4)]
+    for T in T_src_tgt:
+        poses.append(poses[-1] @ np.asarray(T, dtype=np.float64))
+    return np.stack(poses)
+
+
+def run_system(system, source: FrameSource, paths: Sequence["Path | str"], want_depth: bool = False,
+               progress: bool = True) -> StreamRun:
+    """Run ``system`` (eval mode) over the frames ``paths`` in order; see the module docstring."""
+    import torch
+
+    if len(paths) == 0:
+        raise DataError("The stream holds no frames; give a sequence with images.")
+    with torch.no_grad():
+        if not system.preset.sequential:
+            return _run_snippets(system, source, paths, want_depth, progress)
+        state, prev, rel, disps = system.init_state(), None, [], []
+        for rgb, flow in source.sequence(paths, "inference", progress):
+            disp, T, state = system.predict_step(prev, rgb, flow, state)
+            if prev is not None:
+                rel.append(T[0].double().cpu().numpy())
+            if want_depth:
+                disps.append(disp[0, 0].float().cpu().numpy())
+            prev = rgb
+    return StreamRun(compose(rel), np.stack(disps) if want_depth else None)
+
+
+def _run_snippets(system, source: FrameSource, paths, want_depth: bool, progress: bool) -> StreamRun:
+    """sfmlearner: per-frame DispNet and centred-snippet poses (module docstring)."""
+    import torch
+
+    frames = [rgb for rgb, _ in source.sequence(paths, "inference", progress)]
+    n, length = len(frames), system.cfg.seq_len
+    padded = frames + [frames[-1]] * max(0, length - n)
+    c = length // 2
+    rel = []
+    for t in range(1, n):
+        start = min(max(t - c, 0), len(padded) - length)
+        T_cons = system._snippet_poses(torch.cat(padded[start:start + length])[None])[0]
+        rel.append(T_cons[0, t - 1 - start].double().cpu().numpy())
+    disps = np.stack([system.disp_net(x)[0][0, 0].float().cpu().numpy() for x in frames]) if want_depth else None
+    return StreamRun(compose(rel), disps)
+
+
+def load(checkpoint: "Path | str", device: str = "auto"):
+    """(system in eval mode, FrameSource) of a checkpoint; CheckpointError for a foreign or other-version file."""
+    from savo.train.checkpoint import load_system
+
+    dev = resolve_device(device)
+    system, description = load_system(Path(checkpoint), dev)
+    return system, FrameSource(frame_prep(description, checkpoint), dev)
+
+
+def predict_trajectory(checkpoint: "Path | str", stream, device: str = "auto",
+                       progress: bool = True) -> np.ndarray:
+    """(N, 4, 4) T_w_c of every frame of ``stream`` (first = I, in the network's scale)."""
+    system, source = load(checkpoint, device)
+    return run_system(system, source, stream.image_paths, progress=progress).poses
+
+
+def disp_to_depth(disp: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
+    """Depth = 1/disparity resized (bilinear) to ``size`` = (W, H)."""
+    import cv2
+
+    depth = 1.0 / np.maximum(disp.astype(np.float32), 1e-6)
+    return cv2.resize(depth, tuple(size), interpolation=cv2.INTER_LINEAR)
+
+
+def predict_depth_sequence(checkpoint: "Path | str", stream, device: str = "auto",
+                           progress: bool = True) -> List[np.ndarray]:
+    """Depth (up to scale) of each frame of ``stream`` at its original image size, the LSTM state carried."""
+    from savo.kitti import stream_image_size
+
+    system, source = load(checkpoint, device)
+    run = run_system(system, source, stream.image_paths, want_depth=True, progress=progress)
+    size = stream_image_size(stream)
+    return [disp_to_depth(d, size) for d in run.disps]
+
+
+def previous_frames(image_path: "Path | str", count: int) -> List[Path]:
+    """Up to ``count`` frames before ``image_path`` in its folder (same name width and suffix), oldest first.
+
+    Stops at the first missing frame number going back.
+    """
+    path = Path(image_path)
+    stem = path.stem
+    if not stem.isdigit():
+        return []
+    found = []
+    for k in range(1, count + 1):
+        n = int(stem) - k
+        candidate = path.with_name(f"{n:0{len(stem)}d}{path.suffix}")
+        if n < 0 or not candidate.is_file():
+            break
+        found.append(candidate)
+    return found[::-1]
+
+
+def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> Callable[[Path], np.ndarray]:
+    """``image_path -> H×W depth`` at the image's original size, for :func:`savo.eval.run.run_depth_eval`.
+
+    Sequential presets first run the up to ``seq_len − 1`` frames before the test frame in
+    its folder (where they exist) through the sequence model, from a fresh state.
+    """
+    from savo.kitti.images import png_size
+
+    system, source = load(checkpoint, device)
+    history = system.cfg.seq_len - 1 if system.preset.sequential else 0
+
+    def predict(image_path: Path) -> np.ndarray:
+        paths = previous_frames(image_path, history) + [Path(image_path)]
+        run = run_system(system, source, paths, want_depth=True, progress=False)
+        size = png_size(image_path) if Path(image_path).suffix.lower() == ".png" else _image_size(image_path)
+        return disp_to_depth(run.disps[-1], size)
+
+    return predict
+
+
+def _image_size(path: "Path | str") -> Tuple[int, int]:
+    from savo.kitti import read_image
+
+    image = read_image(path)
+    return image.shape[1], image.shape[0]
+
+
+# --------------------------------------------------------------------------- dense ground truth
+def read_depth_png(path: "Path | str") -> np.ndarray:
+    """H×W depth in metres from a uint16 PNG of depth × 256 (0 = no depth → 0)."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None or image.ndim != 2 or image.dtype != np.uint16:
+        raise file_error(path, "is not a 16-bit single-channel depth PNG",
+                         fix="write depth × 256 as uint16 with 0 for no depth (as savo synth does)")
+    return image.astype(np.float64) / 256.0
+
+
+def depth_gt_paths(stream, depth_dir: "Path | str") -> List[Path]:
+    """The dense depth PNG of each frame of ``stream`` in ``depth_dir`` (same file stem); DataError if one is missing."""
+    depth_dir = Path(depth_dir)
+    paths = [depth_dir / f"{Path(p).stem}.png" for p in stream.image_paths]
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        raise file_error(missing[0], f"is missing ({len(missing)} of {len(paths)} depth maps of sequence "
+                         f"{stream.sequence} are)", fix="give the folder of the stream's dense depth PNGs")
+    return paths
+
+
+def dense_depth_dir(stream) -> Optional[Path]:
+    """Where savo synth puts a stream's dense depth (odometry ``depth_N``, raw ``depth_0N/data``), if it exists."""
+    folder = Path(stream.image_paths[0]).parent
+    name = stream.camera.replace("image", "depth")
+    candidate = folder.parent.parent / name / "data" if folder.name == "data" else folder.parent / name
+    return candidate if candidate.is_dir() else None
+
+
+def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path | str | None" = None,
+                             device: str = "auto", crop: str = "none", max_depth: float = 80.0,
+                             progress: bool = True) -> Dict[str, Any]:
+    """Depth errors of a checkpoint on every frame of ``stream`` against dense depth PNGs.
+
+    ``depth_dir`` defaults to :func:`dense_depth_dir`. Uses
+    :func:`savo.eval.depth.evaluate_depth_maps` (per-image median scaling, cap
+    1e-3..``max_depth`` m); ``crop`` defaults to ``none`` (the Garg crop is made
+    for LiDAR coverage, dense synthetic depth covers the whole image).
+    """
+    from savo.eval.depth import evaluate_depth_maps
+
+    if depth_dir is None:
+        depth_dir = dense_depth_dir(stream)
+        if depth_dir is None:
+            raise file_error(Path(stream.image_paths[0]).parent, "has no dense depth folder beside it",
+                             fix="pass depth_dir or evaluate depth with the Eigen split (--split-file)")
+    gt_paths = depth_gt_paths(stream, depth_dir)
+    preds = predict_depth_sequence(checkpoint, stream, device=device, progress=progress)
+    result = evaluate_depth_maps([read_depth_png(p) for p in gt_paths], preds, crop=crop, max_depth=max_depth)
+    result.update({"sequence": stream.sequence, "depth_dir": str(depth_dir), "crop": crop})
+    return result
