@@ -24,7 +24,7 @@ def test_own_backends_come_through_entry_points():
     assert load_backend("farneback", winsize=9).params["winsize"] == 9
 
 
-@pytest.mark.parametrize("name, tol", [("farneback", 0.35), ("coarse2fine", 0.6)])
+@pytest.mark.parametrize("name, tol", [("farneback", 0.05), ("coarse2fine", 0.1)])
 def test_flow_of_a_known_translation(name, tol):
     a, b = _pair(2, 1)
     flow = load_backend(name)(a, b)

@@ -23,7 +23,8 @@ def test_static_frames_dropped_and_runs_cut(tmp_path):
     # true flow: the content moves 2 stored px left per frame
     flows = np.concatenate([a["flow"], b["flow"]]).astype(np.float32)[:, 6:-6, 6:-6]
     epe = np.hypot(flows[..., 0] + 2.0, flows[..., 1]).mean()
-    assert epe < 0.15, f"Farneback end-point error {epe:.3f} px against the known (-2, 0) px flow"
+    print(f"Farneback EPE {epe:.3f} px against the known (-2, 0) px flow")
+    assert epe < 0.05, f"Farneback end-point error {epe:.3f} px against the known (-2, 0) px flow"
     # no poses file: no poses dataset
     assert "poses" not in a
 
