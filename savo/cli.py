@@ -81,7 +81,9 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="World seed; same seed, same bytes.")
 @click.option("--stereo", is_flag=True, help="Also render the right camera (image_03 / image_3).")
 @click.option("--overwrite", is_flag=True, help="Replace the contents of a non-empty --out.")
-def synth(out, layout, drives, frames, size, seed, stereo, overwrite):
+@click.option("--workers", type=int, default=1, show_default=True,
+              help="Processes rendering frames (the output bytes do not depend on it).")
+def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
     """Render a synthetic street world in a real KITTI layout, with exact ground truth.
 
     \b
@@ -91,7 +93,7 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite):
     """
     synthesize = _library("savo.synth", "synthesize", "synth")
     summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
-                             seed=seed, stereo=stereo, overwrite=overwrite)
+                         seed=seed, stereo=stereo, overwrite=overwrite, workers=workers)
     click.echo(str(summary))
 
 

@@ -18,9 +18,12 @@ into a temporary folder beside its final name and renamed when complete.
 from __future__ import annotations
 
 import calendar
+import contextlib
 import os
 import shutil
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -91,21 +94,31 @@ def _frame_times(seed: int, drive: int, n: int) -> np.ndarray:
     return _START_POSIX + 600.0 * drive + 25.0 + np.arange(n) * 0.1 + jitter
 
 
-def _render_all(d: Drive, cams: tuple[int, ...], bar):
-    """Yield (index, {cam: (rgb, depth)}) for every frame."""
+def _render_chunk(d: Drive, cams: tuple[int, ...], indices: list[int]) -> list[dict]:
+    """Render frames ``indices`` of drive ``d`` for cameras ``cams`` (runs in a worker process)."""
     poses = {c: d.poses(c) for c in cams}
-    for i in range(len(d.T_w_c2)):
-        yield i, {c: render_frame(d, i, poses[c][i], c) for c in cams}
-        bar.update(1)
+    return [{c: render_frame(d, i, poses[c][i], c) for c in cams} for i in indices]
 
 
-def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], bar) -> None:
+def _render_all(d: Drive, cams: tuple[int, ...], bar, pool):
+    """Yield (index, {cam: (rgb, depth)}) for every frame, in order (rendered by ``pool`` when given)."""
+    n = len(d.T_w_c2)
+    chunks = [list(range(i, min(i + 8, n))) for i in range(0, n, 8)]
+    results = pool.map(partial(_render_chunk, d, cams), chunks) if pool else (
+        _render_chunk(d, cams, c) for c in chunks)
+    for chunk, views in zip(chunks, results):
+        for i, v in zip(chunk, views):
+            yield i, v
+            bar.update(1)
+
+
+def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], bar, pool) -> None:
     n = len(d.T_w_c2)
     folders = {c: tmp / f"image_0{c}" / "data" for c in cams}
     for f in (*folders.values(), tmp / "depth_02" / "data", tmp / "oxts" / "data", tmp / "velodyne_points" / "data"):
         f.mkdir(parents=True)
     times = _frame_times(d.seed, d.drive, n)
-    for i, views in _render_all(d, cams, bar):
+    for i, views in _render_all(d, cams, bar, pool):
         name = f"{i:010d}"
         for c, (rgb, _) in views.items():
             kitti.write_png(folders[c] / f"{name}.png", rgb)
@@ -119,11 +132,11 @@ def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], bar) -> None:
         kitti.write_timestamps(tmp / sub / "timestamps.txt", times)
 
 
-def _write_odometry_sequence(tmp: Path, d: Drive, cams: tuple[int, ...], bar) -> None:
+def _write_odometry_sequence(tmp: Path, d: Drive, cams: tuple[int, ...], bar, pool) -> None:
     folders = {c: tmp / f"image_{c}" for c in cams}
     for f in (*folders.values(), tmp / "depth_2"):
         f.mkdir(parents=True)
-    for i, views in _render_all(d, cams, bar):
+    for i, views in _render_all(d, cams, bar, pool):
         for c, (rgb, _) in views.items():
             kitti.write_png(folders[c] / f"{i:06d}.png", rgb)
         kitti.write_png(tmp / "depth_2" / f"{i:06d}.png", _depth_png(views[2][1]))
@@ -132,8 +145,12 @@ def _write_odometry_sequence(tmp: Path, d: Drive, cams: tuple[int, ...], bar) ->
 
 
 def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, size=(1242, 375), seed: int = 0,
-               stereo: bool = False, overwrite: bool = False, progress: bool = True) -> SynthSummary:
+               stereo: bool = False, overwrite: bool = False, progress: bool = True,
+               workers: int = 1) -> SynthSummary:
     """Render ``drives`` drives of ``frames`` frames at ``size`` = (W, H) and write them under ``out``.
+
+    ``workers`` > 1 renders frames in that many processes (files are still written in order,
+    so the bytes do not depend on it).
 
     Bad options (layout, counts, a size under 32x16, a non-empty ``out`` without
     ``overwrite``) raise a SavoError before anything is written. Same arguments, same bytes.
@@ -142,13 +159,17 @@ def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, siz
 
     out = Path(out)
     W, H = _check(out, layout, drives, frames, size, overwrite)
+    if workers < 1:
+        raise ConfigError(f"--workers {workers} is not a number of processes; give 1 or more.")
     if out.is_dir() and overwrite:
         for child in out.iterdir():
             shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
     out.mkdir(parents=True, exist_ok=True)
     cams = (2, 3) if stereo else (2,)
     names = []
-    with tqdm(total=drives * frames, unit="frame", desc="savo synth", disable=not progress) as bar:
+    pool = ProcessPoolExecutor(workers) if workers > 1 else None
+    with tqdm(total=drives * frames, unit="frame", desc="savo synth", disable=not progress) as bar, \
+            (pool if pool else contextlib.nullcontext()):
         if layout == "raw":
             date_dir = out / RAW_DATE
             date_dir.mkdir(exist_ok=True)
@@ -169,9 +190,9 @@ def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, siz
             tmp.mkdir(parents=True)
             try:
                 if layout == "raw":
-                    _write_raw_drive(tmp, d, cams, bar)
+                    _write_raw_drive(tmp, d, cams, bar, pool)
                 else:
-                    _write_odometry_sequence(tmp, d, cams, bar)
+                    _write_odometry_sequence(tmp, d, cams, bar, pool)
             except BaseException:
                 shutil.rmtree(tmp, ignore_errors=True)       # nothing half-written is left behind
                 raise

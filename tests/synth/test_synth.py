@@ -187,6 +187,10 @@ def test_same_seed_same_bytes(tmp_path, raw_root):
     a, b = _tree_hash(raw_root), _tree_hash(again)
     assert a == b and len(a) == 5 * FRAMES + 9
     assert not any(".partial" in k or k.endswith(".tmp") for k in a)
+    parallel = tmp_path / "parallel"
+    synthesize(parallel, "raw", drives=1, frames=FRAMES, size=SIZE, seed=SEED, stereo=True, progress=False,
+               workers=2)
+    assert _tree_hash(parallel) == a
     other = tmp_path / "other"
     synthesize(other, "raw", drives=1, frames=2, size=SIZE, seed=SEED + 1, progress=False)
     name = "2011_09_26/2011_09_26_drive_0001_sync/image_02/data/0000000000.png"
@@ -198,6 +202,7 @@ def test_same_seed_same_bytes(tmp_path, raw_root):
     ({"frames": 0}, "no frame"),
     ({"drives": 0}, "no drive"),
     ({"layout": "tum"}, "layout"),
+    ({"workers": 0}, "workers"),
 ])
 def test_bad_options_write_nothing(tmp_path, kwargs, word):
     out = tmp_path / "out"
