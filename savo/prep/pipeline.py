@@ -206,8 +206,11 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     _remove_temps(out)
     for split in {t.split for t in tasks}:
         (out / "shards" / split).mkdir(parents=True, exist_ok=True)
+    task_ids = {t.task_id for t in tasks}   # forget tasks of frames no longer in the tree
+    manifest["tasks"] = {k: v for k, v in manifest["tasks"].items() if k in task_ids}
+    manifest["shards"] = [s for s in manifest["shards"] if s.get("task") in task_ids]
     pending = [t for t in tasks if not _is_done(t, manifest, out)]
-    reused = {t.task_id for t in tasks} - {t.task_id for t in pending}
+    reused = task_ids - {t.task_id for t in pending}
     manifest["complete"] = False
     write_manifest(out, manifest)
 
@@ -230,7 +233,6 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
             _remove_temps(out)
             raise
 
-    task_ids = {t.task_id for t in tasks}
     counts = {k: sum(manifest["tasks"][i]["counts"][k] for i in task_ids) for k in COUNT_KEYS}
     manifest["shards"].sort(key=lambda s: s["path"])
     manifest["complete"] = True
