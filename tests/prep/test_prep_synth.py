@@ -3,7 +3,6 @@
 import cv2
 import h5py
 import numpy as np
-import pytest
 
 from savo.prep import PrepConfig, prep
 from savo.synth import gt_flow, synthesize
