@@ -1,0 +1,290 @@
+"""Checkpoint inference (savo.eval.infer) and `savo eval --checkpoint` on a tiny synthetic world.
+
+The session fixture renders two odometry sequences with savo synth, preps them
+with the Farnebäck backend and trains flow-lstm for two steps. Expectations
+come from elsewhere: flows recomputed with cv2 directly, one batched
+``compute_losses`` pass over the whole sequence, hand-composed poses, the
+synthetic dense depth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+SYNTH_SIZE = (128, 40)
+PREP_SIZE = (64, 32)
+FRAMES = 8
+SEQ_LEN = 3
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    """A synthetic odometry tree, its shards and a flow-lstm checkpoint trained for 2 steps."""
+    import torch
+
+    from savo.prep.config import PrepConfig
+    from savo.prep.pipeline import prep
+    from savo.synth import synthesize
+    from savo.train.config import build_config
+    from savo.train.trainer import train
+
+    torch.set_num_threads(1)
+    base = tmp_path_factory.mktemp("infer")
+    root = base / "odo"
+    synthesize(root, layout="odometry", drives=2, frames=FRAMES, size=SYNTH_SIZE, seed=3, progress=False)
+    prep(PrepConfig(data_root=root, layout="odometry", out=base / "cache", size=PREP_SIZE, min_flow=0.0,
+                    window=SEQ_LEN, val_fraction=0.0, workers=1, seqs=("00",)), progress=False)
+    config = build_config(cli=dict(data=base / "cache", out=base / "run", ablation="flow-lstm", steps=2,
+                                   batch_size=1, seq_len=SEQ_LEN, width_mult=0.25, device="cpu", ckpt_every=1))
+    result = train(config, progress=False)
+    return {"root": root, "data": base / "cache", "ckpt": result.last_checkpoint, "base": base}
+
+
+@pytest.fixture(scope="session")
+def stream01(trained):
+    from savo.eval.run import find_sequence
+
+    return find_sequence(trained["root"], "01")
+
+
+def _run_main(argv, capsys):
+    from savo.cli import main
+
+    try:
+        main([str(a) for a in argv])
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    return code, capsys.readouterr()
+
+
+# --------------------------------------------------------------------------- composition
+def _rot_y(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+def test_compose_forward_motion_gives_increasing_z():
+    from savo.eval.infer import compose
+
+    step = np.eye(4)
+    step[2, 3] = 0.5  # camera t sits 0.5 m ahead (+z) of camera t-1, in camera t-1's frame
+    poses = compose([step] * 4)
+    assert poses.shape == (5, 4, 4)
+    np.testing.assert_allclose(poses[0], np.eye(4))
+    np.testing.assert_allclose(poses[:, 2, 3], [0, 0.5, 1.0, 1.5, 2.0])
+
+
+def test_compose_turning_camera_by_hand():
+    from savo.eval.infer import compose
+
+    step = np.eye(4)
+    step[:3, :3] = _rot_y(90)
+    step[:3, 3] = [0, 0, 1]
+    poses = compose([step, step])
+    # one metre forward, turn 90° about y, then one metre along the new forward axis (+x of the world)
+    np.testing.assert_allclose(poses[1, :3, 3], [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(poses[2, :3, 3], [1, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(poses[2, :3, :3], _rot_y(180), atol=1e-12)
+
+
+class _ForwardStub:
+    """A stand-in system whose predict_step always says: 0.3 m forward."""
+
+    class preset:
+        sequential = True
+        name = "stub"
+
+    def init_state(self):
+        return {}
+
+    def predict_step(self, prev, rgb, flow, state):
+        import torch
+
+        assert (prev is None) == (flow is None)
+        T = torch.eye(4)[None].clone()
+        if prev is not None:
+            T[0, 2, 3] = 0.3
+        return torch.ones(1, 1, *rgb.shape[-2:]), T, state
+
+
+def test_run_system_composes_stream_steps(stream01):
+    from savo.eval.infer import FramePrep, FrameSource, run_system
+
+    source = FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu")
+    run = run_system(_ForwardStub(), source, stream01.image_paths, progress=False)
+    np.testing.assert_allclose(run.poses[:, 2, 3], 0.3 * np.arange(FRAMES), atol=1e-6)
+
+
+# --------------------------------------------------------------------------- against the batched model
+def _independent_inputs(trained, stream):
+    """rgb 1×N×3×H×W and flow 1×(N−1)×2×H×W recomputed with cv2 and the manifest's parameters."""
+    import cv2
+    import torch
+
+    from savo.kitti import read_image
+
+    prep = json.loads((trained["data"] / "manifest.json").read_text())["config"]
+    assert prep["flow"] == "farneback"
+    p = prep["flow_params"]
+    rgbs = [cv2.resize(read_image(path), PREP_SIZE, interpolation=cv2.INTER_AREA) for path in stream.image_paths]
+    grays = [cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) for x in rgbs]
+    flows = [cv2.calcOpticalFlowFarneback(a, b, None, p["pyr_scale"], p["levels"], p["winsize"], p["iterations"],
+                                          p["poly_n"], p["poly_sigma"], 0) for a, b in zip(grays, grays[1:])]
+    rgb = torch.from_numpy(np.stack(rgbs)).permute(0, 3, 1, 2).float()[None] / 255.0
+    flow = torch.from_numpy(np.stack(flows)).permute(0, 3, 1, 2).float()[None]
+    return rgb, flow
+
+
+def test_streaming_equals_one_batched_forward(trained, stream01):
+    import cv2
+    import torch
+
+    from savo.eval.infer import predict_depth_sequence, predict_trajectory
+    from savo.train.checkpoint import load_system
+    from savo.train.system import compute_losses
+
+    system, _ = load_system(trained["ckpt"], "cpu")
+    rgb, flow = _independent_inputs(trained, stream01)
+    with torch.no_grad():
+        out = compute_losses(system, {"rgb": rgb, "flow": flow, "K": torch.eye(3)[None] * 30})
+    T = out.preds["T_src_tgt"][0].double().numpy()
+    expected = [np.eye(4)]
+    for step in T:
+        expected.append(expected[-1] @ step)
+    poses = predict_trajectory(trained["ckpt"], stream01, device="cpu", progress=False)
+    assert poses.shape == (FRAMES, 4, 4)
+    np.testing.assert_allclose(poses, np.stack(expected), atol=2e-5)
+
+    depths = predict_depth_sequence(trained["ckpt"], stream01, device="cpu", progress=False)
+    disp = out.preds["disp"][0, :, 0].numpy()
+    assert len(depths) == FRAMES
+    for d, ref in zip(depths, disp):
+        assert d.shape == (SYNTH_SIZE[1], SYNTH_SIZE[0])
+        want = cv2.resize(1.0 / ref, SYNTH_SIZE, interpolation=cv2.INTER_LINEAR)
+        np.testing.assert_allclose(d, want, rtol=1e-4)
+
+
+def test_depth_predictor_uses_previous_frames_at_original_size(trained, stream01):
+    from savo.eval.infer import depth_predictor, predict_depth_sequence, previous_frames
+
+    paths = stream01.image_paths
+    assert previous_frames(paths[0], SEQ_LEN - 1) == []
+    assert previous_frames(paths[1], SEQ_LEN - 1) == [paths[0]]
+    assert previous_frames(paths[5], SEQ_LEN - 1) == [paths[3], paths[4]]
+    predict = depth_predictor(trained["ckpt"], device="cpu")
+    depth = predict(paths[5])
+    assert depth.shape == (SYNTH_SIZE[1], SYNTH_SIZE[0])
+    assert np.all(np.isfinite(depth)) and depth.min() > 0
+    window = dataclasses.replace(stream01, image_paths=paths[3:6], frame_numbers=stream01.frame_numbers[3:6])
+    np.testing.assert_allclose(depth, predict_depth_sequence(trained["ckpt"], window, device="cpu",
+                                                             progress=False)[-1], rtol=1e-5)
+
+
+# --------------------------------------------------------------------------- dense depth ground truth
+def test_dense_depth_ground_truth_as_prediction_scores_zero(stream01, monkeypatch):
+    import cv2
+
+    from savo.eval import infer
+
+    depth_dir = infer.dense_depth_dir(stream01)
+    assert depth_dir == stream01.root / "sequences" / "01" / "depth_2"
+    raw = [cv2.imread(str(depth_dir / f"{p.stem}.png"), cv2.IMREAD_UNCHANGED) for p in stream01.image_paths]
+    gts = [r.astype(np.float64) / 256.0 for r in raw]
+    assert all(r.dtype == np.uint16 for r in raw)
+    calls = []
+
+    def fake(checkpoint, stream, **kw):
+        calls.append(stream.sequence)
+        return [2.0 * g for g in gts]  # off by a global factor: median scaling removes it
+
+    monkeypatch.setattr(infer, "predict_depth_sequence", fake)
+    result = infer.evaluate_depth_on_stream("unused.pt", stream01)
+    assert calls == ["01"] and result["images"] == FRAMES
+    for key in ("abs_diff", "abs_rel", "sq_rel", "rmse", "rmse_log"):
+        assert result[key] == pytest.approx(0.0, abs=1e-9)
+    assert result["a1"] == result["a2"] == result["a3"] == 1.0
+    assert result["scale_median"] == pytest.approx(0.5)
+
+
+def test_missing_dense_depth_names_the_file(stream01, tmp_path):
+    from savo.errors import DataError
+    from savo.eval.infer import evaluate_depth_on_stream
+
+    with pytest.raises(DataError, match="000000.png"):
+        evaluate_depth_on_stream("unused.pt", stream01, depth_dir=tmp_path)
+
+
+# --------------------------------------------------------------------------- the command line
+def test_eval_checkpoint_end_to_end(trained, tmp_path, capsys):
+    from savo.kitti import read_poses
+
+    out = tmp_path / "res"
+    code, cap = _run_main(["eval", "--data-root", trained["root"], "--seq", "01", "--checkpoint", trained["ckpt"],
+                           "--device", "cpu", "--out", out, "--segment-lengths", "1,2"], capsys)
+    assert code == 0, cap.err
+    result = json.loads((out / "01.json").read_text())
+    for key in ("sequence", "method", "frames", "align", "ate", "snippet_ate_mean", "snippet_ate_std", "t_err",
+                "r_err", "rpe_trans", "rpe_rot", "scale", "gt_length_m"):
+        assert key in result
+    assert result["frames"] == FRAMES and result["method"].startswith("checkpoint:")
+    assert np.isfinite(result["ate"]) and result["ate"] >= 0
+    pred = read_poses(out / "pred_01.txt")
+    assert pred.shape == (FRAMES, 4, 4)
+    np.testing.assert_allclose(pred[0], np.eye(4), atol=1e-9)
+    assert (out / "trajectory_01.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "5-frame ATE" in cap.out
+
+
+@pytest.mark.parametrize("kind", ["garbage", "foreign", "version"])
+def test_bad_checkpoint_exits_2_with_one_line(trained, tmp_path, capsys, kind):
+    import torch
+
+    bad = tmp_path / "bad.pt"
+    if kind == "garbage":
+        bad.write_bytes(b"not a checkpoint at all")
+    elif kind == "foreign":
+        torch.save({"state_dict": {}}, bad)
+    else:
+        torch.save({"format": "savo-checkpoint", "version": 99}, bad)
+    code, cap = _run_main(["eval", "--data-root", trained["root"], "--seq", "01", "--checkpoint", bad,
+                           "--device", "cpu", "--out", tmp_path / "o"], capsys)
+    assert code == 2
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and "bad.pt" in lines[0]
+    if kind == "version":
+        assert "version 99" in lines[0]
+
+
+def test_checkpoint_without_its_shard_set_is_refused(trained, tmp_path):
+    import torch
+
+    from savo.errors import CheckpointError
+    from savo.eval.infer import predict_trajectory
+    from savo.eval.run import find_sequence
+
+    data = torch.load(trained["ckpt"], map_location="cpu", weights_only=True)
+    config = json.loads(data["config"])
+    config["config"]["data"] = str(tmp_path / "gone")
+    data["config"] = json.dumps(config)
+    moved = tmp_path / "moved.pt"
+    torch.save(data, moved)
+    with pytest.raises(CheckpointError, match="manifest.json"):
+        predict_trajectory(moved, find_sequence(trained["root"], "01"), device="cpu", progress=False)
