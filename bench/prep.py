@@ -9,7 +9,9 @@ Data: the real KITTI odometry snippets of ../shared/data (1226x370 and
 1241x376 gray), linked ``--repeat`` times into a temporary odometry tree so
 there are enough frames to keep every core busy.
 
-    python bench/prep.py [--size 416x128] [--repeat 4] [--flows farneback,coarse2fine]
+    python bench/prep.py [--size 416x128] [--repeat 4] [--flows farneback,coarse2fine] [--trials 2]
+
+Each figure is the best of ``--trials`` runs.
 """
 
 from __future__ import annotations
@@ -102,6 +104,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=4)
     ap.add_argument("--flows", default="farneback,coarse2fine")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
+    ap.add_argument("--trials", type=int, default=2, help="best of N runs of each figure (shared machines are noisy)")
     args = ap.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -113,8 +116,8 @@ def main() -> None:
         for flow in args.flows.split(","):
             rows = {}
             for w in sorted({1, args.workers}):
-                b = bound_fps(root, size, flow, w)
-                p = prep_fps(root, size, flow, w, Path(tmp) / "out")
+                b = max(bound_fps(root, size, flow, w) for _ in range(args.trials))
+                p = max(prep_fps(root, size, flow, w, Path(tmp) / "out") for _ in range(args.trials))
                 rows[w] = p
                 print(f"{flow:12s} {w:7d} {b:10.1f} {p:9.1f} {p / b:10.1%}")
             if len(rows) > 1:
