@@ -9,8 +9,9 @@ gradients over the ranks in flattened buckets (one all-reduce each), which is
 what DistributedDataParallel does, done explicitly because a step has two
 separate backward passes (generator, then critic) over partly shared modules
 and a batch may be skipped on every rank at once (``--skip-nonfinite``),
-neither of which DDP's reducer hooks allow. Only rank 0 writes logs and
-checkpoints.
+neither of which DDP's reducer hooks allow. As with DDP, rank 0's buffers
+(BatchNorm statistics) are broadcast after each step. Only rank 0 writes logs
+and checkpoints.
 """
 
 from __future__ import annotations
@@ -83,6 +84,15 @@ def broadcast_module(module: torch.nn.Module, ctx: DistContext) -> None:
         return
     with torch.no_grad():
         for tensor in list(module.parameters()) + list(module.buffers()):
+            dist.broadcast(tensor.data, src=0)
+
+
+def broadcast_buffers(module: torch.nn.Module, ctx: DistContext) -> None:
+    """Copy rank 0's buffers (BatchNorm statistics) to every rank, as DDP does each step."""
+    if not ctx.distributed:
+        return
+    with torch.no_grad():
+        for tensor in module.buffers():
             dist.broadcast(tensor.data, src=0)
 
 

@@ -39,8 +39,8 @@ from savo.errors import CheckpointError, ConfigError, SavoError, file_error
 from savo.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from savo.train.config import TrainConfig, dataclass_dict
 from savo.train.data import Augment, ShardWindows, WindowSampler, available_splits, collate_windows
-from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_module, cleanup,
-                                    mean_values, setup)
+from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_buffers,
+                                    broadcast_module, cleanup, mean_values, setup)
 from savo.train.logs import MetricsLog, TensorBoardLog, atomic_write_bytes, plot_loss_curves, plot_samples
 
 
@@ -407,6 +407,7 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
                         loop.sums[k] = loop.sums.get(k, 0.0) + v
                     loop.count += 1
                 del res, values
+                broadcast_buffers(system, ctx)
                 gen_sched.step()
                 row: Dict[str, float] = {}
                 if step % config.log_every == 0 or step == total_steps:

@@ -119,7 +119,7 @@ def test_gradient_clipping_shrinks_the_first_update(one_window, tmp_path):
                                lr=1e-3), progress=False)
         _seed_everything(0)
         init = build_system(json.loads((run / "config.json").read_text()))
-        moved[clip] = max(float((p.detach() - q).abs().max()) for p, q in zip(result.system.generator_parameters(),
+        moved[clip] = max(float((p - q).detach().abs().max()) for p, q in zip(result.system.generator_parameters(),
                                                                       init.generator_parameters()))
     assert moved[0.0] == pytest.approx(1e-3, rel=0.05)
     assert moved[1e-9] < 0.2e-3  # |g| <= 1e-9 per weight: step <= lr·1e-9/(1e-9 + eps)
