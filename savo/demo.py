@@ -1,0 +1,374 @@
+"""`savo demo`: the whole chain on one machine, on a synthetic KITTI that it renders itself.
+
+Stages (each the same library call its subcommand makes):
+
+1. ``savo synth``: training drives in the raw layout, one held-out sequence in
+   the odometry layout (with dense depth for the depth table);
+2. ``savo prep --flow farneback``: shards of the training drives;
+3. ``savo train --ablation full`` and ``--ablation sfmlearner`` at a reduced
+   size and width, each within its share of the time budget;
+4. ``savo eval`` of both models, the ORB baseline and zero motion on the
+   held-out sequence (pose), and of both models' depth against the dense
+   ground truth;
+5. ``report.md`` with the tables, the trajectory plot of every method, a strip
+   of input frames with predicted depth, and the loss curves.
+
+Everything lands under ``--out`` and is reused by the next run (synth output
+is kept, prep skips finished shards, training resumes), so a second run is
+quick; ``--fresh`` starts over. The plan (sizes, steps) is fixed on the first
+run from the time budget and a timing of one training step, and saved as
+``plan.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from savo.errors import ConfigError
+
+PRESETS = ("full", "sfmlearner")
+SFM_SNIPPET = 3  # SfMLearner's 3-frame snippet
+PLAN_VERSION = 2
+
+
+@dataclass(frozen=True)
+class DemoPlan:
+    """Sizes and budgets of one demo; sizes are (W, H) pixels, times in seconds."""
+
+    minutes: float
+    device: str
+    train_drives: int
+    train_frames: int
+    test_frames: int
+    render_size: Tuple[int, int]
+    size: Tuple[int, int]
+    width_mult: float
+    batch_size: int
+    seq_len: int
+    steps: Dict[str, int]
+    seed: int = 0
+    version: int = PLAN_VERSION
+
+    def describe(self) -> str:
+        return (f"{self.train_drives} training drives of {self.train_frames} frames and a held-out sequence of "
+                f"{self.test_frames} frames rendered at {self.render_size[0]}x{self.render_size[1]}; trained at "
+                f"{self.size[0]}x{self.size[1]}, width x{self.width_mult}, batch {self.batch_size}, windows of "
+                f"{self.seq_len} frames ({SFM_SNIPPET} for sfmlearner), "
+                + ", ".join(f"{k} {v} steps" for k, v in self.steps.items()) + f", on {self.device}")
+
+
+def _tier(minutes: float) -> dict:
+    """Dataset and model sizes for a time budget (the smallest for CI-sized budgets)."""
+    if minutes < 2:
+        return dict(train_drives=2, train_frames=24, test_frames=20, render_size=(128, 40), size=(64, 32),
+                    width_mult=0.125, batch_size=2, seq_len=5)
+    if minutes < 6:
+        return dict(train_drives=3, train_frames=80, test_frames=60, render_size=(320, 96), size=(160, 48),
+                    width_mult=0.25, batch_size=4, seq_len=5)
+    return dict(train_drives=4, train_frames=120, test_frames=100, render_size=(416, 128), size=(208, 64),
+                width_mult=0.25, batch_size=4, seq_len=5)
+
+
+def _resolve_device(device: str) -> str:
+    import torch
+
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto.")
+    return "cuda" if device == "auto" and torch.cuda.is_available() else ("cpu" if device == "auto" else device)
+
+
+def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
+    """Wall-clock seconds of one generator step (forward + backward + Adam) of ``preset`` at the tier's size."""
+    import torch
+
+    from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+
+    W, H = tier["size"]
+    L = SFM_SNIPPET if preset == "sfmlearner" else tier["seq_len"]
+    B = tier["batch_size"]
+    gen = torch.Generator().manual_seed(0)
+    system = SavoSystem(preset, ModelConfig(width_mult=tier["width_mult"], size=(W, H), seq_len=L)).to(device)
+    opt = torch.optim.Adam(system.generator_parameters(), lr=1e-4)
+    K = torch.tensor([[0.58 * W, 0, W / 2], [0, 1.9 * H, H / 2], [0, 0, 1.0]])
+    batch = {"rgb": torch.rand(B, L, 3, H, W, generator=gen).to(device),
+             "flow": torch.zeros(B, L - 1, 2, H, W).to(device), "K": K.expand(B, 3, 3).contiguous().to(device)}
+    weights = LossWeights(intervals=tuple(i for i in (2, 4, 8) if i < L))
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        out = compute_losses(system, batch, weights)
+        opt.zero_grad()
+        out.total.backward()
+        opt.step()
+        times.append(time.perf_counter() - t0)
+    return float(min(times[1:]))
+
+
+def make_plan(minutes: float, device: str, seed: int = 0) -> DemoPlan:
+    """Fix sizes from the budget and steps from a timing of each preset (training gets ~60% of it)."""
+    if not (minutes > 0 and math.isfinite(minutes)):
+        raise ConfigError(f"--minutes {minutes} must be a positive number of minutes, e.g. 10.")
+    tier = _tier(minutes)
+    train_seconds = 0.6 * minutes * 60.0
+    steps = {}
+    for preset in PRESETS:
+        per_step = _seconds_per_step(preset, tier, device) * 1.25  # data loading, logging, validation
+        steps[preset] = max(2, int(train_seconds / len(PRESETS) / per_step))
+    return DemoPlan(minutes=float(minutes), device=device, steps=steps, seed=seed, **tier)
+
+
+def _load_or_make_plan(out: Path, minutes: float, device: str) -> DemoPlan:
+    path = out / "plan.json"
+    if path.is_file():
+        saved = json.loads(path.read_text())
+        if saved.get("version") == PLAN_VERSION and saved.get("minutes") == float(minutes) \
+                and saved.get("device") == device:
+            saved["render_size"] = tuple(saved["render_size"])
+            saved["size"] = tuple(saved["size"])
+            return DemoPlan(**saved)
+        raise ConfigError(f"{out} holds a demo made with another --minutes or --device "
+                          f"({saved.get('minutes')} min on {saved.get('device')}); add --fresh to start over "
+                          "or give the same options again.")
+    plan = make_plan(minutes, device)
+    _write_text(path, json.dumps(asdict(plan), indent=2) + "\n")
+    return plan
+
+
+def _write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------- stages
+def _synth(root: Path, layout: str, drives: int, frames: int, size, seed: int, log) -> None:
+    """Render unless a complete earlier rendering is there (synthesize renames each drive when whole)."""
+    from savo.synth import synthesize
+
+    marker = root / ".savo-demo-complete"
+    if marker.is_file():
+        log(f"synth: reusing {root}")
+        return
+    summary = synthesize(out=root, layout=layout, drives=drives, frames=frames, size=size, seed=seed,
+                         overwrite=True)
+    marker.write_text("complete\n")
+    log(str(summary))
+
+
+def _prep(plan: DemoPlan, data_root: Path, cache: Path, log) -> None:
+    from savo.prep import PrepConfig, prep
+
+    config = PrepConfig(data_root=data_root, layout="raw", out=cache, split="train", size=plan.size,
+                        flow="farneback", window=plan.seq_len, val_fraction=0.25, seed=plan.seed,
+                        min_flow=0.5 if plan.size[0] >= 128 else 0.25)
+    log(str(prep(config)))
+
+
+def _train(plan: DemoPlan, preset: str, cache: Path, run: Path, log):
+    from savo.train.config import build_config
+    from savo.train.trainer import train
+
+    steps = plan.steps[preset]
+    cli = dict(data=str(cache), out=str(run), ablation=preset, steps=steps, batch_size=plan.batch_size,
+               seq_len=SFM_SNIPPET if preset == "sfmlearner" else plan.seq_len, width_mult=plan.width_mult,
+               device=plan.device, seed=plan.seed, log_every=max(1, steps // 50), ckpt_every=max(1, steps // 4),
+               val_every=max(1, steps // 4), val_batches=4, resume=(run / "config.json").is_file())
+    overrides = [] if preset == "sfmlearner" else ["loss.intervals=[2,4]"]
+    config = build_config(cli=cli, overrides=overrides)
+    result = train(config)
+    log(str(result))
+    return result
+
+
+def _checkpoint(run: Path) -> Path:
+    ckpts = run / "checkpoints"
+    for name in ("best.pt", "last.pt"):
+        if (ckpts / name).is_file():
+            return ckpts / name
+    raise ConfigError(f"{run} has no checkpoint; run the demo again with --fresh.")
+
+
+def _segment_lengths(gt: np.ndarray) -> Tuple[float, ...]:
+    """KITTI-style segment lengths scaled to the held-out sequence: 10%..50% of its length, in metres."""
+    steps = np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)
+    total = float(steps.sum())
+    return tuple(round(total * f, 1) for f in (0.1, 0.2, 0.3, 0.4, 0.5)) if total > 1 else (1.0,)
+
+
+def _plot_all(path: Path, gt: np.ndarray, aligned: Dict[str, np.ndarray], title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 6), dpi=100)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2.5, label="ground truth")
+    for (name, poses), style in zip(aligned.items(), ("r-", "b-", "g--", "m:")):
+        ax.plot(poses[:, 0, 3], poses[:, 2, 3], style, lw=1.5, label=name)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title(title, fontsize=9)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.savefig(path, bbox_inches="tight")
+
+
+def _depth_strip(path: Path, stream, depths: Dict[str, List[np.ndarray]], gt_dir: Path) -> None:
+    """Rows: input frames, ground-truth depth, then each model's predicted depth (inverse depth shown)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    from savo.kitti import read_image
+
+    n = len(stream.image_paths)
+    picks = [int(i) for i in np.linspace(0, n - 1, 4)]
+    rows = ["input", "ground truth"] + list(depths)
+    fig = Figure(figsize=(3.2 * len(picks), 1.3 * len(rows)), dpi=100)
+    for c, i in enumerate(picks):
+        image = read_image(stream.image_paths[i])
+        gt_file = gt_dir / stream.image_paths[i].name
+        import cv2
+
+        gt = cv2.imread(str(gt_file), cv2.IMREAD_UNCHANGED).astype(np.float32) / 256.0 if gt_file.is_file() else None
+        panels = [image, gt] + [depths[k][i] for k in depths]
+        for r, panel in enumerate(panels):
+            ax = fig.add_subplot(len(rows), len(picks), r * len(picks) + c + 1)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.imshow(panel)
+                ax.set_title(f"frame {i}", fontsize=8)
+            elif panel is not None:
+                inv = np.where(panel > 0, 1.0 / np.maximum(panel, 1e-3), 0.0)
+                ax.imshow(inv, cmap="magma", vmin=0, vmax=np.percentile(inv[inv > 0], 95) if (inv > 0).any() else 1)
+            if c == 0:
+                ax.set_ylabel(rows[r], fontsize=8)
+    fig.savefig(path, bbox_inches="tight")
+
+
+def _fmt(v) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    return f"{v:.4f}" if abs(v) < 100 else f"{v:.1f}"
+
+
+def _pose_table(results: Dict[str, dict]) -> str:
+    cols = [("ate", "ATE (m)"), ("snippet_ate_mean", "5-frame ATE"), ("snippet_ate_std", "± std"),
+            ("t_err", "t_err (%)"), ("r_err", "r_err (°/100 m)"), ("rpe_trans", "RPE t (m)"), ("rpe_rot", "RPE r (°)")]
+    lines = ["| method | " + " | ".join(c for _, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for name, r in results.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt(r.get(k)) for k, _ in cols) + " |")
+    return "\n".join(lines)
+
+
+def _depth_table(results: Dict[str, dict]) -> str:
+    cols = [("abs_diff", "Abs Diff"), ("abs_rel", "Abs Rel"), ("sq_rel", "Sq Rel"), ("rmse", "RMSE"),
+            ("rmse_log", "RMSE log"), ("a1", "δ<1.25"), ("a2", "δ<1.25²"), ("a3", "δ<1.25³")]
+    lines = ["| model | " + " | ".join(c for _, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for name, r in results.items():
+        errors = r.get("errors", r)
+        lines.append(f"| {name} | " + " | ".join(_fmt(errors.get(k)) for k, _ in cols) + " |")
+    return "\n".join(lines)
+
+
+def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "auto", fresh: bool = False,
+             progress: bool = True) -> str:
+    """Run synth → prep → train (full, sfmlearner) → eval under ``out`` and return the report (Markdown)."""
+    from savo.eval.infer import evaluate_depth_on_stream, predict_depth_sequence
+    from savo.eval.pose import align_umeyama, apply_alignment
+    from savo.eval.run import checkpoint_predictor, evaluate_sequence, find_sequence, ground_truth, \
+        orb_baseline, zero_motion
+
+    out = Path(out)
+    if fresh and out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    lines: List[str] = []
+
+    def log(msg: str) -> None:
+        if progress:
+            print(msg, flush=True)
+
+    device = _resolve_device(device)
+    plan = _load_or_make_plan(out, minutes, device)
+    log(f"savo demo plan: {plan.describe()}")
+
+    train_root, test_root, cache = out / "data" / "train_raw", out / "data" / "test_odometry", out / "cache"
+    timings: Dict[str, float] = {}
+    t0 = time.perf_counter()
+    _synth(train_root, "raw", plan.train_drives, plan.train_frames, plan.render_size, plan.seed, log)
+    _synth(test_root, "odometry", 1, plan.test_frames, plan.render_size, plan.seed + 1000, log)
+    timings["synth"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _prep(plan, train_root, cache, log)
+    timings["prep"] = time.perf_counter() - t0
+
+    runs = {}
+    for preset in PRESETS:
+        t0 = time.perf_counter()
+        runs[preset] = out / "runs" / preset
+        _train(plan, preset, cache, runs[preset], log)
+        timings[f"train {preset}"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    stream = find_sequence(test_root, "00")
+    gt = ground_truth(stream)
+    lengths = _segment_lengths(gt)
+    predictors = {preset: checkpoint_predictor(_checkpoint(runs[preset]), device) for preset in PRESETS}
+    predictors.update({"orb": orb_baseline, "zero motion": zero_motion})
+    pose_results, aligned = {}, {}
+    for name, predictor in predictors.items():
+        folder = out / "results" / name.replace(" ", "_")
+        pose_results[name] = evaluate_sequence(stream, predictor, name, folder, align="sim3",
+                                               segment_lengths=lengths)
+        from savo.kitti import read_poses
+
+        pred = read_poses(folder / f"pred_{stream.sequence}.txt")
+        s, rot, t = align_umeyama(gt[:, :3, 3], pred[:, :3, 3], "sim3")
+        aligned[name] = apply_alignment(pred, s, rot, t)
+    _plot_all(out / "trajectories.png", gt, aligned, f"held-out sequence, {len(gt)} frames, sim3 alignment")
+    depth_dir = stream.root / "sequences" / stream.sequence / "depth_2"
+    depth_results, depths = {}, {}
+    for preset in PRESETS:
+        ckpt = _checkpoint(runs[preset])
+        depth_results[preset] = evaluate_depth_on_stream(ckpt, stream, depth_dir, device=device, progress=False)
+        depths[preset] = predict_depth_sequence(ckpt, stream, device=device, progress=False)
+    _depth_strip(out / "depth_strip.png", stream, depths, depth_dir)
+    timings["eval"] = time.perf_counter() - t0
+
+    total = time.perf_counter() - started
+    lines += ["# savo demo report", "",
+              f"Plan: {plan.describe()}.", "",
+              "Stage times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + f"; total {total:.0f} s "
+              "(a re-run reuses what is there).", "",
+              f"## Pose: held-out sequence ({len(gt)} frames, sim3 alignment; segments {', '.join(map(str, lengths))} m)",
+              "", _pose_table(pose_results), "",
+              "![trajectories](trajectories.png)", "",
+              "## Depth: held-out sequence against the rendered depth (per-image median scaling, cap 80 m)", "",
+              _depth_table(depth_results), "",
+              "![input frames and predicted depth](depth_strip.png)", "",
+              "## Loss curves", ""]
+    for preset in PRESETS:
+        lines.append(f"![{preset} loss curves](runs/{preset}/loss_curves.png)")
+    lines += ["", "Artefacts: synthetic data in `data/`, shards in `cache/`, run folders in `runs/`, "
+              "results JSON and trajectories in `results/`."]
+    report = "\n".join(lines) + "\n"
+    _write_text(out / "report.md", report)
+    return report
