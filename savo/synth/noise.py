@@ -57,8 +57,12 @@ def fbm(x: np.ndarray, y: np.ndarray, fp: np.ndarray, seed: int, base_freq: floa
     freq = base_freq
     for o in range(octaves):
         w = fade(freq, fp)
-        if w.any():                                   # skip octaves finer than every footprint
+        on = np.flatnonzero(w)                        # only where this octave is resolved
+        if on.size == w.size:
             out += amp * w * (value_noise(x, y, freq, seed * 131 + o) - 0.5)
+        elif on.size:
+            out.flat[on] += amp * w.flat[on] * (value_noise(np.ravel(x)[on], np.ravel(y)[on], freq,
+                                                            seed * 131 + o) - 0.5)
         amp *= 0.55
         freq *= 2.3
     return out
