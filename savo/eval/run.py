@@ -25,7 +25,7 @@ from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Unio
 
 import numpy as np
 
-from savo.errors import ConfigError, DataError, NotBuiltError, file_error
+from savo.errors import ConfigError, DataError, file_error
 from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, check_pair, check_trajectory,
                             kitti_errors, rpe, snippet_ate)
 
@@ -147,25 +147,14 @@ def poses_file(path: "Path | str") -> TrajectoryPredictor:
     return predict
 
 
-def _infer_module():
-    """``savo.eval.infer`` (checkpoint inference), or None while it is not built."""
-    import importlib
-
-    try:
-        return importlib.import_module("savo.eval.infer")
-    except ModuleNotFoundError as exc:
-        if exc.name != "savo.eval.infer":
-            raise
-        return None
-
-
 def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto") -> TrajectoryPredictor:
-    """A predictor running a savo checkpoint through ``savo.eval.infer.predict_trajectory``."""
-    infer = _infer_module()
-    if infer is None or not hasattr(infer, "predict_trajectory"):
-        raise NotBuiltError("`savo eval --checkpoint` is not built yet; score a pose file with --poses "
-                            "or a baseline with --method orb.")
-    return lambda stream: infer.predict_trajectory(Path(checkpoint), stream, device=device)
+    """A predictor running a savo checkpoint through :func:`savo.eval.infer.predict_trajectory`."""
+    def predict(stream) -> np.ndarray:
+        from savo.eval.infer import predict_trajectory
+
+        return predict_trajectory(Path(checkpoint), stream, device=device)
+
+    return predict
 
 
 def predictor_for(*, poses: Optional[Path] = None, method: Optional[str] = None,
@@ -283,12 +272,10 @@ def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: 
 
 # --------------------------------------------------------------------------- depth
 def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> DepthPredictor:
-    """A depth predictor from a savo checkpoint, via ``savo.eval.infer.depth_predictor``."""
-    infer = _infer_module()
-    if infer is None or not hasattr(infer, "depth_predictor"):
-        raise NotBuiltError("`savo eval --depth --checkpoint` is not built yet (checkpoint inference comes "
-                            "with savo.eval.infer).")
-    return infer.depth_predictor(Path(checkpoint), device=device)
+    """A depth predictor from a savo checkpoint, :func:`savo.eval.infer.depth_predictor`."""
+    from savo.eval.infer import depth_predictor as from_checkpoint
+
+    return from_checkpoint(Path(checkpoint), device=device)
 
 
 def format_depth_table(result: Mapping[str, object]) -> str:

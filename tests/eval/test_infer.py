@@ -288,3 +288,27 @@ def test_checkpoint_without_its_shard_set_is_refused(trained, tmp_path):
     torch.save(data, moved)
     with pytest.raises(CheckpointError, match="manifest.json"):
         predict_trajectory(moved, find_sequence(trained["root"], "01"), device="cpu", progress=False)
+
+
+def test_eval_depth_split_end_to_end_on_raw_layout(trained, tmp_path, capsys):
+    from savo.eval.infer import dense_depth_dir, evaluate_depth_on_stream
+    from savo.kitti import find_raw_drives
+    from savo.synth import synthesize
+
+    raw = tmp_path / "raw"
+    synthesize(raw, layout="raw", drives=1, frames=4, size=SYNTH_SIZE, seed=1, progress=False)
+    drive = "2011_09_26/2011_09_26_drive_0001_sync"
+    split = tmp_path / "split.txt"
+    split.write_text(f"{drive} 1 l\n{drive}/image_02/data/0000000003.png\n")
+    out = tmp_path / "d"
+    code, cap = _run_main(["eval", "--depth", "--data-root", raw, "--split-file", split, "--checkpoint",
+                           trained["ckpt"], "--device", "cpu", "--out", out], capsys)
+    assert code == 0, cap.err
+    result = json.loads((out / "depth.json").read_text())
+    assert result["images"] == 2 and 0 < result["abs_rel"] < 10 and 0 <= result["a1"] <= 1
+    assert "abs_rel" in cap.out
+
+    stream = next(s for s in find_raw_drives(raw) if s.camera == "image_02")
+    assert dense_depth_dir(stream) == raw / drive / "depth_02" / "data"
+    dense = evaluate_depth_on_stream(trained["ckpt"], stream, device="cpu", progress=False)
+    assert dense["images"] == 4 and 0 < dense["abs_rel"] < 10
