@@ -101,20 +101,33 @@ def cast(world: World, T_w_c: np.ndarray, K: np.ndarray, size: tuple[int, int]):
         tin32, tout32 = tin.astype(np.float32), tout.astype(np.float32)
         for k in range(tin.shape[1]):
             z = world.box_z[boxes[:, k]] - C[2]
+            live = np.isfinite(tin[:, k])
+            if not live.any():
+                continue
+            # rows whose rays can cross the box: slopes through the corners of its (t, z) rectangle
+            tk, to = tin[live, k], np.minimum(tout[live, k], 1e9)
+            corner = np.stack([z[live, 0] / tk, z[live, 0] / to, z[live, 1] / tk, z[live, 1] / to])
+            span = L[live] * fy
+            r0 = max(int(np.floor((cy - corner.max(0) * span).min())) - 1, 0)
+            r1 = min(int(np.ceil((cy - corner.min(0) * span).max())) + 2, H)
+            if r0 >= r1:
+                continue
+            rows = slice(r0, r1)
             A, B = z[:, 0].astype(np.float32)[None], z[:, 1].astype(np.float32)[None]
             # z-slab entry/exit distances: rising rays meet z0 first, falling rays z1
-            lo = np.where(up, A * inv_s, B * inv_s)
-            hi = np.where(up, B * inv_s, A * inv_s)
-            if level.any():
+            inv = inv_s[rows]
+            lo = np.where(up[rows], A * inv, B * inv)
+            hi = np.where(up[rows], B * inv, A * inv)
+            if level[rows].any():
                 inside = (A <= 0) & (B >= 0)
-                lo = np.where(level, np.where(inside, -np.inf, np.inf), lo)
-                hi = np.where(level, np.inf, hi)
+                lo = np.where(level[rows], np.where(inside, -np.inf, np.inf), lo)
+                hi = np.where(level[rows], np.inf, hi)
             t_in = tin32[:, k][None]
             th = np.maximum(t_in, lo)
-            ok = (th <= np.minimum(tout32[:, k][None], hi)) & (th < best)
-            best = np.where(ok, th, best)
-            box = np.where(ok, boxes[:, k][None], box)
-            face = np.where(ok, np.where(lo > t_in, 2, axis[:, k][None]), face)
+            ok = (th <= np.minimum(tout32[:, k][None], hi)) & (th < best[rows])
+            best[rows] = np.where(ok, th, best[rows])
+            box[rows] = np.where(ok, boxes[:, k][None], box[rows])
+            face[rows] = np.where(ok, np.where(lo > t_in, 2, axis[:, k][None]), face[rows])
         best = best.astype(np.float64)
         tg = np.where(slope < 0, -C[2] / slope, np.inf)
     ground = (tg < best) & (tg < MAX_RANGE)
