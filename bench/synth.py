@@ -29,14 +29,15 @@ def render_rate(size: tuple[int, int], frames: int) -> float:
     return frames / (time.perf_counter() - t)
 
 
-def demo_time(frames: int) -> float:
+def demo_time(frames: int, workers: int = 1) -> float:
     """Seconds ``synthesize`` takes to write ``frames`` frames at 416x128 in the raw layout (2 drives)."""
     from savo.synth import synthesize
 
     out = Path(tempfile.mkdtemp(prefix="savo_synth_bench_"))
     try:
         t = time.perf_counter()
-        synthesize(out, "raw", drives=2, frames=frames // 2, size=(416, 128), seed=0, progress=False)
+        synthesize(out, "raw", drives=2, frames=frames // 2, size=(416, 128), seed=0, progress=False,
+                   workers=workers)
         return time.perf_counter() - t
     finally:
         shutil.rmtree(out)
@@ -70,8 +71,11 @@ def main() -> None:
     for size, n in (((416, 128), args.frames), ((1242, 375), max(3, args.frames // 8))):
         print(f"render {size[0]}x{size[1]}: {render_rate(size, n):.1f} frames/s ({n} frames)")
     if args.demo_frames:
-        sec = demo_time(args.demo_frames)
-        print(f"synthesize raw 416x128, {args.demo_frames} frames (RGB, depth, LiDAR, OXTS): {sec:.1f} s")
+        for workers in (1, 2):
+            sec = demo_time(args.demo_frames, workers)
+            print(f"synthesize raw 416x128, {args.demo_frames} frames (RGB, depth, LiDAR, OXTS), "
+                  f"{workers} worker(s): {sec:.1f} s")
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
     if args.pictures:
         save_pictures(args.pictures)
         print(f"wrote {args.pictures}/synth_frame.png and synth_depth.png")
