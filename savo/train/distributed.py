@@ -131,7 +131,7 @@ def mean_values(values: Dict[str, float], ctx: DistContext) -> Dict[str, float]:
     """Average a dict of floats over the ranks (every rank passes the same keys)."""
     if not ctx.distributed or not values:
         return values
-    keys = sorted(values)
+    keys = list(values)  # every rank builds the dict in the same order
     t = torch.tensor([values[k] for k in keys], dtype=torch.float64,
                      device=ctx.device if ctx.device.type == "cuda" else "cpu")
     dist.all_reduce(t)

@@ -40,7 +40,7 @@ from savo.train.checkpoint import load_checkpoint, rng_state, save_checkpoint, s
 from savo.train.config import TrainConfig, dataclass_dict
 from savo.train.data import Augment, ShardWindows, WindowSampler, available_splits, collate_windows
 from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_buffers,
-                                    broadcast_module, cleanup, mean_values, setup)
+                                    broadcast_module, broadcast_object, cleanup, mean_values, setup)
 from savo.train.logs import MetricsLog, TensorBoardLog, atomic_write_bytes, plot_loss_curves, plot_samples
 
 
@@ -63,8 +63,11 @@ class TrainResult:
     seconds: float
     steps_per_s: float
     system: Any = field(default=None, repr=False)
+    rank: int = 0
 
     def __str__(self) -> str:
+        if self.rank != 0:  # under torchrun only rank 0 reports
+            return ""
         losses = ", ".join(f"{k} {v:.4g}" for k, v in self.last.items() if k != "lr")
         lines = [f"Trained {self.preset} for {self.steps} steps in {self.seconds:.1f} s "
                  f"({self.steps_per_s:.2f} steps/s) into {self.out}.",
@@ -227,11 +230,18 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
     preset = get_preset(config.ablation)
     out = Path(config.out)
     ckpt_dir = out / "checkpoints"
+    problem: Optional[SavoError] = None
     if ctx.is_main:
-        check_writable(out)
-        if not config.resume and (ckpt_dir / "last.pt").exists():
-            raise file_error(out, "already holds a training run",
-                             fix="pass --resume to continue it or choose another --out", cls=ConfigError)
+        try:
+            check_writable(out)
+            if not config.resume and (ckpt_dir / "last.pt").exists():
+                raise file_error(out, "already holds a training run",
+                                 fix="pass --resume to continue it or choose another --out", cls=ConfigError)
+        except SavoError as exc:
+            problem = exc
+    problem = broadcast_object(problem, ctx)  # every rank stops, not only the one that writes
+    if problem is not None:
+        raise problem
     device = ctx.device
 
     # data (errors here come before any training)
@@ -447,7 +457,7 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
                        best_val=loop.best if math.isfinite(loop.best) and val_set is not None else None,
                        last_checkpoint=last_path or (ckpt_dir / "last.pt"), best_checkpoint=best_path,
                        skipped=loop.skipped, seconds=seconds, steps_per_s=ran / seconds if seconds > 0 else 0.0,
-                       system=system)
+                       system=system, rank=ctx.rank)
 
 
 def _sample_picture(system, dataset, compute_losses, weights, device, path: Path, count: int = 4) -> None:
