@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from savo.synth import noise as nz
-from savo.synth.world import (BUILDING, CANOPY, CAR, CRATE, LANE, PAVEMENT, POLE, ROAD, ROAD_HALF, SKY,
+from savo.synth.world import (BUILDING, CANOPY, CAR, CRATE, LANE, PAVEMENT, POLE, ROAD, ROAD_HALF,
                               TRUNK, World)
 
 MAX_RANGE = 150.0       # horizontal range of the rays, m; beyond is sky
