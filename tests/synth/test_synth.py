@@ -291,3 +291,17 @@ def test_failed_drive_leaves_no_partial_folder(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError):
         synthesize(tmp_path / "out", "raw", drives=1, frames=2, size=(64, 32), progress=False)
     assert not list((tmp_path / "out").rglob("*_sync*"))
+
+
+def test_oxts_velocities_agree_with_positions(raw_root):
+    s = _stream(raw_root, "raw", "image_02")
+    data = s.calib_path / s.sequence / "oxts" / "data"
+    packets = [kitti.read_oxts(data / f"{t:010d}.txt") for t in range(FRAMES)]
+    T = kitti.oxts_to_poses(packets)
+    speed = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / 0.1     # m/s between packets
+    vf = np.array([p["vf"] for p in packets])
+    np.testing.assert_allclose(vf[1:-1], 0.5 * (speed[:-1] + speed[1:]), rtol=0.02, atol=0.05)
+    assert all(abs(p["roll"]) < 0.05 and abs(p["pitch"]) < 0.05 for p in packets)   # level car
+    assert all(p["az"] == pytest.approx(9.81, abs=0.5) for p in packets)            # gravity on the up axis
+    stamps = kitti.read_timestamps(data.parent / "timestamps.txt")
+    np.testing.assert_allclose(np.diff(stamps), 0.1, atol=1e-3)
