@@ -29,7 +29,10 @@ Deviations from docs/contracts.md / notes for users of this module
 - The trajectory term detaches the composed short-range poses by default
   (``LossWeights.trajectory_detach``), against the seed report's collapse to
   zero motion; set it False for the plain symmetric L1.
-- ``predict_step`` returns the identity for the first frame of a stream.
+- ``predict_step`` returns the identity for the first frame of a stream. A trajectory
+  composes as ``T_w_c[t] = T_w_c[t−1] @ T_src_tgt`` (T_w_{t−1} @ T_{t−1,t}); DESIGN.md's
+  ``@ inv(T_src_tgt)`` contradicts its own definition of ``T_a_b``.
+- ``SavoSystem._snippet_poses(snippet)`` (sfmlearner) is used by savo.eval.infer too.
 - WGAN weight clipping is applied by ``SavoSystem.after_critic_step(weights)``,
   which the trainer calls after each critic optimiser step (no-op unless the
   preset uses WGAN with ``gradient_penalty == 0``).
@@ -198,7 +201,7 @@ class SavoSystem(nn.Module):
 
         ``prev_rgb`` (B×3×H×W) and ``flow`` (B×2×H×W, from prev to this frame) are
         None for the first frame, which returns the identity. T_src_tgt maps this
-        frame's camera into the previous one, so ``T_w_c[t] = T_w_c[t−1] @ inv(T)``.
+        frame's camera into the previous one, so ``T_w_c[t] = T_w_c[t−1] @ T`` (T = T_{t−1,t}).
         Call ``system.eval()`` first. For ``sfmlearner`` the state keeps the last L
         frames and each step runs the snippet ending at this frame (the first
         frames of a stream are padded by repeating the first frame).
