@@ -14,6 +14,9 @@ Conventions
   ``grid_sample(..., align_corners=True)``, which maps -1/+1 to the centres of
   the first/last pixel, matching this convention exactly.
 - ``K`` is 3×3 in pixels of the image it is used with.
+- Precision: every torch function here runs with autocast off, in float32 for
+  half/bfloat16 inputs (see ``full_precision``), so mixed-precision training
+  does not round pixel coordinates.
 
 What comes from where: the Rodrigues formula and its log map are written
 here (with Taylor expansions near zero angle so that both the values and the
@@ -25,7 +28,8 @@ torch's ``grid_sample`` does the bilinear sampling.
 
 from __future__ import annotations
 
-from typing import Tuple, TypeVar
+import functools
+from typing import Any, Callable, Tuple, TypeVar
 
 import numpy as np
 import torch
@@ -34,6 +38,24 @@ import torch.nn.functional as F
 Array = TypeVar("Array", np.ndarray, torch.Tensor)
 
 _SMALL_ANGLE2 = 1e-6  # squared angle (rad²) below which Taylor series are used
+_LOW = (torch.float16, torch.bfloat16)
+F_ = TypeVar("F_", bound=Callable[..., Any])
+
+
+def full_precision(fn: F_) -> F_:
+    """Run ``fn`` with autocast off and half/bfloat16 tensor arguments promoted to float32.
+
+    Pixel coordinates of a 416-wide image need more than bfloat16's 8 mantissa
+    bits, and autocast would run every ``@`` here in low precision; so geometry
+    is always computed in float32 (or float64 when given float64).
+    """
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        dev = next((a.device.type for a in args if isinstance(a, torch.Tensor)), "cpu")
+        args = tuple(a.float() if isinstance(a, torch.Tensor) and a.dtype in _LOW else a for a in args)
+        with torch.autocast(dev, enabled=False):
+            return fn(*args, **kwargs)
+    return wrapper  # type: ignore[return-value]
 
 
 def _skew(w: torch.Tensor) -> torch.Tensor:
@@ -43,6 +65,7 @@ def _skew(w: torch.Tensor) -> torch.Tensor:
     return torch.stack([zero, -wz, wy, wz, zero, -wx, -wy, wx, zero], dim=-1).reshape(w.shape[:-1] + (3, 3))
 
 
+@full_precision
 def axis_angle_to_rotation(w: torch.Tensor) -> torch.Tensor:
     """Rotation matrices ...×3×3 from axis-angle vectors ...×3 (radians), Rodrigues' formula.
 
@@ -60,6 +83,7 @@ def axis_angle_to_rotation(w: torch.Tensor) -> torch.Tensor:
     return eye + a * k + b * (k @ k)
 
 
+@full_precision
 def rotation_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
     """Axis-angle vectors ...×3 (radians, angle in [0, π]) from rotation matrices ...×3×3.
 
@@ -91,6 +115,7 @@ def rotation_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
     return w
 
 
+@full_precision
 def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:
     """SE(3) matrices ...×4×4 from pose vectors ...×6 (translation then axis-angle, radians)."""
     R = axis_angle_to_rotation(vec[..., 3:])
@@ -101,11 +126,13 @@ def pose_vec_to_mat(vec: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, bottom], dim=-2)
 
 
+@full_precision
 def mat_to_pose_vec(T: torch.Tensor) -> torch.Tensor:
     """Pose vectors ...×6 (translation then axis-angle, radians) from SE(3) matrices ...×4×4."""
     return torch.cat([T[..., :3, 3], rotation_to_axis_angle(T[..., :3, :3])], dim=-1)
 
 
+@full_precision
 def invert_se3(T: torch.Tensor) -> torch.Tensor:
     """Inverse of rigid transforms ...×4×4: [Rᵀ | −Rᵀ t] (T_a_b → T_b_a)."""
     Rt = T[..., :3, :3].transpose(-1, -2)
@@ -114,6 +141,7 @@ def invert_se3(T: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, T[..., 3:, :]], dim=-2)
 
 
+@full_precision
 def compose(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Composition ``a @ b`` of transforms ...×4×4 (T_x_y @ T_y_z = T_x_z)."""
     return a @ b
@@ -126,6 +154,7 @@ def pixel_grid(height: int, width: int, *, dtype: torch.dtype, device: torch.dev
     return torch.stack([u, v, torch.ones_like(u)], dim=0)
 
 
+@full_precision
 def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     """Camera points B×3×H×W (metres) of every pixel of ``depth`` B×1×H×W with intrinsics K B×3×3."""
     b, _, h, w = depth.shape
@@ -134,6 +163,7 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     return rays.reshape(b, 3, h, w) * depth
 
 
+@full_precision
 def project(points: torch.Tensor, K: torch.Tensor, eps: float = 1e-7) -> Tuple[torch.Tensor, torch.Tensor]:
     """Pixel coordinates B×H×W×2 (u, v) and depth z B×1×H×W of camera points B×3×H×W.
 
@@ -147,6 +177,7 @@ def project(points: torch.Tensor, K: torch.Tensor, eps: float = 1e-7) -> Tuple[t
     return uv.permute(0, 2, 3, 1), points[:, 2:3]
 
 
+@full_precision
 def transform_points(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """Apply transforms T B×4×4 to points B×3×H×W."""
     b, _, h, w = points.shape
@@ -155,6 +186,7 @@ def transform_points(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     return out.reshape(b, 3, h, w)
 
 
+@full_precision
 def inverse_warp(src: torch.Tensor, tgt_depth: torch.Tensor, T_src_tgt: torch.Tensor,
                  K: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
     """Synthesize the target view by sampling the source image at the target's projected pixels.

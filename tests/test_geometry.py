@@ -225,3 +225,18 @@ def test_scale_intrinsics_numpy_and_torch():
     out_t = scale_intrinsics(Kt, 0.5, 0.25)
     assert isinstance(out_t, torch.Tensor) and out_t.shape == (3, 3, 3)
     np.testing.assert_allclose(out_t[2].numpy(), [[350, 0, 300], [0, 177.5, 45], [0, 0, 1]])
+
+
+def test_warp_stays_exact_under_bfloat16_autocast():
+    # at 416 px, bfloat16 (8 mantissa bits) would round pixel coordinates by up to 2 px
+    h, w = 16, 416
+    src = _smooth_image(h, w, dtype=torch.float32)
+    depth = torch.full((1, 1, h, w), 10.0)
+    K = _K(fx=300.0, fy=300.0, cx=207.3, cy=7.6, dtype=torch.float32)
+    T = _T(t=(1 / 30, 0, 0), dtype=torch.float32)  # exactly 1 px at fx = 300, z = 10
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        warped, valid = inverse_warp(src.bfloat16(), depth, T, K)
+    assert warped.dtype == torch.float32
+    ref = src.bfloat16().float()
+    np.testing.assert_allclose(warped[0, :, :, :-1].numpy(), ref[0, :, :, 1:].numpy(), atol=1e-4)
+    assert bool((valid[0, 0, :, :-1] == 1).all())

@@ -28,7 +28,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from savo.geometry import mat_to_pose_vec
+from savo.geometry import full_precision, mat_to_pose_vec
 
 
 def photometric_map(target: torch.Tensor, warped: torch.Tensor, alpha: float = 0.85,
@@ -64,6 +64,7 @@ def smoothness_loss(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
     return (dx * torch.exp(-ix)).mean() + (dy * torch.exp(-iy)).mean()
 
 
+@full_precision
 def compose_chain(T_consecutive: torch.Tensor, start: torch.Tensor | int, length: int) -> torch.Tensor:
     """``T_{a, a+k}`` = T[a] @ T[a+1] @ … @ T[a+k−1] from consecutive T[i] = T_{i, i+1} of shape B×N×4×4.
 
@@ -75,6 +76,7 @@ def compose_chain(T_consecutive: torch.Tensor, start: torch.Tensor | int, length
     return out
 
 
+@full_precision
 def pose_l1(T_a: torch.Tensor, T_b: torch.Tensor) -> torch.Tensor:
     """Mean L1 distance between the 6-vectors of two sets of transforms …×4×4."""
     return (mat_to_pose_vec(T_a) - mat_to_pose_vec(T_b)).abs().mean()
@@ -91,6 +93,7 @@ def trajectory_loss(direct: torch.Tensor, composed: torch.Tensor, detach_compose
     return pose_l1(direct, composed.detach() if detach_composed else composed)
 
 
+@full_precision
 def cycle_loss(T_fwd: torch.Tensor, T_bwd: torch.Tensor) -> torch.Tensor:
     """Forward-backward consistency: mean |pose vector of T_a_b @ T_b_a| (0 when they are exact inverses)."""
     return mat_to_pose_vec(T_fwd @ T_bwd).abs().mean()

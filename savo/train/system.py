@@ -57,7 +57,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from savo.errors import ConfigError
-from savo.geometry import invert_se3, inverse_warp, pose_vec_to_mat, scale_intrinsics
+from savo.geometry import compose, invert_se3, inverse_warp, pose_vec_to_mat, scale_intrinsics
 from savo.train import losses as L
 from savo.train.models import (DispNet, FlowEncoder, PatchGAN, PoseNet, SequenceModel, SfMDispNet, SfMPoseNet,
                                WGANCritic)
@@ -243,7 +243,7 @@ class SavoSystem(nn.Module):
         T_sc = pose_vec_to_mat(pose)  # B×S×4×4, T_{s,c}
         eye = torch.eye(4, dtype=T_sc.dtype, device=T_sc.device).expand(rgb.shape[0], 1, 4, 4)
         T_ic = torch.cat([T_sc[:, :c], eye, T_sc[:, c:]], 1)  # T_{i,c} for every frame i
-        T_cons = T_ic[:, :-1] @ invert_se3(T_ic[:, 1:])
+        T_cons = compose(T_ic[:, :-1], invert_se3(T_ic[:, 1:]))
         return T_cons, T_sc, masks
 
 
