@@ -270,6 +270,8 @@ def _check_batch(system: SavoSystem, batch: Dict[str, torch.Tensor]) -> Tuple[in
     if system.preset.sequential and tuple(batch["flow"].shape) != (b, n - 1, 2, h, w):
         raise ConfigError(f"batch['flow'] must be B×(L−1)×2×H×W = {(b, n - 1, 2, h, w)}, "
                           f"got {tuple(batch['flow'].shape)}.")
+    if tuple(batch["K"].shape) != (b, 3, 3):
+        raise ConfigError(f"batch['K'] must be B×3×3 = {(b, 3, 3)}, got {tuple(batch['K'].shape)}.")
     if not system.preset.sequential and n != system.cfg.seq_len:
         raise ConfigError(f"the sfmlearner PoseNet was built for snippets of {system.cfg.seq_len} frames, "
                           f"got {n}; set seq_len to {n} or feed {system.cfg.seq_len}-frame windows.")

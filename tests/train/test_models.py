@@ -162,7 +162,7 @@ def test_streaming_lstm_equals_one_long_call():
     torch.testing.assert_close(state[0], h_full)
     # and the state matters: restarting from zeros gives other outputs
     fresh, _ = lstm(codes[:, 5:])
-    assert float((fresh - full[:, 5:]).abs().max()) > 1e-3
+    assert float((fresh - full[:, 5:]).detach().abs().max()) > 1e-3
 
 
 def test_model_config_and_preset_errors():

@@ -105,6 +105,8 @@ def test_bad_batches_raise_config_errors(plane):
         compute_losses(system, {"rgb": batch["rgb"], "K": batch["K"]})
     with pytest.raises(ConfigError, match="flow"):
         compute_losses(system, dict(batch, flow=batch["flow"][:, :1]))
+    with pytest.raises(ConfigError, match="K"):
+        compute_losses(system, dict(batch, K=batch["K"][0]))
     with pytest.raises(ConfigError, match="snippets of 5"):
         compute_losses(_system("sfmlearner", n=5), batch)
     with pytest.raises(ConfigError, match="no discriminator"):
@@ -150,3 +152,14 @@ def test_streaming_inference_matches_the_batched_predictions(plane, name):
     else:
         torch.testing.assert_close(torch.stack(disps, 1), out.preds["disp"], atol=1e-5, rtol=1e-4)
         torch.testing.assert_close(torch.stack(poses[1:], 1), out.preds["T_src_tgt"], atol=1e-5, rtol=1e-4)
+
+
+def test_mixed_precision_keeps_geometry_in_float32(plane):
+    batch = _plane_batch(plane, 3)
+    system = _system("flow-lstm")
+    with torch.no_grad():
+        ref = compute_losses(system, batch)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = compute_losses(system, batch)
+    assert out.preds["T_src_tgt"].dtype == torch.float32 and out.preds["warped"].dtype == torch.float32
+    assert float(out.terms["photometric"]) == pytest.approx(float(ref.terms["photometric"]), rel=0.05)
