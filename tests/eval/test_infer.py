@@ -132,6 +132,61 @@ def test_run_system_composes_stream_steps(stream01):
     np.testing.assert_allclose(run.poses[:, 2, 3], 0.3 * np.arange(FRAMES), atol=1e-6)
 
 
+class _Recorder(_ForwardStub):
+    """Records the inputs predict_step gets."""
+
+    def __init__(self):
+        self.seen = []
+
+    def predict_step(self, prev, rgb, flow, state):
+        self.seen.append((rgb.clone(), None if flow is None else flow.clone()))
+        return super().predict_step(prev, rgb, flow, state)
+
+
+def test_training_size_other_than_shard_size_resizes_frames_and_flow(trained, stream01):
+    import torch
+    import torch.nn.functional as F
+
+    from savo.eval.infer import FramePrep, FrameSource, run_system
+
+    rec = _Recorder()
+    source = FrameSource(FramePrep(PREP_SIZE, (32, 32), "farneback", {}), "cpu")
+    run_system(rec, source, stream01.image_paths[:3], progress=False)
+    rgb, flow = _independent_inputs(trained, dataclasses.replace(stream01, image_paths=stream01.image_paths[:3]))
+    assert rec.seen[0][1] is None
+    for t, (x, f) in enumerate(rec.seen):
+        assert x.shape == (1, 3, 32, 32) and 0 <= x.min() and x.max() <= 1
+        if t:
+            want = F.interpolate(flow[0, t - 1:t], size=(32, 32), mode="bilinear", align_corners=False)
+            want = want * torch.tensor([0.5, 1.0]).view(1, 2, 1, 1)  # 64 -> 32 px wide, height unchanged
+            torch.testing.assert_close(f, want, atol=1e-3, rtol=1e-3)
+
+
+def test_sfmlearner_uses_the_snippet_centred_on_each_target(trained, stream01):
+    import torch
+
+    from savo.eval.infer import FramePrep, FrameSource, run_system
+    from savo.train.system import ModelConfig, SavoSystem, compute_losses
+
+    torch.manual_seed(0)
+    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
+    paths = stream01.image_paths[:5]
+    run = run_system(system, FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu"), paths,
+                     progress=False)
+    rgb, _ = _independent_inputs(trained, dataclasses.replace(stream01, image_paths=paths))
+    steps = []
+    with torch.no_grad():
+        for t in range(1, 5):
+            start = min(t - 1, 2)  # the snippet t-1, t, t+1 has t at its centre; the last one shifts inwards
+            T = compute_losses(system, {"rgb": rgb[:, start:start + 3], "K": torch.eye(3)[None] * 30})
+            steps.append(T.preds["T_src_tgt"][0, t - 1 - start].double().numpy())
+    expected = [np.eye(4)]
+    for step in steps:
+        expected.append(expected[-1] @ step)
+    assert np.abs(np.stack(steps)[:, :3, 3]).max() > 1e-6  # the untrained network still moves
+    np.testing.assert_allclose(run.poses, np.stack(expected), atol=1e-6)
+
+
 # --------------------------------------------------------------------------- against the batched model
 def _independent_inputs(trained, stream):
     """rgb 1×N×3×H×W and flow 1×(N−1)×2×H×W recomputed with cv2 and the manifest's parameters."""
