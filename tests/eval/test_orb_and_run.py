@@ -131,15 +131,3 @@ def test_cli_bad_input(odometry_snippet, tmp_path, capsys):
     assert not (tmp_path / "s1.json").exists()
     code, _, err = _savo(["eval", "--depth", "--data-root", root, "--split-file", str(short)], capsys)
     assert code == 2 and "--checkpoint" in err
-
-
-def test_checkpoint_branch_says_not_built(odometry_snippet, tmp_path):
-    import importlib.util
-
-    from savo.errors import NotBuiltError
-    from savo.eval.run import run_eval_command
-
-    if importlib.util.find_spec("savo.eval.infer") is not None:
-        pytest.skip("savo.eval.infer exists; its own tests cover --checkpoint")
-    with pytest.raises(NotBuiltError, match="--checkpoint"):
-        run_eval_command(data_root=odometry_snippet, seq="s1", checkpoint=tmp_path / "x.pt", out=tmp_path)
