@@ -217,11 +217,11 @@ class ShardWindows(Dataset):
         shard = bisect.bisect_right(self._starts, index) - 1
         start = index - self._starts[shard]
         f = self._file(shard)
-        rgb = torch.from_numpy(np.ascontiguousarray(f["rgb"][start:start + self.seq_len]))
-        flow = torch.from_numpy(f["flow"][start:start + self.seq_len - 1].astype(np.float32))
+        rgb_u8 = torch.from_numpy(f["rgb"][start:start + self.seq_len]).permute(0, 3, 1, 2)
+        flow_f16 = torch.from_numpy(f["flow"][start:start + self.seq_len - 1]).permute(0, 3, 1, 2)
         K = torch.from_numpy(np.asarray(f["K"], dtype=np.float32))
-        rgb = rgb.permute(0, 3, 1, 2).float().div_(255.0)
-        flow = flow.permute(0, 3, 1, 2).contiguous()
+        rgb = torch.empty(rgb_u8.shape, dtype=torch.float32).copy_(rgb_u8).div_(255.0)
+        flow = torch.empty(flow_f16.shape, dtype=torch.float32).copy_(flow_f16)
         if self.size != self.stored_size:
             rgb, flow, K = resize_window(rgb, flow, K, self.size)
         if self.augment is not None:
@@ -261,7 +261,8 @@ def flip_window(rgb: torch.Tensor, flow: torch.Tensor,
     """
     w = rgb.shape[-1]
     rgb = rgb.flip(-1)
-    flow = flow.flip(-1) * torch.tensor([-1.0, 1.0], dtype=flow.dtype).view(1, 2, 1, 1)
+    flow = flow.flip(-1)
+    flow[:, 0].neg_()
     K = K.clone()
     K[0, 2] = (w - 1) - K[0, 2]
     return rgb, flow, K
@@ -287,12 +288,16 @@ def scale_crop_window(rgb: torch.Tensor, flow: torch.Tensor, K: torch.Tensor, sc
 
 def jitter_window(rgb: torch.Tensor, brightness: float, contrast: float, saturation: float) -> torch.Tensor:
     """Colour jitter with one set of factors for every frame of the window (values stay in [0, 1])."""
-    gray_w = torch.tensor([0.299, 0.587, 0.114], dtype=rgb.dtype).view(1, 3, 1, 1)
-    out = rgb * brightness
-    mean = (out * gray_w).sum(1, keepdim=True).mean()
-    out = (out - mean) * contrast + mean
-    gray = (out * gray_w).sum(1, keepdim=True)
-    out = gray + (out - gray) * saturation
+    def luma(x: torch.Tensor) -> torch.Tensor:
+        return 0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3]
+
+    # brightness then contrast about the window's mean luma, folded into one affine map
+    mean = float(luma(rgb).mean()) * brightness
+    out = rgb * (brightness * contrast)
+    out += mean * (1.0 - contrast)
+    # saturation: blend with the luma of the result
+    gray = luma(out).mul_(1.0 - saturation)
+    out.mul_(saturation).add_(gray)
     return out.clamp_(0.0, 1.0)
 
 

@@ -282,7 +282,7 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
     loop = _Loop()
     start_step = 0
     resume_rng = None
-    if config.resume:
+    if config.resume and (ckpt_dir / "last.pt").exists():  # a run stopped before its first checkpoint restarts
         ckpt = load_checkpoint(ckpt_dir / "last.pt")
         saved = json.loads(ckpt["config"])
         if ckpt["preset"] != preset.name:
@@ -312,9 +312,9 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
 
     if ctx.is_main:
         atomic_write_bytes(out / "config.json", (json.dumps(description, indent=2) + "\n").encode())
-        metrics = MetricsLog(out / "metrics.csv", resume_step=start_step if config.resume else None)
+        metrics = MetricsLog(out / "metrics.csv", resume_step=start_step if resume_rng is not None else None)
         metrics.flush()
-        tb = TensorBoardLog(out / "tb", purge_step=start_step + 1 if config.resume else None)
+        tb = TensorBoardLog(out / "tb", purge_step=start_step + 1 if resume_rng is not None else None)
     loader_gen = torch.Generator().manual_seed(config.seed)
     loader = torch.utils.data.DataLoader(train_set, batch_size=config.batch_size, sampler=sampler,
                                          drop_last=True, num_workers=config.workers,

@@ -1,0 +1,139 @@
+"""Benchmark the training input pipeline: shards against decoding PNGs and computing flow on the fly.
+
+Three rates, in training windows (``--seq-len`` frames, default 9) per second:
+
+- shards: :class:`savo.train.data.ShardWindows` over a `savo prep` output, with
+  the training augmentation (flip, colour jitter), random windows, through a
+  DataLoader with ``--workers`` workers (0 = the training process itself);
+- on the fly: what the shards replace, for the same windows: decode the
+  ``seq_len`` PNGs, resize to the stored size, convert to gray and run
+  Farnebäck on the ``seq_len - 1`` pairs (prep's code path, one process);
+- model: the windows per second that training of ``--preset`` consumes
+  (``batch × steps/s``, forward + backward + Adam step) at the same size.
+
+Data: the real KITTI odometry snippets of ../shared/data (gray, replicated to
+RGB), prepped to ``--size`` with ``--split test`` so every frame is kept.
+
+    python bench/loader.py [--size 416x128] [--seq-len 9] [--windows 200] [--preset full]
+                           [--width-mult 1.0] [--batch 4] [--steps 3] [--workers 0] [--threads 1]
+
+With the defaults every path runs on one core (torch threads 1, cv2 threads 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+SNIPPET = Path(os.environ.get("SAVO_SHARED_DATA", REPO.parent / "shared" / "data")) / "kitti_odometry_snippet"
+
+
+def shard_rate(cache: Path, seq_len: int, windows: int, workers: int) -> float:
+    import torch
+
+    from savo.train.data import Augment, ShardWindows, WindowSampler, collate_windows
+
+    ds = ShardWindows(cache, "test", seq_len, augment=Augment())
+    sampler = WindowSampler(len(ds), seed=0)
+    loader = torch.utils.data.DataLoader(ds, batch_size=1, sampler=sampler, num_workers=workers,
+                                         collate_fn=collate_windows)
+    served, t0 = 0, time.perf_counter()
+    epoch = 0
+    while served < windows:
+        sampler.set_epoch(epoch)
+        for _ in loader:
+            served += 1
+            if served >= windows:
+                break
+        epoch += 1
+    return served / (time.perf_counter() - t0)
+
+
+def on_the_fly_rate(seq_len: int, size, windows: int) -> float:
+    import cv2
+    import numpy as np
+    import torch
+
+    from savo.kitti import read_image
+    from savo.prep.flow import load_backend
+    from savo.prep.frames import resize_frame, to_gray
+
+    cv2.setNumThreads(1)
+    backend = load_backend("farneback")
+    seqs = [sorted((d / "image_0").glob("*.png")) for d in sorted((SNIPPET / "sequences").iterdir())]
+    starts = [(s, i) for s, paths in enumerate(seqs) for i in range(len(paths) - seq_len + 1)]
+    rng = np.random.default_rng(0)
+    count = min(windows, 40)  # slow: a smaller sample gives the rate
+    t0 = time.perf_counter()
+    for j in rng.choice(len(starts), size=count):
+        s, i = starts[j]
+        frames = [resize_frame(read_image(p), size) for p in seqs[s][i:i + seq_len]]
+        gray = [to_gray(f) for f in frames]
+        flows = [backend(a, b) for a, b in zip(gray[:-1], gray[1:])]
+        torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).float().div_(255)
+        torch.from_numpy(np.stack(flows)).permute(0, 3, 1, 2)
+    return count / (time.perf_counter() - t0)
+
+
+def model_rate(cache: Path, preset: str, seq_len: int, width_mult: float, batch: int, steps: int) -> float:
+    import torch
+
+    from savo.train.data import ShardWindows, collate_windows
+    from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+
+    ds = ShardWindows(cache, "test", seq_len)
+    system = SavoSystem(preset, ModelConfig(width_mult=width_mult, size=ds.size, seq_len=seq_len))
+    opt = torch.optim.Adam(system.generator_parameters(), lr=1e-4)
+    batch_data = collate_windows([ds[i] for i in range(batch)])
+    weights = LossWeights()
+    for i in range(steps + 1):
+        if i == 1:  # the first step warms up the allocator
+            t0 = time.perf_counter()
+        opt.zero_grad()
+        compute_losses(system, batch_data, weights).total.backward()
+        opt.step()
+    return batch * steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", default="416x128")
+    ap.add_argument("--seq-len", type=int, default=9)
+    ap.add_argument("--windows", type=int, default=200)
+    ap.add_argument("--preset", default="full")
+    ap.add_argument("--width-mult", type=float, default=1.0)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads of the main process")
+    args = ap.parse_args()
+    size = tuple(int(v) for v in args.size.split("x"))
+
+    import torch
+
+    torch.set_num_threads(args.threads)  # every path gets the same cores (cv2 runs on one)
+
+    from savo.prep import PrepConfig, prep
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = Path(tmp) / "cache"
+        prep(PrepConfig(data_root=SNIPPET, layout="odometry", out=cache, split="test", size=size, workers=1),
+             progress=False)
+        shards = shard_rate(cache, args.seq_len, args.windows, args.workers)
+        fly = on_the_fly_rate(args.seq_len, size, args.windows)
+        model = model_rate(cache, args.preset, args.seq_len, args.width_mult, args.batch, args.steps)
+    print(f"windows of {args.seq_len} frames at {size[0]}x{size[1]}, torch threads {torch.get_num_threads()}, "
+          f"{os.cpu_count()} cores")
+    print(f"| source | windows/s | vs on the fly |\n|---|---|---|")
+    print(f"| shards (ShardWindows, augment, {args.workers} workers) | {shards:.1f} | {shards / fly:.1f}x |")
+    print(f"| on the fly (PNG decode + resize + Farneback) | {fly:.2f} | 1.0x |")
+    print(f"| model consumes ({args.preset}, width {args.width_mult}, batch {args.batch}) | {model:.2f} | "
+          f"{model / fly:.1f}x |")
+
+
+if __name__ == "__main__":
+    main()
