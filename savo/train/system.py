@@ -324,7 +324,7 @@ def _gan_fake(preds: Dict[str, Any]) -> torch.Tensor:
 
 
 def _run_sequential(system: SavoSystem, batch: Dict[str, torch.Tensor], weights: LossWeights
-                    ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any], List[torch.Tensor]]:
+                    ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
     rgb, flow, K = batch["rgb"], batch["flow"], batch["K"]
     b, n, _, h, w = rgb.shape
     ns = system.cfg.scales
@@ -338,7 +338,7 @@ def _run_sequential(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
     photo, reg, scale0 = _multiscale_appearance(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
     terms = {"photometric": photo, "mask_reg": reg,
-             "smooth": _smoothness([d for d in disps], rgb.flatten(0, 1), ns)}
+             "smooth": _smoothness(disps, rgb.flatten(0, 1), ns)}
     T_bl = T.reshape(b, n - 1, 4, 4)
     if system.preset.trajectory:
         terms["trajectory"] = _trajectory(system, rgb, disps_bl[0], T_bl, weights)
@@ -348,7 +348,7 @@ def _run_sequential(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     preds = {"disp": disps_bl[0], "T_src_tgt": T_bl, "pose_vec": pose.reshape(b, n - 1, 6),
              "target": rgb[:, 1:]}
     preds.update({k: v.reshape(b, n - 1, *v.shape[1:]) for k, v in scale0.items()})
-    return terms, preds, disps
+    return terms, preds
 
 
 def _trajectory(system: SavoSystem, rgb: torch.Tensor, disp0: torch.Tensor, T_cons: torch.Tensor,
@@ -371,7 +371,7 @@ def _trajectory(system: SavoSystem, rgb: torch.Tensor, disp0: torch.Tensor, T_co
 
 
 def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights: LossWeights
-                    ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any], List[torch.Tensor]]:
+                    ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
     rgb, K = batch["rgb"], batch["K"]
     b, n, _, h, w = rgb.shape
     ns = system.cfg.scales
@@ -393,7 +393,7 @@ def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     preds = {"disp": disp_all, "T_src_tgt": T_cons, "T_src_tgt_snippet": T_sc, "sources": src_idx,
              "target": targets}
     preds.update({k: v.reshape(b, s, *v.shape[1:]) for k, v in scale0.items()})
-    return terms, preds, disps
+    return terms, preds
 
 
 def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],
@@ -407,9 +407,9 @@ def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],
     weights = weights or LossWeights()
     _check_batch(system, batch)
     if system.preset.sequential:
-        terms, preds, _ = _run_sequential(system, batch, weights)
+        terms, preds = _run_sequential(system, batch, weights)
     else:
-        terms, preds, _ = _run_sfmlearner(system, batch, weights)
+        terms, preds = _run_sfmlearner(system, batch, weights)
     if system.discriminator is not None:
         with _frozen(system.discriminator):
             scores = system.discriminator(_gan_fake(preds))
