@@ -63,6 +63,7 @@ class TrainConfig:
     # schedule
     steps: int = 1000                   # generator steps
     epochs: Optional[int] = None        # if set: steps = epochs × batches per epoch
+    max_seconds: Optional[float] = None  # wall-clock budget: stop (and checkpoint) after the step that passes it
     log_every: int = 10
     ckpt_every: int = 500
     val_every: int = 500
@@ -96,6 +97,8 @@ class TrainConfig:
         for key in ("lr", "width_mult", "lr_gamma"):
             v = getattr(self, key)
             need(key, _is_number(v) and v > 0, "a positive number")
+        need("max_seconds", self.max_seconds is None or (_is_number(self.max_seconds) and self.max_seconds > 0),
+             "a positive number of seconds or null")
         need("critic_lr", self.critic_lr is None or (_is_number(self.critic_lr) and self.critic_lr > 0),
              "a positive number or null")
         for key in ("weight_decay", "grad_clip", "jitter"):

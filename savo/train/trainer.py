@@ -419,6 +419,10 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
                 del res, values
                 broadcast_buffers(system, ctx)
                 gen_sched.step()
+                if config.max_seconds is not None and step < total_steps:  # the budget: this step is the last
+                    spent = time.perf_counter() - t0 >= config.max_seconds
+                    if not all_true(not spent, ctx):  # every rank stops at the same step
+                        total_steps = step
                 row: Dict[str, float] = {}
                 if step % config.log_every == 0 or step == total_steps:
                     if loop.count:

@@ -190,3 +190,10 @@ def test_cli_trains_and_reports_errors_in_one_line(one_window, tmp_path, capsys)
         main(["train", "--data", str(tmp_path / "none"), "--ablation", "full", "--out", str(tmp_path / "r2")])
     assert exc.value.code == 2
     assert "not a savo shard set" in capsys.readouterr().err
+
+
+def test_time_budget_stops_with_a_checkpoint(one_window, tmp_path):
+    result = train(_config(one_window, tmp_path / "run", "flow-lstm", 1000, ["max_seconds=0.001"]), progress=False)
+    assert result.steps == 1
+    assert torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)["step"] == 1
+    assert [r["step"] for r in _rows(tmp_path / "run")] == ["1"]
