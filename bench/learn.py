@@ -1,0 +1,154 @@
+"""Benchmark learning: train presets on synthetic drives for a fixed CPU budget, score held-out drives.
+
+1. ``savo synth`` renders ``--train-drives + --test-drives`` odometry sequences
+   (dense depth and poses beside them); the first ones are prepped into shards
+   (``savo prep``, train split, one drive set aside for validation).
+2. Each preset of ``--presets`` trains for ``--minutes`` of wall clock on this
+   machine (``max_seconds``), all else equal (width, batch, seed).
+3. On the held-out drives: depth errors after per-image median scaling
+   (dense synthetic depth, no crop, cap 80 m) and the 5-frame snippet ATE
+   (SfMLearner protocol) of the composed trajectory, from the best checkpoint.
+4. Baselines that learn nothing: zero motion (every pose the identity), the
+   mean training motion (the mean consecutive ground-truth motion of the
+   training drives, repeated), and a constant depth map (after median scaling,
+   every pixel at the image's median depth).
+
+    python bench/learn.py [--out bench_learn] [--minutes 10] [--presets sfmlearner,full]
+                          [--train-drives 4] [--test-drives 2] [--frames 150] [--size 128x64]
+                          [--width-mult 0.5] [--batch 4] [--threads 2]
+
+Writes ``<out>/learn.md`` (the table) and ``<out>/learn.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def mean_motion(poses_list) -> np.ndarray:
+    """The mean consecutive motion inv(T_w_c[t-1]) @ T_w_c[t] of the drives, as one 4×4.
+
+    Averaged as pose vectors (translation, axis-angle), which is exact enough for the
+    small per-frame rotations of a drive.
+    """
+    import torch
+
+    from savo.geometry import mat_to_pose_vec, pose_vec_to_mat
+
+    rel = [np.linalg.inv(p[:-1]) @ p[1:] for p in poses_list]
+    vec = mat_to_pose_vec(torch.from_numpy(np.concatenate(rel)).double()).mean(0, keepdim=True)
+    return pose_vec_to_mat(vec)[0].numpy()
+
+
+def repeat_motion(T: np.ndarray, n: int) -> np.ndarray:
+    poses = [np.eye(4)]
+    for _ in range(n - 1):
+        poses.append(poses[-1] @ T)
+    return np.stack(poses)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="bench_learn")
+    ap.add_argument("--minutes", type=float, default=10.0, help="training budget per preset")
+    ap.add_argument("--presets", default="sfmlearner,full")
+    ap.add_argument("--train-drives", type=int, default=4)
+    ap.add_argument("--test-drives", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--size", default="128x64")
+    ap.add_argument("--width-mult", type=float, default=0.5)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    import torch
+
+    from savo.eval import infer
+    from savo.eval.depth import evaluate_depth_maps
+    from savo.eval.pose import snippet_ate
+    from savo.kitti import find_odometry_sequences, stream_poses
+    from savo.prep import PrepConfig, prep
+    from savo.synth import synthesize
+    from savo.train.config import build_config
+    from savo.train.trainer import train
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    size = tuple(int(v) for v in args.size.split("x"))
+    synth, cache = out / "synth", out / "cache"
+    n = args.train_drives + args.test_drives
+    if not (synth / "sequences").is_dir():
+        synthesize(out=synth, layout="odometry", drives=n, frames=args.frames, size=size, seed=args.seed,
+                   progress=False)
+    streams = {s.sequence: s for s in find_odometry_sequences(synth)}
+    names = sorted(streams)
+    train_names, test_names = names[:args.train_drives], names[args.train_drives:]
+    if not (cache / "manifest.json").is_file():
+        prep(PrepConfig(data_root=synth, layout="odometry", out=cache, split="train", seqs=tuple(train_names),
+                        size=size, val_fraction=1.0 / args.train_drives, min_flow=0.25, window=5,
+                        seed=args.seed), progress=False)
+
+    rows = []
+
+    def score(label, poses_fn, depth_fn):
+        ates, depth = [], None
+        gts_all, preds_all = [], []
+        for name in test_names:
+            stream = streams[name]
+            gt = stream_poses(stream)
+            ates.append(snippet_ate(gt, poses_fn(stream), 5)[0])
+            if depth_fn is not None:
+                gts = [infer.read_depth_png(p) for p in infer.depth_gt_paths(stream, infer.dense_depth_dir(stream))]
+                gts_all += gts
+                preds_all += depth_fn(stream, gts)
+        if preds_all:
+            depth = evaluate_depth_maps(gts_all, preds_all, crop="none", max_depth=80.0)
+        rows.append({"method": label, "ate5": float(np.mean(ates)), "depth": depth})
+
+    train_poses = [stream_poses(streams[n_]) for n_ in train_names]
+    T_mean = mean_motion(train_poses)
+    score("zero motion / constant depth", lambda s: repeat_motion(np.eye(4), len(s.image_paths)),
+          lambda s, gts: [np.ones_like(g) for g in gts])
+    score("mean training motion", lambda s: repeat_motion(T_mean, len(s.image_paths)), None)
+
+    budgets = {}
+    for preset in args.presets.split(","):
+        run = out / "runs" / preset
+        seq_len = 3 if preset == "sfmlearner" else 5
+        overrides = [] if preset == "sfmlearner" else ["loss.intervals=[2,4]"]
+        config = build_config(cli=dict(data=cache, out=run, ablation=preset, steps=10 ** 7,
+                                       max_seconds=args.minutes * 60, batch_size=args.batch, seq_len=seq_len,
+                                       width_mult=args.width_mult, device="cpu", seed=args.seed, log_every=25,
+                                       val_every=250, ckpt_every=250, val_batches=10,
+                                       resume=(run / "config.json").is_file()),
+                              overrides=overrides)
+        t0 = time.perf_counter()
+        result = train(config, progress=True)
+        budgets[preset] = {"steps": result.steps, "seconds": time.perf_counter() - t0}
+        ckpt = result.best_checkpoint or result.last_checkpoint
+        score(f"{preset} ({result.steps} steps)",
+              lambda s: infer.predict_trajectory(ckpt, s, device="cpu", progress=False),
+              lambda s, gts: infer.predict_depth_sequence(ckpt, s, device="cpu", progress=False))
+
+    lines = [f"Held-out synthetic drives {', '.join(test_names)} ({args.frames} frames, {size[0]}x{size[1]}); "
+             f"training on {', '.join(train_names)}; {args.minutes:g} min per preset on {args.threads} CPU threads, "
+             f"width {args.width_mult}, batch {args.batch}.", "",
+             "| method | 5-frame ATE (m) | Abs Rel | Sq Rel | RMSE | δ<1.25 |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        d = r["depth"]
+        cells = [f"{d[k]:.3f}" for k in ("abs_rel", "sq_rel", "rmse", "a1")] if d else ["", "", "", ""]
+        lines.append(f"| {r['method']} | {r['ate5']:.4f} | " + " | ".join(cells) + " |")
+    table = "\n".join(lines)
+    print(table)
+    (out / "learn.md").write_text(table + "\n")
+    (out / "learn.json").write_text(json.dumps({"rows": rows, "budgets": budgets, "args": vars(args)}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
