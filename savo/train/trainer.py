@@ -122,6 +122,7 @@ def run_description(config: TrainConfig, size) -> Dict[str, Any]:
     preset = get_preset(config.ablation)
     cfg = config.to_dict()
     cfg["size"] = list(size)
+    cfg["resume"] = False  # an action of one invocation, not part of the run's configuration
     return {"savo_version": __version__, "config": cfg, "preset": dataclass_dict(preset),
             "model_config": dataclass_dict(make_model_config(config, size)),
             "loss_weights": dataclass_dict(make_loss_weights(config))}
