@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import pickle
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -193,3 +194,28 @@ def test_missing_split_and_missing_shard_file(tmp_path, make_shards):
     (tmp_path / manifest["shards"][0]["path"]).unlink()
     with pytest.raises(ShardError, match="missing"):
         ShardWindows(tmp_path, "train", seq_len=3)
+
+
+def test_reads_real_prep_output(odometry_snippet, tmp_path):
+    """`savo prep` of the real KITTI snippet: each window is the resized source PNGs, in order."""
+    import cv2
+
+    from savo.kitti import read_image
+    from savo.prep import PrepConfig, prep
+
+    cache = tmp_path / "cache"
+    prep(PrepConfig(data_root=odometry_snippet, layout="odometry", out=cache, split="test", size=(64, 32),
+                    workers=1), progress=False)
+    ds = ShardWindows(cache, "test", seq_len=5)
+    assert ds.size == (64, 32) and len(ds) > 0
+    for index in (0, len(ds) - 1):
+        path, start = ds.locate(index)
+        with h5py.File(path, "r") as f:
+            frames = f["frame_index"][start:start + 5]
+            sequence = f.attrs["sequence"]
+        pngs = sorted((odometry_snippet / "sequences" / sequence / "image_0").glob("*.png"))
+        expected = np.stack([cv2.resize(read_image(pngs[i]), (64, 32), interpolation=cv2.INTER_AREA)
+                             for i in frames])
+        got = (ds[index]["rgb"] * 255).round().byte().permute(0, 2, 3, 1).numpy()
+        assert np.array_equal(got, expected)
+        assert list(np.diff(frames)) == [1, 1, 1, 1]
