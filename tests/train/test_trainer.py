@@ -75,6 +75,8 @@ def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
     assert "val_total" in rows[1] and rows[1]["val_total"] != "" and rows[0]["val_total"] == ""
     for name in ("loss_curves.png", "samples.png"):
         assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    pytest.importorskip("tensorboard")
+    assert list((run / "tb").glob("events.out.tfevents.*"))
     ckpt = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
     assert ckpt["format"] == "savo-checkpoint" and ckpt["version"] == 1 and ckpt["step"] == 4
     assert {"generator", "critic"} <= set(ckpt["optimizers"]) and {"python", "numpy", "torch"} <= set(ckpt["rng"])
