@@ -54,13 +54,18 @@ def resolve_device(device: str = "auto") -> str:
 
 
 def frame_prep(description: Dict[str, Any], checkpoint: "Path | str") -> FramePrep:
-    """The FramePrep of a run description (config.json content), read from its shard set's manifest.
+    """The FramePrep of a run description (config.json content).
 
-    CheckpointError naming the checkpoint when the shard set it was trained on is gone or
-    records no flow backend.
+    Taken from the description's ``prep`` record (written by the trainer), else, for older
+    checkpoints, from the manifest of the shard set it was trained on; CheckpointError naming
+    the checkpoint when neither is there.
     """
     cfg = description.get("config", {})
     train_size = tuple(int(v) for v in (cfg.get("size") or description["model_config"]["size"]))
+    prep = description.get("prep") or {}
+    if prep.get("flow") and prep.get("size"):  # recorded in the checkpoint itself
+        return FramePrep(tuple(int(v) for v in prep["size"]), train_size, str(prep["flow"]),
+                         dict(prep.get("flow_params") or {}))
     manifest_path = Path(str(cfg.get("data", ""))) / "manifest.json"
     try:
         prep = json.loads(manifest_path.read_text()).get("config", {})

@@ -125,7 +125,18 @@ def run_description(config: TrainConfig, size) -> Dict[str, Any]:
     cfg["resume"] = False  # an action of one invocation, not part of the run's configuration
     return {"savo_version": __version__, "config": cfg, "preset": dataclass_dict(preset),
             "model_config": dataclass_dict(make_model_config(config, size)),
-            "loss_weights": dataclass_dict(make_loss_weights(config))}
+            "loss_weights": dataclass_dict(make_loss_weights(config)),
+            "prep": prep_record(Path(config.data))}
+
+
+def prep_record(data: Path) -> Dict[str, Any]:
+    """How the shards were made (stored size, flow backend and its parameters), from their manifest.
+
+    Kept in config.json and every checkpoint, so inference prepares frames the same way
+    without the shard set.
+    """
+    prep = json.loads((data / "manifest.json").read_text()).get("config", {})
+    return {"size": prep.get("size"), "flow": prep.get("flow"), "flow_params": prep.get("flow_params") or {}}
 
 
 def build_system(description: Dict[str, Any]) -> torch.nn.Module:

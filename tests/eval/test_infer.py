@@ -327,21 +327,34 @@ def test_bad_checkpoint_exits_2_with_one_line(trained, tmp_path, capsys, kind):
         assert "version 99" in lines[0]
 
 
-def test_checkpoint_without_its_shard_set_is_refused(trained, tmp_path):
+def test_checkpoint_carries_its_prep_settings(trained, tmp_path):
+    # The checkpoint records how frames and flow were prepared, so it runs without its shard set
+    # and gives the same trajectory; a checkpoint without that record (older runs) needs the shard set.
+    import numpy as np
     import torch
 
     from savo.errors import CheckpointError
     from savo.eval.infer import predict_trajectory
     from savo.eval.run import find_sequence
 
+    stream = find_sequence(trained["root"], "01")
     data = torch.load(trained["ckpt"], map_location="cpu", weights_only=True)
     config = json.loads(data["config"])
+    manifest = json.loads((trained["data"] / "manifest.json").read_text())["config"]
+    assert config["prep"] == {"size": manifest["size"], "flow": manifest["flow"],
+                              "flow_params": manifest["flow_params"]}
     config["config"]["data"] = str(tmp_path / "gone")
     data["config"] = json.dumps(config)
     moved = tmp_path / "moved.pt"
     torch.save(data, moved)
+    expected = predict_trajectory(trained["ckpt"], stream, device="cpu", progress=False)
+    np.testing.assert_allclose(predict_trajectory(moved, stream, device="cpu", progress=False), expected,
+                               atol=1e-6)
+    del config["prep"]
+    data["config"] = json.dumps(config)
+    torch.save(data, moved)
     with pytest.raises(CheckpointError, match="manifest.json"):
-        predict_trajectory(moved, find_sequence(trained["root"], "01"), device="cpu", progress=False)
+        predict_trajectory(moved, stream, device="cpu", progress=False)
 
 
 def test_eval_depth_split_end_to_end_on_raw_layout(trained, tmp_path, capsys):
