@@ -1,10 +1,10 @@
 """Running a trained checkpoint over frames: trajectories, depth maps, and depth against dense ground truth.
 
 Frames are prepared exactly as ``savo prep`` prepared the training shards: read,
-resized with ``cv2.INTER_AREA`` to the shard size recorded in the shard set's
-``manifest.json`` (whose path the checkpoint's configuration records as
-``data``), flow between consecutive resized grayscale frames with the flow
-backend and parameters recorded there; when the run trained at another size
+resized with ``cv2.INTER_AREA`` to the shard size, flow between consecutive
+resized grayscale frames with the flow backend and parameters the shards were
+made with (the checkpoint's ``prep`` record; older checkpoints name their
+shard set's ``manifest.json`` through ``data``); when the run trained at another size
 than the shards', frames and flow are then resized as the training loader
 does (:func:`savo.train.data.resize_window`). Camera intrinsics are not needed:
 no network takes K.
