@@ -24,16 +24,15 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Tuple
 
 import numpy as np
 
+from savo.atomic import atomic_write_text
 from savo.errors import ConfigError
 
 PRESETS = ("full", "sfmlearner")
@@ -140,16 +139,8 @@ def _load_or_make_plan(out: Path, minutes: float, device: str) -> DemoPlan:
                           f"({saved.get('minutes')} min on {saved.get('device')}); add --fresh to start over "
                           "or give the same options again.")
     plan = make_plan(minutes, device)
-    _write_text(path, json.dumps(asdict(plan), indent=2) + "\n")
+    atomic_write_text(path, json.dumps(asdict(plan), indent=2) + "\n")
     return plan
-
-
-def _write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
 
 
 # --------------------------------------------------------------------------- stages
@@ -370,5 +361,5 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
     lines += ["", "Artefacts: synthetic data in `data/`, shards in `cache/`, run folders in `runs/`, "
               "results JSON and trajectories in `results/`."]
     report = "\n".join(lines) + "\n"
-    _write_text(out / "report.md", report)
+    atomic_write_text(out / "report.md", report)
     return report

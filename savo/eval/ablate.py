@@ -230,7 +230,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
     from savo.eval.depth import check_split_frames, parse_split_file
     from savo.eval.run import evaluate_sequence, find_sequence, orb_baseline, parse_lengths, write_json
     from savo.prep.config import parse_seqs
-    from savo.train.logs import atomic_write_bytes
+    from savo.atomic import atomic_write_bytes
 
     if data is None or out is None:
         raise ConfigError("savo ablate needs --data (a prep output folder) and --out (the results folder).")

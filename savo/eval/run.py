@@ -18,13 +18,12 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from savo.atomic import atomic_write_bytes
 from savo.errors import ConfigError, DataError, file_error
 from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, check_pair, check_trajectory,
                             kitti_errors, rpe, snippet_ate)
@@ -32,19 +31,6 @@ from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, 
 TrajectoryPredictor = Callable[[Any], Union[np.ndarray, Tuple[np.ndarray, Dict[str, Any]]]]
 DepthPredictor = Callable[[Path], np.ndarray]
 TABLE_KEYS = ("ate", "snippet_ate_mean", "snippet_ate_std", "t_err", "r_err", "rpe_trans", "rpe_rot")
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _json_ready(value):
@@ -61,7 +47,7 @@ def _json_ready(value):
 
 def write_json(path: Path, data: dict) -> None:
     """Write ``data`` as indented JSON (NaN → null), atomically."""
-    _atomic_write_bytes(Path(path), (json.dumps(_json_ready(data), indent=2) + "\n").encode())
+    atomic_write_bytes(Path(path), (json.dumps(_json_ready(data), indent=2) + "\n").encode())
 
 
 def parse_lengths(value: "str | Sequence[float] | None") -> tuple:
@@ -241,7 +227,7 @@ def plot_trajectory(path: Path, gt: np.ndarray, pred_aligned: np.ndarray, title:
     ax.legend(loc="best", fontsize=8)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
-    _atomic_write_bytes(Path(path), buf.getvalue())
+    atomic_write_bytes(Path(path), buf.getvalue())
 
 
 def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: "Path | str",

@@ -9,12 +9,12 @@ destination folder and renames it into place, so a crash never leaves half a fil
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterable, Optional
 
 import numpy as np
 
+from savo.atomic import atomic_write_bytes
 from savo.errors import file_error
 
 
@@ -51,25 +51,6 @@ def parse_floats(path: "os.PathLike[str] | str", line_no: int, fields: Iterable[
         raise file_error(path, f"{what} has {values.size} numbers", line=line_no,
                          fix=f"expected {expected}")
     return values
-
-
-def atomic_write_bytes(path: "os.PathLike[str] | str", data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, then os.replace).
-
-    Creates missing parent folders. Returns the final path.
-    """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return p
 
 
 def atomic_write_text(path: "os.PathLike[str] | str", lines: Iterable[str], final_newline: bool = True) -> Path:

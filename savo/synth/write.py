@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from savo import kitti
+from savo.atomic import atomic_write_text
 from savo.errors import ConfigError, file_error
 from savo.synth import calib
 from savo.synth.drive import Drive, make_drive, render_frame
@@ -78,12 +79,6 @@ def _check(out: Path, layout: str, drives: int, frames: int, size, overwrite: bo
     return W, H
 
 
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _depth_png(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(depth.astype(np.float64) * 256.0), 0, 65535).astype(np.uint16)
 
@@ -127,7 +122,7 @@ def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], bar, pool) -> N
         kitti.write_velodyne(tmp / "velodyne_points" / "data" / f"{name}.bin", scan(depth2, rgb2, d.size))
     for i, packet in enumerate(oxts_packets(d.T_w_c2, d.size, d.seed, d.drive)):
         kitti.write_oxts(tmp / "oxts" / "data" / f"{i:010d}.txt", packet)
-    _write_text(tmp / "oxts" / "dataformat.txt", OXTS_DATAFORMAT)
+    atomic_write_text(tmp / "oxts" / "dataformat.txt", OXTS_DATAFORMAT)
     for sub in [f"image_0{c}" for c in cams] + ["depth_02", "oxts", "velodyne_points"]:
         kitti.write_timestamps(tmp / sub / "timestamps.txt", times)
 

@@ -19,7 +19,6 @@ checkpoint under its final name is always whole.
 from __future__ import annotations
 
 import json
-import os
 import random
 from pathlib import Path
 from typing import Any, Dict, Tuple
@@ -27,6 +26,7 @@ from typing import Any, Dict, Tuple
 import numpy as np
 import torch
 
+from savo.atomic import atomic_path
 from savo.errors import CheckpointError, file_error
 
 FORMAT = "savo-checkpoint"
@@ -38,13 +38,8 @@ def save_checkpoint(path: Path, payload: Dict[str, Any]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = {"format": FORMAT, "version": VERSION, **payload}
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         torch.save(data, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -41,7 +41,8 @@ from savo.train.config import TrainConfig, dataclass_dict
 from savo.train.data import Augment, ShardWindows, WindowSampler, available_splits, collate_windows
 from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_buffers,
                                     broadcast_module, broadcast_object, cleanup, mean_values, setup)
-from savo.train.logs import MetricsLog, TensorBoardLog, atomic_write_bytes, plot_loss_curves, plot_samples
+from savo.atomic import atomic_write_bytes
+from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples
 
 
 class NonFiniteLossError(SavoError):
