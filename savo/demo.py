@@ -198,26 +198,6 @@ def _segment_lengths(gt: np.ndarray) -> Tuple[float, ...]:
     return tuple(round(total * f, 1) for f in (0.1, 0.2, 0.3, 0.4, 0.5)) if total > 1 else (1.0,)
 
 
-def _plot_all(path: Path, gt: np.ndarray, aligned: Dict[str, np.ndarray], title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6, 6), dpi=100)
-    ax = fig.add_subplot(1, 1, 1)
-    ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2.5, label="ground truth")
-    for (name, poses), style in zip(aligned.items(), ("r-", "b-", "g--", "m:")):
-        ax.plot(poses[:, 0, 3], poses[:, 2, 3], style, lw=1.5, label=name)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_title(title, fontsize=9)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.savefig(path, bbox_inches="tight")
-
-
 def _depth_strip(path: Path, stream, depths: Dict[str, List[np.ndarray]], gt_dir: Path) -> None:
     """Rows: input frames, ground-truth depth, then each model's predicted depth (inverse depth shown)."""
     import matplotlib
@@ -284,7 +264,7 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
     from savo.eval.infer import evaluate_depth_on_stream, predict_depth_sequence
     from savo.eval.pose import align_umeyama, apply_alignment
     from savo.eval.run import checkpoint_predictor, evaluate_sequence, find_sequence, ground_truth, \
-        orb_baseline, zero_motion
+        orb_baseline, plot_trajectories, zero_motion
 
     out = Path(out)
     if fresh and out.exists():
@@ -334,7 +314,7 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
         pred = read_poses(folder / f"pred_{stream.sequence}.txt")
         s, rot, t = align_umeyama(gt[:, :3, 3], pred[:, :3, 3], "sim3")
         aligned[name] = apply_alignment(pred, s, rot, t)
-    _plot_all(out / "trajectories.png", gt, aligned, f"held-out sequence, {len(gt)} frames, sim3 alignment")
+    plot_trajectories(out / "trajectories.png", gt, aligned, f"held-out sequence, {len(gt)} frames, sim3 alignment")
     depth_dir = stream.root / "sequences" / stream.sequence / "depth_2"
     depth_results, depths = {}, {}
     for preset in PRESETS:

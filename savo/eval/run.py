@@ -209,6 +209,11 @@ def compare(gt: np.ndarray, predictions: Mapping[str, np.ndarray], align: str = 
 
 def plot_trajectory(path: Path, gt: np.ndarray, pred_aligned: np.ndarray, title: str) -> None:
     """Top view (x right, z forward, metres) of ground truth and aligned prediction, as a PNG (atomic)."""
+    plot_trajectories(path, gt, {"prediction (aligned)": pred_aligned}, title)
+
+
+def plot_trajectories(path: Path, gt: np.ndarray, aligned: Mapping[str, np.ndarray], title: str) -> None:
+    """Top view (x right, z forward, metres) of ground truth and several aligned predictions (PNG, atomic)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -217,7 +222,8 @@ def plot_trajectory(path: Path, gt: np.ndarray, pred_aligned: np.ndarray, title:
     fig = Figure(figsize=(5.5, 5.5), dpi=100)
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
-    ax.plot(pred_aligned[:, 0, 3], pred_aligned[:, 2, 3], "r--", lw=1.5, label="prediction (aligned)")
+    for (name, poses), style in zip(aligned.items(), ("r--", "b-", "g-.", "m:", "c--", "y-")):
+        ax.plot(poses[:, 0, 3], poses[:, 2, 3], style, lw=1.5, label=name)
     ax.plot(gt[0, 0, 3], gt[0, 2, 3], "go", label="start")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
