@@ -26,7 +26,6 @@ from typing import Optional
 import kornia
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
 from savo.geometry import full_precision, mat_to_pose_vec
 
@@ -50,8 +49,13 @@ def appearance_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Ten
 
 
 def mask_regulariser(mask: torch.Tensor) -> torch.Tensor:
-    """SfMLearner's explainability regulariser: binary cross-entropy of the mask toward 1 (= mean −log m)."""
-    return F.binary_cross_entropy(mask, torch.ones_like(mask))
+    """SfMLearner's explainability regulariser: binary cross-entropy of the mask toward 1 (= mean −log m).
+
+    Computed by hand with m clamped to at least 1e-30 (−log ≤ 69, finite gradients at m = 0) rather than
+    with ``F.binary_cross_entropy``, which raises on NaN: a NaN mask gives NaN here, so the trainer's
+    non-finite check names the term.
+    """
+    return -torch.log(mask.clamp_min(1e-30)).mean()
 
 
 def smoothness_loss(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:

@@ -59,6 +59,21 @@ def test_mask_regulariser_values():
     assert float(L.mask_regulariser(torch.ones(2, 1, 4, 4))) == pytest.approx(0.0, abs=1e-6)
     assert float(L.mask_regulariser(torch.full((2, 1, 4, 4), 0.5))) == pytest.approx(math.log(2), rel=1e-6)
     assert float(L.mask_regulariser(torch.full((1, 1, 4, 4), 0.1))) == pytest.approx(-math.log(0.1), rel=1e-5)
+    m = torch.rand(2, 1, 4, 4, generator=torch.Generator().manual_seed(3)).clamp_min(1e-3)
+    expected = float(torch.nn.functional.binary_cross_entropy(m, torch.ones_like(m)))
+    assert float(L.mask_regulariser(m)) == pytest.approx(expected, rel=1e-5)
+
+
+def test_mask_regulariser_nan_and_zero():
+    """A NaN mask gives NaN (for the trainer's non-finite check), a zero mask a finite value and gradient."""
+    bad = torch.full((1, 1, 4, 4), 0.5)
+    bad[0, 0, 1, 2] = float("nan")
+    assert math.isnan(float(L.mask_regulariser(bad)))
+    zero = torch.zeros(1, 1, 4, 4, requires_grad=True)
+    value = L.mask_regulariser(zero)
+    value.backward()
+    assert math.isfinite(float(value)) and float(value) > 60
+    assert torch.isfinite(zero.grad).all()
 
 
 def test_smoothness_zero_for_constant_scale_invariant_and_edge_aware():

@@ -99,12 +99,9 @@ def _nan_flows(path):
 def test_nonfinite_loss_stops_naming_the_term_or_is_skipped(tmp_path, make_shards):
     data = make_shards(tmp_path / "data", [("train", 5, 0), ("train", 5, 1)])
     _nan_flows(data / "shards" / "train" / "01_image_02_000.h5")
-    # (without the explainability mask: its BCE regulariser raises on NaN instead of returning it)
-    no_mask = ["model.explainability=false"]
     with pytest.raises(NonFiniteLossError, match="loss term 'photometric' is nan.*--skip-nonfinite"):
-        train(_config(data, tmp_path / "stop", "flow-lstm", 6, no_mask), progress=False)
-    result = train(_config(data, tmp_path / "skip", "flow-lstm", 6, no_mask + ["skip_nonfinite=true"]),
-                   progress=False)
+        train(_config(data, tmp_path / "stop", "flow-lstm", 6), progress=False)
+    result = train(_config(data, tmp_path / "skip", "flow-lstm", 6, ["skip_nonfinite=true"]), progress=False)
     assert result.skipped == 3  # one epoch: 3 good windows, 3 poisoned ones
     assert all(torch.isfinite(p).all() for p in result.system.parameters())
     assert len(_rows(tmp_path / "skip")) == 6
