@@ -15,7 +15,11 @@
 
     python bench/learn.py [--out bench_learn] [--minutes 10] [--presets sfmlearner,full]
                           [--train-drives 4] [--test-drives 2] [--frames 150] [--size 128x64]
-                          [--width-mult 0.5] [--batch 4] [--threads 2]
+                          [--width-mult 0.5] [--batch 4] [--threads 2] [--seq-len 5] [--sfm-seq-len 3]
+                          [--set KEY=VALUE ...]
+
+``--set`` passes a training option (as ``savo train --set``) to every preset.
+docs/learning.md has the measured tables and what limits them.
 
 Writes ``<out>/learn.md`` (the table) and ``<out>/learn.json``.
 """
@@ -65,6 +69,10 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seq-len", type=int, default=5, help="window length of the sequential presets")
+    ap.add_argument("--sfm-seq-len", type=int, default=3, help="snippet length of sfmlearner")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a training option for every preset (repeatable)")
     args = ap.parse_args()
 
     import torch
@@ -120,8 +128,9 @@ def main() -> None:
     budgets = {}
     for preset in args.presets.split(","):
         run = out / "runs" / preset
-        seq_len = 3 if preset == "sfmlearner" else 5
-        overrides = [] if preset == "sfmlearner" else ["loss.intervals=[2,4]"]
+        seq_len = args.sfm_seq_len if preset == "sfmlearner" else args.seq_len
+        intervals = [k for k in (2, 4, 8) if k < seq_len]
+        overrides = ([] if preset == "sfmlearner" else [f"loss.intervals={intervals}"]) + list(args.set)
         config = build_config(cli=dict(data=cache, out=run, ablation=preset, steps=10 ** 7,
                                        max_seconds=args.minutes * 60, batch_size=args.batch, seq_len=seq_len,
                                        width_mult=args.width_mult, device="cpu", seed=args.seed, log_every=25,
@@ -138,7 +147,10 @@ def main() -> None:
 
     lines = [f"Held-out synthetic drives {', '.join(test_names)} ({args.frames} frames, {size[0]}x{size[1]}); "
              f"training on {', '.join(train_names)}; {args.minutes:g} min per preset on {args.threads} CPU threads, "
-             f"width {args.width_mult}, batch {args.batch}.", "",
+             f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
+             f"({args.sfm_seq_len} for sfmlearner)" + (f", {' '.join(args.set)}" if args.set else "") + "; "
+             + ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items()) + ".",
+             "",
              "| method | 5-frame ATE (m) | Abs Rel | Sq Rel | RMSE | δ<1.25 |", "|---|---|---|---|---|---|"]
     for r in rows:
         d = r["depth"]
