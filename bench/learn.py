@@ -1,20 +1,25 @@
 """Benchmark learning: train presets on synthetic drives for a fixed CPU budget, score held-out drives.
 
-1. ``savo synth`` renders ``--train-drives + --test-drives`` odometry sequences
-   (dense depth and poses beside them); the first ones are prepped into shards
-   (``savo prep``, train split, one drive set aside for validation).
+1. ``savo synth`` renders ``--train-drives`` odometry sequences of ``--seed``
+   and ``--test-drives`` of ``--seed`` + 1000 (dense depth and poses beside
+   them); the training ones are prepped into shards (``savo prep``, train
+   split, one drive set aside for validation).
 2. Each preset of ``--presets`` trains for ``--minutes`` of wall clock on this
    machine (``max_seconds``), all else equal (width, batch, seed).
 3. On the held-out drives: depth errors after per-image median scaling
    (dense synthetic depth, no crop, cap 80 m) and the 5-frame snippet ATE
    (SfMLearner protocol) of the composed trajectory, from the best checkpoint.
+   The held-out drives are rendered from another seed (other streets) and are
+   longer (``--test-frames``, default 400), so that they hold curves and stops
+   as the training drives and KITTI 09/10 do: a straight held-out drive makes
+   the mean-motion baseline exact by construction (see docs/learning.md).
 4. Baselines that learn nothing: zero motion (every pose the identity), the
    mean training motion (the mean consecutive ground-truth motion of the
    training drives, repeated), and a constant depth map (after median scaling,
    every pixel at the image's median depth).
 
     python bench/learn.py [--out bench_learn] [--minutes 10] [--presets sfmlearner,full]
-                          [--train-drives 4] [--test-drives 2] [--frames 150] [--size 128x64]
+                          [--train-drives 4] [--test-drives 2] [--frames 150] [--test-frames 400] [--size 128x64]
                           [--width-mult 0.5] [--batch 4] [--threads 2] [--seq-len 5] [--sfm-seq-len 3]
                           [--set KEY=VALUE ...]
 
@@ -47,6 +52,13 @@ def mean_motion(poses_list) -> np.ndarray:
     rel = [np.linalg.inv(p[:-1]) @ p[1:] for p in poses_list]
     vec = mat_to_pose_vec(torch.from_numpy(np.concatenate(rel)).double()).mean(0, keepdim=True)
     return pose_vec_to_mat(vec)[0].numpy()
+
+
+def heading_change_deg(poses: np.ndarray) -> float:
+    """Sum of the absolute per-frame rotation angles of a trajectory, in degrees (how much it turns)."""
+    rel = np.linalg.inv(poses[:-1]) @ poses[1:]
+    cos = np.clip((np.trace(rel[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1)
+    return float(np.degrees(np.arccos(cos)).sum())
 
 
 def repeat_motion(T: np.ndarray, n: int) -> np.ndarray:
@@ -96,7 +108,9 @@ def main() -> None:
     ap.add_argument("--presets", default="sfmlearner,full")
     ap.add_argument("--train-drives", type=int, default=4)
     ap.add_argument("--test-drives", type=int, default=2)
-    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
+    ap.add_argument("--test-frames", type=int, default=400,
+                    help="frames of each held-out drive (long enough to hold curves and stops, as KITTI 09/10 do)")
     ap.add_argument("--size", default="128x64")
     ap.add_argument("--width-mult", type=float, default=0.5)
     ap.add_argument("--batch", type=int, default=4)
@@ -124,14 +138,16 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     size = tuple(int(v) for v in args.size.split("x"))
-    synth, cache = out / "synth", out / "cache"
-    n = args.train_drives + args.test_drives
+    synth, synth_test, cache = out / "synth", out / "synth_test", out / "cache"
     if not (synth / "sequences").is_dir():
-        synthesize(out=synth, layout="odometry", drives=n, frames=args.frames, size=size, seed=args.seed,
-                   progress=False)
-    streams = {s.sequence: s for s in find_odometry_sequences(synth)}
-    names = sorted(streams)
-    train_names, test_names = names[:args.train_drives], names[args.train_drives:]
+        synthesize(out=synth, layout="odometry", drives=args.train_drives, frames=args.frames, size=size,
+                   seed=args.seed, progress=False)
+    if not (synth_test / "sequences").is_dir():  # another seed: other streets, never seen in training
+        synthesize(out=synth_test, layout="odometry", drives=args.test_drives, frames=args.test_frames, size=size,
+                   seed=args.seed + 1000, progress=False)
+    train_streams = {s.sequence: s for s in find_odometry_sequences(synth)}
+    test_streams = {s.sequence: s for s in find_odometry_sequences(synth_test)}
+    train_names, test_names = sorted(train_streams), sorted(test_streams)
     if not (cache / "manifest.json").is_file():
         prep(PrepConfig(data_root=synth, layout="odometry", out=cache, split="train", seqs=tuple(train_names),
                         size=size, val_fraction=1.0 / args.train_drives, min_flow=0.25, window=5,
@@ -143,7 +159,7 @@ def main() -> None:
         ates, depth = [], None
         gts_all, preds_all = [], []
         for name in test_names:
-            stream = streams[name]
+            stream = test_streams[name]
             gt = stream_poses(stream)
             ates.append(snippet_ate(gt, poses_fn(stream), 5)[0])
             if depth_fn is not None:
@@ -154,7 +170,8 @@ def main() -> None:
             depth = evaluate_depth_maps(gts_all, preds_all, crop="none", max_depth=80.0)
         rows.append({"method": label, "ate5": float(np.mean(ates)), "depth": depth})
 
-    train_poses = [stream_poses(streams[n_]) for n_ in train_names]
+    train_poses = [stream_poses(train_streams[n_]) for n_ in train_names]
+    turning = [heading_change_deg(stream_poses(test_streams[n_])) for n_ in test_names]
     T_mean = mean_motion(train_poses)
     score("zero motion / constant depth", lambda s: repeat_motion(np.eye(4), len(s.image_paths)),
           lambda s, gts: [np.ones_like(g) for g in gts])
@@ -185,8 +202,9 @@ def main() -> None:
               lambda s: infer.predict_trajectory(ckpt, s, device="cpu", progress=False),
               lambda s, gts: infer.predict_depth_sequence(ckpt, s, device="cpu", progress=False))
 
-    lines = [f"Held-out synthetic drives {', '.join(test_names)} ({args.frames} frames, {size[0]}x{size[1]}); "
-             f"training on {', '.join(train_names)}; {args.minutes:g} min per preset on {args.threads} CPU threads, "
+    lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
+             f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}); "
+             f"training on drives {', '.join(train_names)} of seed {args.seed} ({args.frames} frames each); {args.minutes:g} min per preset on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
              f"({args.sfm_seq_len} for sfmlearner)" + (f", {' '.join(args.set)}" if args.set else "") + "; "
              + ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items()) + ".",
