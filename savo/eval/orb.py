@@ -26,12 +26,16 @@ class OrbResult:
 
     poses: (N, 4, 4) float64 T_w_c, unit translation per step.
     fallback_frames: frames whose motion could not be estimated (too few matches
-        or inliers); they repeat the previous step's motion (identity for the first).
+        or inliers, or a degenerate essential matrix); they repeat the previous
+        measured step's motion (identity before the first).
+    still_frames: frames whose matches show no parallax (median displacement under
+        ``min_parallax_px``): the camera stood still, the step is the identity.
     matches, inliers: per step (N − 1) counts of ratio-tested matches and pose inliers.
     """
 
     poses: np.ndarray
     fallback_frames: tuple
+    still_frames: tuple
     matches: np.ndarray
     inliers: np.ndarray
 
@@ -45,9 +49,17 @@ def _read_gray(path: Path) -> np.ndarray:
     return img
 
 
+STILL = "still"  # marker of a step whose matches show no parallax
+
+
 def _relative_motion(kp_prev, des_prev, kp_cur, des_cur, K: np.ndarray, ratio: float,
-                     min_matches: int, ransac_px: float):
-    """Return (T_cur_prev or None, n_matches, n_inliers) for one frame pair."""
+                     min_matches: int, ransac_px: float, min_parallax_px: float):
+    """Return (T_cur_prev, None or STILL, n_matches, n_inliers) for one frame pair.
+
+    None: too few matches or inliers, or a degenerate essential matrix. STILL: the
+    median displacement of the matches is below ``min_parallax_px``, so the camera did
+    not move (a stop); the essential matrix of such a pair is undefined.
+    """
     import cv2
 
     if des_prev is None or des_cur is None or len(kp_prev) < 2 or len(kp_cur) < 2:
@@ -59,10 +71,15 @@ def _relative_motion(kp_prev, des_prev, kp_cur, des_cur, K: np.ndarray, ratio: f
         return None, len(good), 0
     pts_prev = np.float64([kp_prev[m.queryIdx].pt for m in good])
     pts_cur = np.float64([kp_cur[m.trainIdx].pt for m in good])
-    E, mask = cv2.findEssentialMat(pts_prev, pts_cur, K, method=cv2.RANSAC, prob=0.999, threshold=ransac_px)
-    if E is None or E.shape != (3, 3):
+    if np.median(np.linalg.norm(pts_cur - pts_prev, axis=1)) < min_parallax_px:
+        return STILL, len(good), len(good)
+    try:
+        E, mask = cv2.findEssentialMat(pts_prev, pts_cur, K, method=cv2.RANSAC, prob=0.999, threshold=ransac_px)
+        if E is None or E.shape != (3, 3):
+            return None, len(good), 0
+        n_in, R, t, _ = cv2.recoverPose(E, pts_prev, pts_cur, K, mask=mask)
+    except cv2.error:  # a degenerate configuration inside the 5-point solver
         return None, len(good), 0
-    n_in, R, t, _ = cv2.recoverPose(E, pts_prev, pts_cur, K, mask=mask)
     if n_in < min_matches:
         return None, len(good), int(n_in)
     T = np.eye(4)
@@ -72,14 +89,17 @@ def _relative_motion(kp_prev, des_prev, kp_cur, des_cur, K: np.ndarray, ratio: f
 
 
 def orb_vo_run(image_paths: Sequence[Path], K: np.ndarray, *, n_features: int = 3000, ratio: float = 0.75,
-               min_matches: int = 30, ransac_px: float = 0.5, progress: bool = True) -> OrbResult:
+               min_matches: int = 30, ransac_px: float = 0.5, min_parallax_px: float = 0.5,
+               progress: bool = True) -> OrbResult:
     """Run monocular ORB VO over frames in order; see the module docstring for conventions.
 
     ``K`` is the 3×3 intrinsic matrix in pixels of the images as stored.
     ``ratio`` is Lowe's ratio test on the two nearest Hamming neighbours;
     ``min_matches`` the fewest ratio-tested matches and pose inliers accepted;
     ``ransac_px`` the RANSAC inlier distance in pixels (0.5 px: with 1 px, forward
-    motion on the KITTI snippets often decomposes into a sideways translation).
+    motion on the KITTI snippets often decomposes into a sideways translation);
+    ``min_parallax_px`` the median match displacement below which the camera is
+    taken to stand still (identity step, counted in ``still_frames``).
     """
     import cv2
     from tqdm import tqdm
@@ -93,21 +113,25 @@ def orb_vo_run(image_paths: Sequence[Path], K: np.ndarray, *, n_features: int = 
     orb = cv2.ORB_create(nfeatures=n_features)
     poses = np.tile(np.eye(4), (len(paths), 1, 1))
     last_motion = np.eye(4)  # T_cur_prev of the previous step
-    fallbacks, matches, inliers = [], [], []
+    fallbacks, still, matches, inliers = [], [], [], []
     kp_prev, des_prev = orb.detectAndCompute(_read_gray(paths[0]), None)
     for i in tqdm(range(1, len(paths)), desc="ORB VO", unit="frame", disable=not progress):
         kp_cur, des_cur = orb.detectAndCompute(_read_gray(paths[i]), None)
         motion, n_match, n_in = _relative_motion(kp_prev, des_prev, kp_cur, des_cur, K, ratio,
-                                                  min_matches, ransac_px)
-        if motion is None:
+                                                  min_matches, ransac_px, min_parallax_px)
+        if motion is STILL:
+            still.append(i)
+            motion = np.eye(4)
+        elif motion is None:
             fallbacks.append(i)
             motion = last_motion
+        else:
+            last_motion = motion
         poses[i] = poses[i - 1] @ np.linalg.inv(motion)
-        last_motion = motion
         matches.append(n_match)
         inliers.append(n_in)
         kp_prev, des_prev = kp_cur, des_cur
-    return OrbResult(poses=poses, fallback_frames=tuple(fallbacks),
+    return OrbResult(poses=poses, fallback_frames=tuple(fallbacks), still_frames=tuple(still),
                      matches=np.asarray(matches), inliers=np.asarray(inliers))
 
 

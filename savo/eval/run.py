@@ -112,7 +112,8 @@ def orb_baseline(stream) -> "tuple[np.ndarray, dict]":
     from savo.kitti import stream_intrinsics
 
     run = orb_vo_run(stream.image_paths, stream_intrinsics(stream))
-    return run.poses, {"fallback_frames": list(run.fallback_frames), "median_inliers": float(np.median(run.inliers))}
+    return run.poses, {"fallback_frames": list(run.fallback_frames), "still_frames": list(run.still_frames),
+                       "median_inliers": float(np.median(run.inliers))}
 
 
 def poses_file(path: "Path | str") -> TrajectoryPredictor:

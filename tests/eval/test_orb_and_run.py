@@ -74,6 +74,25 @@ def test_orb_counts_frames_without_motion(odometry_snippet, tmp_path):
     assert np.allclose(np.linalg.inv(r.poses[2]) @ r.poses[3], np.linalg.inv(r.poses[1]) @ r.poses[2])
 
 
+def test_orb_stands_still_at_repeated_frames(odometry_snippet, tmp_path):
+    # A stop: the same frame three times. The camera did not move, so those steps must be the
+    # identity (and must not crash the 5-point solver, whose matrix is undefined without parallax).
+    from savo.eval.orb import orb_vo_run
+    from savo.kitti import stream_intrinsics
+
+    stream = find_sequence(odometry_snippet, "s1")
+    order = [0, 1, 2, 2, 2, 3, 4]
+    paths = []
+    for i, k in enumerate(order):
+        paths.append(tmp_path / f"{i:06d}.png")
+        shutil.copy(stream.image_paths[k], paths[-1])
+    r = orb_vo_run(paths, stream_intrinsics(stream), progress=False)
+    assert r.still_frames == (3, 4) and r.fallback_frames == ()
+    assert np.allclose(r.poses[3], r.poses[2]) and np.allclose(r.poses[4], r.poses[2])
+    moved = np.linalg.inv(r.poses[4]) @ r.poses[5]
+    assert np.linalg.norm(moved[:3, 3]) == pytest.approx(1.0) and moved[2, 3] > 0.9  # forward again
+
+
 def test_compare_table(odometry_snippet):
     gt = _gt(odometry_snippet, "s2")
     table = compare(gt, {"gt": gt, "zero": np.tile(np.eye(4), (51, 1, 1))}, segment_lengths=(10, 20))
