@@ -114,14 +114,18 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
 
 
 def make_plan(minutes: float, device: str, seed: int = 0) -> DemoPlan:
-    """Fix sizes from the budget and steps from a timing of each preset (training gets ~60% of it)."""
+    """Fix sizes from the budget and steps from a timing of each preset (training gets ~80% of it).
+
+    Rendering, prep and evaluation take about a minute at the default tier; the rest
+    is split evenly between the two presets.
+    """
     if not (minutes > 0 and math.isfinite(minutes)):
         raise ConfigError(f"--minutes {minutes} must be a positive number of minutes, e.g. 10.")
     tier = _tier(minutes)
-    train_seconds = 0.6 * minutes * 60.0
+    train_seconds = 0.8 * minutes * 60.0
     steps = {}
     for preset in PRESETS:
-        per_step = _seconds_per_step(preset, tier, device) * 1.25  # data loading, logging, validation
+        per_step = _seconds_per_step(preset, tier, device) * 1.1  # data loading, logging, validation
         steps[preset] = max(2, int(train_seconds / len(PRESETS) / per_step))
     return DemoPlan(minutes=float(minutes), device=device, steps=steps, seed=seed, **tier)
 
