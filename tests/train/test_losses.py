@@ -72,7 +72,7 @@ def test_mask_regulariser_nan_and_zero():
     zero = torch.zeros(1, 1, 4, 4, requires_grad=True)
     value = L.mask_regulariser(zero)
     value.backward()
-    assert math.isfinite(float(value)) and float(value) > 60
+    assert math.isfinite(float(value.detach())) and float(value.detach()) > 60
     assert torch.isfinite(zero.grad).all()
 
 
