@@ -127,14 +127,9 @@ def make_shards():
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny networks run fastest (and steadiest on a shared machine) on one thread."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
+def one_thread(one_torch_thread):
+    """Every test of tests/train runs with torch on one thread."""
     yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="session")
