@@ -198,9 +198,14 @@ def main() -> None:
         result = train(config, progress=True)
         budgets[preset] = {"steps": result.steps, "seconds": time.perf_counter() - t0}
         ckpt = result.best_checkpoint or result.last_checkpoint
-        score(f"{preset} ({result.steps} steps)",
-              lambda s: infer.predict_trajectory(ckpt, s, device="cpu", progress=False),
-              lambda s, gts: infer.predict_depth_sequence(ckpt, s, device="cpu", progress=False))
+        predicted = {}  # one pass over each held-out drive gives its poses and depths
+
+        def predict(stream):
+            if stream.sequence not in predicted:
+                predicted[stream.sequence] = infer.predict_stream(ckpt, stream, device="cpu", progress=False)
+            return predicted[stream.sequence]
+
+        score(f"{preset} ({result.steps} steps)", lambda s: predict(s)[0], lambda s, gts: predict(s)[1])
 
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}); "

@@ -265,10 +265,11 @@ def _depth_table(results: Dict[str, dict]) -> str:
 def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "auto", fresh: bool = False,
              progress: bool = True) -> str:
     """Run synth → prep → train (full, sfmlearner) → eval under ``out`` and return the report (Markdown)."""
-    from savo.eval.infer import evaluate_depth_on_stream, predict_depth_sequence
+    from savo.eval.infer import predict_stream, score_depths_on_stream
     from savo.eval.pose import align_umeyama, apply_alignment
-    from savo.eval.run import checkpoint_predictor, evaluate_sequence, find_sequence, ground_truth, \
-        orb_baseline, plot_trajectories, zero_motion
+    from savo.eval.run import evaluate_sequence, find_sequence, ground_truth, orb_baseline, plot_trajectories, \
+        zero_motion
+    from savo.kitti import read_poses
 
     out = Path(out)
     if fresh and out.exists():
@@ -306,25 +307,23 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
     stream = find_sequence(test_root, "00")
     gt = ground_truth(stream)
     lengths = _segment_lengths(gt)
-    predictors = {preset: checkpoint_predictor(_checkpoint(runs[preset]), device) for preset in PRESETS}
+    depth_dir = stream.root / "sequences" / stream.sequence / "depth_2"
+    # one pass of each model over the sequence gives both its trajectory and its depths
+    model_runs = {preset: predict_stream(_checkpoint(runs[preset]), stream, device=device, progress=False)
+                  for preset in PRESETS}
+    predictors = {preset: (lambda _stream, poses=poses: poses) for preset, (poses, _) in model_runs.items()}
     predictors.update({"orb": orb_baseline, "zero motion": zero_motion})
     pose_results, aligned = {}, {}
     for name, predictor in predictors.items():
         folder = out / "results" / name.replace(" ", "_")
         pose_results[name] = evaluate_sequence(stream, predictor, name, folder, align="sim3",
                                                segment_lengths=lengths)
-        from savo.kitti import read_poses
-
         pred = read_poses(folder / f"pred_{stream.sequence}.txt")
         s, rot, t = align_umeyama(gt[:, :3, 3], pred[:, :3, 3], "sim3")
         aligned[name] = apply_alignment(pred, s, rot, t)
     plot_trajectories(out / "trajectories.png", gt, aligned, f"held-out sequence, {len(gt)} frames, sim3 alignment")
-    depth_dir = stream.root / "sequences" / stream.sequence / "depth_2"
-    depth_results, depths = {}, {}
-    for preset in PRESETS:
-        ckpt = _checkpoint(runs[preset])
-        depth_results[preset] = evaluate_depth_on_stream(ckpt, stream, depth_dir, device=device, progress=False)
-        depths[preset] = predict_depth_sequence(ckpt, stream, device=device, progress=False)
+    depths = {preset: depth for preset, (_, depth) in model_runs.items()}
+    depth_results = {preset: score_depths_on_stream(stream, depths[preset], depth_dir) for preset in PRESETS}
     _depth_strip(out / "depth_strip.png", stream, depths, depth_dir)
     timings["eval"] = time.perf_counter() - t0
 

@@ -203,15 +203,21 @@ def disp_to_depth(disp: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
     return cv2.resize(depth, tuple(size), interpolation=cv2.INTER_LINEAR)
 
 
-def predict_depth_sequence(checkpoint: "Path | str", stream, device: str = "auto",
-                           progress: bool = True) -> List[np.ndarray]:
-    """Depth (up to scale) of each frame of ``stream`` at its original image size, the LSTM state carried."""
+def predict_stream(checkpoint: "Path | str", stream, device: str = "auto",
+                   progress: bool = True) -> Tuple[np.ndarray, List[np.ndarray]]:
+    """One pass over ``stream``: (N, 4, 4) T_w_c and the depth of each frame at its original size."""
     from savo.kitti import stream_image_size
 
     system, source = load(checkpoint, device)
     run = run_system(system, source, stream.image_paths, want_depth=True, progress=progress)
     size = stream_image_size(stream)
-    return [disp_to_depth(d, size) for d in run.disps]
+    return run.poses, [disp_to_depth(d, size) for d in run.disps]
+
+
+def predict_depth_sequence(checkpoint: "Path | str", stream, device: str = "auto",
+                           progress: bool = True) -> List[np.ndarray]:
+    """Depth (up to scale) of each frame of ``stream`` at its original image size, the LSTM state carried."""
+    return predict_stream(checkpoint, stream, device=device, progress=progress)[1]
 
 
 def previous_frames(image_path: "Path | str", count: int) -> List[Path]:
@@ -296,6 +302,18 @@ def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path 
                              progress: bool = True) -> Dict[str, Any]:
     """Depth errors of a checkpoint on every frame of ``stream`` against dense depth PNGs.
 
+    Runs :func:`predict_depth_sequence`, then :func:`score_depths_on_stream`.
+    """
+    gt_dir = _dense_dir_or_error(stream, depth_dir)
+    depth_gt_paths(stream, gt_dir)  # missing ground truth fails before the prediction runs
+    preds = predict_depth_sequence(checkpoint, stream, device=device, progress=progress)
+    return score_depths_on_stream(stream, preds, gt_dir, crop=crop, max_depth=max_depth)
+
+
+def score_depths_on_stream(stream, preds: List[np.ndarray], depth_dir: "Path | str | None" = None,
+                           crop: str = "none", max_depth: float = 80.0) -> Dict[str, Any]:
+    """Depth errors of predicted depths (one per frame of ``stream``) against its dense depth PNGs.
+
     ``depth_dir`` defaults to :func:`dense_depth_dir`. Uses
     :func:`savo.eval.depth.evaluate_depth_maps` (per-image median scaling, cap
     1e-3..``max_depth`` m); ``crop`` defaults to ``none`` (the Garg crop is made
@@ -303,13 +321,17 @@ def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path 
     """
     from savo.eval.depth import evaluate_depth_maps
 
+    depth_dir = _dense_dir_or_error(stream, depth_dir)
+    gt_paths = depth_gt_paths(stream, depth_dir)
+    result = evaluate_depth_maps([read_depth_png(p) for p in gt_paths], preds, crop=crop, max_depth=max_depth)
+    result.update({"sequence": stream.sequence, "depth_dir": str(depth_dir), "crop": crop})
+    return result
+
+
+def _dense_dir_or_error(stream, depth_dir: "Path | str | None"):
     if depth_dir is None:
         depth_dir = dense_depth_dir(stream)
         if depth_dir is None:
             raise file_error(Path(stream.image_paths[0]).parent, "has no dense depth folder beside it",
                              fix="pass depth_dir or evaluate depth with the Eigen split (--split-file)")
-    gt_paths = depth_gt_paths(stream, depth_dir)
-    preds = predict_depth_sequence(checkpoint, stream, device=device, progress=progress)
-    result = evaluate_depth_maps([read_depth_png(p) for p in gt_paths], preds, crop=crop, max_depth=max_depth)
-    result.update({"sequence": stream.sequence, "depth_dir": str(depth_dir), "crop": crop})
-    return result
+    return depth_dir
