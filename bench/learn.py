@@ -2,31 +2,38 @@
 
 1. ``savo synth`` renders ``--train-drives`` odometry sequences of ``--seed``
    and ``--test-drives`` of ``--seed`` + 1000 (dense depth and poses beside
-   them); the training ones are prepped into shards (``savo prep``, train
-   split, one drive set aside for validation).
+   them) at ``--supersample`` times the training size; the training ones are
+   prepped into shards at ``--size`` (``savo prep``: INTER_AREA resize, so each
+   pixel averages N×N rendered samples as a camera pixel integrates light, and
+   as KITTI's 1242×375 frames are prepped to 416×128; train split, one drive
+   set aside for validation).
 2. Each preset of ``--presets`` trains for ``--minutes`` of wall clock on this
-   machine (``max_seconds``), all else equal (width, batch, seed).
+   machine (``max_seconds``), all else equal (width, batch, seed), in
+   ``--chunks`` slices: after each slice the run is resumed and its last
+   checkpoint scored, which gives a learning curve (``learn_curve.png``).
 3. On the held-out drives: depth errors after per-image median scaling
-   (dense synthetic depth, no crop, cap 80 m) and the 5-frame snippet ATE
-   (SfMLearner protocol) of the composed trajectory, from the best checkpoint.
-   The held-out drives are rendered from another seed (other streets) and are
-   longer (``--test-frames``, default 400), so that they hold curves and stops
-   as the training drives and KITTI 09/10 do: a straight held-out drive makes
-   the mean-motion baseline exact by construction (see docs/learning.md).
+   (dense synthetic depth at the rendered size, no crop, cap 80 m) and the
+   5-frame snippet ATE (SfMLearner protocol) of the composed trajectory, from
+   the last checkpoint (the end of the budget). The held-out drives are
+   rendered from another seed (other streets) and are longer
+   (``--test-frames``, default 400), so that they hold curves and stops as
+   the training drives and KITTI 09/10 do: a straight held-out drive makes the
+   mean-motion baseline exact by construction (see docs/learning.md).
 4. Baselines that learn nothing: zero motion (every pose the identity), the
    mean training motion (the mean consecutive ground-truth motion of the
    training drives, repeated), and a constant depth map (after median scaling,
    every pixel at the image's median depth).
 
-    python bench/learn.py [--out bench_learn] [--minutes 10] [--presets sfmlearner,full]
+    python bench/learn.py [--out bench_learn] [--minutes 10] [--chunks 1] [--presets sfmlearner,full]
                           [--train-drives 4] [--test-drives 2] [--frames 150] [--test-frames 400] [--size 128x64]
-                          [--width-mult 0.5] [--batch 4] [--threads 2] [--seq-len 5] [--sfm-seq-len 3]
-                          [--set KEY=VALUE ...]
+                          [--supersample 3] [--width-mult 0.5] [--batch 4] [--threads 2] [--seq-len 5]
+                          [--sfm-seq-len 3] [--set KEY=VALUE ...]
 
 ``--set`` passes a training option (as ``savo train --set``) to every preset.
 docs/learning.md has the measured tables and what limits them.
 
-Writes ``<out>/learn.md`` (the table) and ``<out>/learn.json``.
+Writes ``<out>/learn.md`` (the table), ``<out>/learn.json`` (rows, budgets, curves)
+and, with ``--chunks`` > 1, ``<out>/learn_curve.png``.
 """
 
 from __future__ import annotations
@@ -101,6 +108,36 @@ def photometric_ceiling(stream, poses: np.ndarray, K: np.ndarray, iters: int = 1
     return np.stack(traj)
 
 
+def plot_curves(budgets, rows, path: Path) -> None:
+    """learn_curve.png: held-out 5-frame ATE and Abs Rel of each preset against its steps, baselines as lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    base = {r["method"]: r for r in rows}
+    fig, (ax_a, ax_d) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for preset, b in budgets.items():
+        steps = [c["steps"] for c in b["curve"]]
+        ax_a.plot(steps, [c["ate5"] for c in b["curve"]], "o-", label=preset)
+        ax_d.plot(steps, [c["abs_rel"] for c in b["curve"]], "o-", label=preset)
+    for label, style in (("zero motion / constant depth", ":"), ("mean training motion", "--")):
+        if label in base:
+            ax_a.axhline(base[label]["ate5"], color="k", ls=style, lw=1, label=label)
+    if base.get("zero motion / constant depth", {}).get("depth"):
+        ax_d.axhline(base["zero motion / constant depth"]["depth"]["abs_rel"], color="k", ls=":", lw=1,
+                     label="constant depth")
+    ax_a.set(xlabel="training steps", ylabel="5-frame ATE (m)", yscale="log", title="held-out pose")
+    ax_d.set(xlabel="training steps", ylabel="Abs Rel (median-scaled)", title="held-out depth")
+    ax_a.legend(fontsize=8)
+    ax_d.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench_learn")
@@ -111,13 +148,19 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
     ap.add_argument("--test-frames", type=int, default=400,
                     help="frames of each held-out drive (long enough to hold curves and stops, as KITTI 09/10 do)")
-    ap.add_argument("--size", default="128x64")
+    ap.add_argument("--size", default="128x64", help="training size WxH")
+    ap.add_argument("--supersample", type=int, default=3,
+                    help="render at this multiple of --size and let prep resize (INTER_AREA averages N×N samples "
+                         "a pixel, as a camera integrates over its pixel; 1 = point-sampled)")
     ap.add_argument("--width-mult", type=float, default=0.5)
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seq-len", type=int, default=5, help="window length of the sequential presets")
     ap.add_argument("--sfm-seq-len", type=int, default=3, help="snippet length of sfmlearner")
+    ap.add_argument("--chunks", type=int, default=1,
+                    help="split each budget into this many slices and score the last checkpoint after each "
+                         "(a learning curve: learn_curve.png)")
     ap.add_argument("--ceiling", type=int, default=0, metavar="ITERS",
                     help="also score the photometric optimum with the true depth (ITERS Adam steps a pose; slow)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -138,12 +181,13 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     size = tuple(int(v) for v in args.size.split("x"))
+    render_size = (size[0] * args.supersample, size[1] * args.supersample)
     synth, synth_test, cache = out / "synth", out / "synth_test", out / "cache"
     if not (synth / "sequences").is_dir():
-        synthesize(out=synth, layout="odometry", drives=args.train_drives, frames=args.frames, size=size,
+        synthesize(out=synth, layout="odometry", drives=args.train_drives, frames=args.frames, size=render_size, workers=args.threads,
                    seed=args.seed, progress=False)
     if not (synth_test / "sequences").is_dir():  # another seed: other streets, never seen in training
-        synthesize(out=synth_test, layout="odometry", drives=args.test_drives, frames=args.test_frames, size=size,
+        synthesize(out=synth_test, layout="odometry", drives=args.test_drives, frames=args.test_frames, size=render_size, workers=args.threads,
                    seed=args.seed + 1000, progress=False)
     train_streams = {s.sequence: s for s in find_odometry_sequences(synth)}
     test_streams = {s.sequence: s for s in find_odometry_sequences(synth_test)}
@@ -155,7 +199,7 @@ def main() -> None:
 
     rows = []
 
-    def score(label, poses_fn, depth_fn):
+    def score(label, poses_fn, depth_fn, keep=True):
         ates, depth = [], None
         gts_all, preds_all = [], []
         for name in test_names:
@@ -168,7 +212,10 @@ def main() -> None:
                 preds_all += depth_fn(stream, gts)
         if preds_all:
             depth = evaluate_depth_maps(gts_all, preds_all, crop="none", max_depth=80.0)
-        rows.append({"method": label, "ate5": float(np.mean(ates)), "depth": depth})
+        row = {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates], "depth": depth}
+        if keep:
+            rows.append(row)
+        return row
 
     train_poses = [stream_poses(train_streams[n_]) for n_ in train_names]
     turning = [heading_change_deg(stream_poses(test_streams[n_])) for n_ in test_names]
@@ -181,31 +228,39 @@ def main() -> None:
         from savo.synth import calib
 
         score("photometric optimum with true depth (ceiling)",
-              lambda s: photometric_ceiling(s, stream_poses(s), calib.intrinsics(size), args.ceiling), None)
+              lambda s: photometric_ceiling(s, stream_poses(s), calib.intrinsics(render_size), args.ceiling), None)
     budgets = {}
     for preset in filter(None, args.presets.split(",")):
         run = out / "runs" / preset
         seq_len = args.sfm_seq_len if preset == "sfmlearner" else args.seq_len
         intervals = [k for k in (2, 4, 8) if k < seq_len]
         overrides = ([] if preset == "sfmlearner" else [f"loss.intervals={intervals}"]) + list(args.set)
-        config = build_config(cli=dict(data=cache, out=run, ablation=preset, steps=10 ** 7,
-                                       max_seconds=args.minutes * 60, batch_size=args.batch, seq_len=seq_len,
-                                       width_mult=args.width_mult, device="cpu", seed=args.seed, log_every=25,
-                                       val_every=250, ckpt_every=250, val_batches=10,
-                                       resume=(run / "config.json").is_file()),
-                              overrides=overrides)
-        t0 = time.perf_counter()
-        result = train(config, progress=True)
-        budgets[preset] = {"steps": result.steps, "seconds": time.perf_counter() - t0}
-        ckpt = result.best_checkpoint or result.last_checkpoint
-        predicted = {}  # one pass over each held-out drive gives its poses and depths
+        cli = {"data": cache, "out": run, "ablation": preset, "steps": 10 ** 7, "max_seconds": args.minutes * 60,
+               "batch_size": args.batch, "seq_len": seq_len, "width_mult": args.width_mult, "device": "cpu",
+               "seed": args.seed, "log_every": 25, "val_every": 250, "ckpt_every": 250, "val_batches": 10,
+               "resume": (run / "config.json").is_file()}
+        config = build_config(cli=cli, overrides=overrides)
+        t0, curve = time.perf_counter(), []
+        for chunk in range(args.chunks):  # train a slice of the budget, resume, score the last checkpoint
+            config.max_seconds = args.minutes * 60 / args.chunks
+            result = train(config, progress=True)
+            config.resume = True
+            ckpt = result.last_checkpoint
+            predicted = {}  # one pass over each held-out drive gives its poses and depths
 
-        def predict(stream):
-            if stream.sequence not in predicted:
-                predicted[stream.sequence] = infer.predict_stream(ckpt, stream, device="cpu", progress=False)
-            return predicted[stream.sequence]
+            def predict(stream, ckpt=ckpt, predicted=predicted):
+                if stream.sequence not in predicted:
+                    predicted[stream.sequence] = infer.predict_stream(ckpt, stream, device="cpu", progress=False)
+                return predicted[stream.sequence]
 
-        score(f"{preset} ({result.steps} steps)", lambda s: predict(s)[0], lambda s, gts: predict(s)[1])
+            last = chunk == args.chunks - 1
+            row = score(f"{preset} ({result.steps} steps)", lambda s: predict(s)[0], lambda s, gts: predict(s)[1],
+                        keep=last)
+            curve.append({"steps": result.steps, "train_seconds": time.perf_counter() - t0, "ate5": row["ate5"],
+                          "abs_rel": row["depth"]["abs_rel"]})
+            print(f"{preset}: {result.steps} steps, 5-frame ATE {row['ate5']:.4f}, Abs Rel {row['depth']['abs_rel']:.3f}",
+                  flush=True)
+        budgets[preset] = {"steps": result.steps, "seconds": time.perf_counter() - t0, "curve": curve}
 
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}); "
@@ -222,6 +277,8 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     (out / "learn.md").write_text(table + "\n")
+    if any(len(b["curve"]) > 1 for b in budgets.values()):
+        plot_curves(budgets, rows, out / "learn_curve.png")
     (out / "learn.json").write_text(json.dumps({"rows": rows, "budgets": budgets, "args": vars(args)}, indent=2))
 
 
