@@ -30,7 +30,8 @@
                           [--sfm-seq-len 3] [--set KEY=VALUE ...]
 
 ``--set`` passes a training option (as ``savo train --set``) to every preset.
-docs/learning.md has the measured tables and what limits them.
+docs/learning.md has the measured tables and what limits them; bench/ceiling.py measures
+what the photometric loss itself can resolve at a resolution (with the true depth).
 
 Writes ``<out>/learn.md`` (the table), ``<out>/learn.json`` (rows, budgets, curves)
 and, with ``--chunks`` > 1, ``<out>/learn_curve.png``.
@@ -73,39 +74,6 @@ def repeat_motion(T: np.ndarray, n: int) -> np.ndarray:
     for _ in range(n - 1):
         poses.append(poses[-1] @ T)
     return np.stack(poses)
-
-
-def photometric_ceiling(stream, poses: np.ndarray, K: np.ndarray, iters: int = 150) -> np.ndarray:
-    """The trajectory of per-pair photometric optima given the true dense depth (a ceiling, not a method).
-
-    Every consecutive pose T_{t-1,t} is fitted by Adam (lr 3e-3, ``iters`` steps, started at the true
-    pose) to the training loss (0.85 SSIM + 0.15 L1 over valid pixels) of warping frame t-1 into
-    frame t with the true depth of frame t (sky at 1000 m). Conventions: T_w_c composed as in eval.
-    """
-    import torch
-
-    from savo.eval import infer
-    from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat
-    from savo.kitti import read_image
-    from savo.train.losses import photometric_map
-
-    imgs = torch.stack([torch.from_numpy(read_image(p)).permute(2, 0, 1).float() / 255 for p in stream.image_paths])
-    depth = [infer.read_depth_png(p) for p in infer.depth_gt_paths(stream, infer.dense_depth_dir(stream))]
-    D = torch.stack([torch.from_numpy(np.where(d > 0, d, 1000.0)).float()[None] for d in depth])
-    v = mat_to_pose_vec(torch.from_numpy(np.linalg.inv(poses[:-1]) @ poses[1:]).float()).requires_grad_(True)
-    Kt = torch.from_numpy(K).float().expand(len(v), 3, 3)
-    opt = torch.optim.Adam([v], lr=3e-3)
-    for _ in range(iters):
-        warped, valid = inverse_warp(imgs[:-1], D[1:], pose_vec_to_mat(v), Kt)
-        err = photometric_map(imgs[1:], warped)
-        loss = ((err * valid).flatten(1).sum(1) / valid.flatten(1).sum(1).clamp_min(1)).sum()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    traj = [np.eye(4)]
-    for T in pose_vec_to_mat(v.detach()).double().numpy():
-        traj.append(traj[-1] @ T)
-    return np.stack(traj)
 
 
 def plot_curves(budgets, rows, path: Path) -> None:
@@ -161,8 +129,6 @@ def main() -> None:
     ap.add_argument("--chunks", type=int, default=1,
                     help="split each budget into this many slices and score the last checkpoint after each "
                          "(a learning curve: learn_curve.png)")
-    ap.add_argument("--ceiling", type=int, default=0, metavar="ITERS",
-                    help="also score the photometric optimum with the true depth (ITERS Adam steps a pose; slow)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a training option for every preset (repeatable)")
     args = ap.parse_args()
@@ -224,11 +190,6 @@ def main() -> None:
           lambda s, gts: [np.ones_like(g) for g in gts])
     score("mean training motion", lambda s: repeat_motion(T_mean, len(s.image_paths)), None)
 
-    if args.ceiling:
-        from savo.synth import calib
-
-        score("photometric optimum with true depth (ceiling)",
-              lambda s: photometric_ceiling(s, stream_poses(s), calib.intrinsics(render_size), args.ceiling), None)
     budgets = {}
     for preset in filter(None, args.presets.split(",")):
         run = out / "runs" / preset
