@@ -83,6 +83,8 @@ def plot_curves(budgets, rows, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from savo.atomic import atomic_path
+
     base = {r["method"]: r for r in rows}
     fig, (ax_a, ax_d) = plt.subplots(1, 2, figsize=(10, 3.8))
     for preset, b in budgets.items():
@@ -100,10 +102,9 @@ def plot_curves(budgets, rows, path: Path) -> None:
     ax_a.legend(fontsize=8)
     ax_d.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".partial.png")
-    fig.savefig(tmp, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    tmp.replace(path)
 
 
 def main() -> None:
@@ -132,9 +133,12 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a training option for every preset (repeatable)")
     args = ap.parse_args()
+    if args.chunks < 1 or args.supersample < 1:
+        ap.error("--chunks and --supersample must be positive integers")
 
     import torch
 
+    from savo.atomic import atomic_write_text
     from savo.eval import infer
     from savo.eval.depth import evaluate_depth_maps
     from savo.eval.pose import snippet_ate
@@ -150,11 +154,11 @@ def main() -> None:
     render_size = (size[0] * args.supersample, size[1] * args.supersample)
     synth, synth_test, cache = out / "synth", out / "synth_test", out / "cache"
     if not (synth / "sequences").is_dir():
-        synthesize(out=synth, layout="odometry", drives=args.train_drives, frames=args.frames, size=render_size, workers=args.threads,
-                   seed=args.seed, progress=False)
+        synthesize(out=synth, layout="odometry", drives=args.train_drives, frames=args.frames, size=render_size,
+                   seed=args.seed, workers=args.threads, progress=False)
     if not (synth_test / "sequences").is_dir():  # another seed: other streets, never seen in training
-        synthesize(out=synth_test, layout="odometry", drives=args.test_drives, frames=args.test_frames, size=render_size, workers=args.threads,
-                   seed=args.seed + 1000, progress=False)
+        synthesize(out=synth_test, layout="odometry", drives=args.test_drives, frames=args.test_frames,
+                   size=render_size, seed=args.seed + 1000, workers=args.threads, progress=False)
     train_streams = {s.sequence: s for s in find_odometry_sequences(synth)}
     test_streams = {s.sequence: s for s in find_odometry_sequences(synth_test)}
     train_names, test_names = sorted(train_streams), sorted(test_streams)
@@ -196,15 +200,17 @@ def main() -> None:
         seq_len = args.sfm_seq_len if preset == "sfmlearner" else args.seq_len
         intervals = [k for k in (2, 4, 8) if k < seq_len]
         overrides = ([] if preset == "sfmlearner" else [f"loss.intervals={intervals}"]) + list(args.set)
-        cli = {"data": cache, "out": run, "ablation": preset, "steps": 10 ** 7, "max_seconds": args.minutes * 60,
+        cli = {"data": cache, "out": run, "ablation": preset, "steps": 10 ** 7,
+               "max_seconds": args.minutes * 60 / args.chunks,
                "batch_size": args.batch, "seq_len": seq_len, "width_mult": args.width_mult, "device": "cpu",
                "seed": args.seed, "log_every": 25, "val_every": 250, "ckpt_every": 250, "val_batches": 10,
                "resume": (run / "config.json").is_file()}
         config = build_config(cli=cli, overrides=overrides)
-        t0, curve = time.perf_counter(), []
+        train_seconds, curve = 0.0, []
         for chunk in range(args.chunks):  # train a slice of the budget, resume, score the last checkpoint
-            config.max_seconds = args.minutes * 60 / args.chunks
+            t0 = time.perf_counter()
             result = train(config, progress=True)
+            train_seconds += time.perf_counter() - t0
             config.resume = True
             ckpt = result.last_checkpoint
             predicted = {}  # one pass over each held-out drive gives its poses and depths
@@ -217,15 +223,16 @@ def main() -> None:
             last = chunk == args.chunks - 1
             row = score(f"{preset} ({result.steps} steps)", lambda s: predict(s)[0], lambda s, gts: predict(s)[1],
                         keep=last)
-            curve.append({"steps": result.steps, "train_seconds": time.perf_counter() - t0, "ate5": row["ate5"],
+            curve.append({"steps": result.steps, "train_seconds": train_seconds, "ate5": row["ate5"],
                           "abs_rel": row["depth"]["abs_rel"]})
-            print(f"{preset}: {result.steps} steps, 5-frame ATE {row['ate5']:.4f}, Abs Rel {row['depth']['abs_rel']:.3f}",
-                  flush=True)
-        budgets[preset] = {"steps": result.steps, "seconds": time.perf_counter() - t0, "curve": curve}
+            print(f"{preset}: {result.steps} steps, 5-frame ATE {row['ate5']:.4f}, "
+                  f"Abs Rel {row['depth']['abs_rel']:.3f}", flush=True)
+        budgets[preset] = {"steps": result.steps, "seconds": train_seconds, "curve": curve}
 
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
-             f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}); "
-             f"training on drives {', '.join(train_names)} of seed {args.seed} ({args.frames} frames each); {args.minutes:g} min per preset on {args.threads} CPU threads, "
+             f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}, rendered at "
+             f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of seed {args.seed} "
+             f"({args.frames} frames each); {args.minutes:g} min per preset on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
              f"({args.sfm_seq_len} for sfmlearner)" + (f", {' '.join(args.set)}" if args.set else "") + "; "
              + ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items()) + ".",
@@ -237,10 +244,10 @@ def main() -> None:
         lines.append(f"| {r['method']} | {r['ate5']:.4f} | " + " | ".join(cells) + " |")
     table = "\n".join(lines)
     print(table)
-    (out / "learn.md").write_text(table + "\n")
+    atomic_write_text(out / "learn.md", table + "\n")
     if any(len(b["curve"]) > 1 for b in budgets.values()):
         plot_curves(budgets, rows, out / "learn_curve.png")
-    (out / "learn.json").write_text(json.dumps({"rows": rows, "budgets": budgets, "args": vars(args)}, indent=2))
+    atomic_write_text(out / "learn.json", json.dumps({"rows": rows, "budgets": budgets, "args": vars(args)}, indent=2))
 
 
 if __name__ == "__main__":
