@@ -107,11 +107,169 @@ def plot_curves(budgets, rows, path: Path) -> None:
     plt.close(fig)
 
 
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation of two 1-D arrays (ties broken by order; fine for float depths)."""
+    ra = np.argsort(np.argsort(a)).astype(np.float64)
+    rb = np.argsort(np.argsort(b)).astype(np.float64)
+    ra -= ra.mean()
+    rb -= rb.mean()
+    return float((ra * rb).sum() / np.sqrt((ra * ra).sum() * (rb * rb).sum()))
+
+
+def depth_rank_correlation(gts, preds, max_depth: float = 80.0) -> float:
+    """Mean over images of the per-image Spearman ρ of predicted and true depth (valid pixels, pred resized).
+
+    Scale-free: 0 for a constant map, +1 for any monotone function of the truth, negative when
+    near things are predicted far.
+    """
+    import cv2
+
+    rhos = []
+    for gt, pred in zip(gts, preds):
+        if pred.shape != gt.shape:
+            pred = cv2.resize(pred.astype(np.float32), (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
+        m = (gt > 1e-3) & (gt < max_depth)
+        if m.sum() > 10 and np.ptp(pred[m]) > 0:
+            rhos.append(spearman(gt[m], pred[m]))
+        else:
+            rhos.append(0.0)
+    return float(np.mean(rhos))
+
+
+def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -> float:
+    """Median angle (degrees) between predicted and true per-frame translation, over steps longer than min_step m."""
+    rel_g = np.linalg.inv(gt[:-1]) @ gt[1:]
+    rel_p = np.linalg.inv(pred[:-1]) @ pred[1:]
+    tg, tp = rel_g[:, :3, 3], rel_p[:, :3, 3]
+    keep = np.linalg.norm(tg, axis=1) > min_step
+    if not keep.any():
+        return float("nan")
+    tg, tp = tg[keep], tp[keep]
+    cos = (tg * tp).sum(1) / np.maximum(np.linalg.norm(tg, axis=1) * np.linalg.norm(tp, axis=1), 1e-12)
+    return float(np.degrees(np.median(np.arccos(np.clip(cos, -1, 1)))))
+
+
+class Scorer:
+    """Scores methods on the held-out drives: 5-frame ATE, direction error, depth errors, depth rank correlation."""
+
+    def __init__(self, test_streams: dict) -> None:
+        from savo.eval import infer
+        from savo.kitti import stream_poses
+
+        self.streams = test_streams
+        self.names = sorted(test_streams)
+        self.gt_poses = {n: stream_poses(test_streams[n]) for n in self.names}
+        self.gt_depths = {n: [infer.read_depth_png(p) for p in
+                              infer.depth_gt_paths(test_streams[n], infer.dense_depth_dir(test_streams[n]))]
+                          for n in self.names}
+
+    def score(self, label: str, predict) -> dict:
+        """``predict(stream) -> (T_w_c N×4×4, depths or None)``; returns the table row."""
+        from savo.eval.depth import evaluate_depth_maps
+        from savo.eval.pose import snippet_ate
+
+        ates, dirs, gts_all, preds_all = [], [], [], []
+        for name in self.names:
+            poses, depths = predict(self.streams[name])
+            ates.append(snippet_ate(self.gt_poses[name], poses, 5)[0])
+            dirs.append(direction_error_deg(self.gt_poses[name], poses))
+            if depths is not None:
+                gts_all += self.gt_depths[name]
+                preds_all += list(depths)
+        depth = None
+        if preds_all:
+            depth = evaluate_depth_maps(gts_all, preds_all, crop="none", max_depth=80.0)
+            depth["spearman"] = depth_rank_correlation(gts_all, preds_all)
+        return {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates],
+                "dir_err_deg": float(np.nanmean(dirs)), "depth": depth}
+
+
+def reference_frames(stream, size):
+    """Held-out frames as prep stores them (RGB, INTER_AREA to ``size``) for the reference SfMLearner."""
+    from savo.kitti import read_image
+    from savo.prep.frames import resize_frame
+
+    return [resize_frame(read_image(p), size) for p in stream.image_paths]
+
+
+def train_reference(args, cache: Path, scorer: Scorer, size, budget: dict):
+    """Train bench/sfm_reference.py's SfMLearner in slices; yield (steps, seconds, row) after each."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from sfm_reference import Reference
+
+    from savo.kitti import stream_image_size
+
+    ref = Reference(cache, seed=args.seed, batch=args.batch)
+    seconds = 0.0
+    for chunk in range(args.chunks):
+        t0 = time.perf_counter()
+        ref.train(**budget)
+        seconds += time.perf_counter() - t0
+
+        def predict(stream):
+            poses, depths = ref.predict(reference_frames(stream, size))
+            full = stream_image_size(stream)
+            return poses, [cv2_resize(d, full) for d in depths]
+
+        yield ref.steps, seconds, scorer.score(f"reference SfMLearner ({ref.steps} steps)", predict)
+
+
+def cv2_resize(depth: np.ndarray, size) -> np.ndarray:
+    import cv2
+
+    return cv2.resize(depth.astype(np.float32), tuple(size), interpolation=cv2.INTER_LINEAR)
+
+
+def train_savo(args, preset: str, cache: Path, out: Path, scorer: Scorer, budget: dict):
+    """Train a savo preset in resumed slices; yield (steps, seconds, row) after each (scored on the last checkpoint)."""
+    from savo.eval import infer
+    from savo.train.config import build_config
+    from savo.train.trainer import train
+
+    run = out / "runs" / preset
+    seq_len = args.sfm_seq_len if preset == "sfmlearner" else args.seq_len
+    intervals = [k for k in (2, 4, 8) if k < seq_len]
+    overrides = ([] if preset == "sfmlearner" else [f"loss.intervals={intervals}"]) + list(args.set)
+    cli = {"data": cache, "out": run, "ablation": preset, "batch_size": args.batch, "seq_len": seq_len,
+           "width_mult": args.width_mult, "device": "cpu", "seed": args.seed, "log_every": 25,
+           "val_every": 250, "ckpt_every": 250, "val_batches": 10, "resume": (run / "config.json").is_file()}
+    if "steps" in budget:
+        cli["steps"] = budget["steps"]
+    else:
+        cli.update(steps=10 ** 7, max_seconds=budget["seconds"])
+    config = build_config(cli=cli, overrides=overrides)
+    seconds = 0.0
+    for chunk in range(args.chunks):
+        if "steps" in budget:
+            config.steps = budget["steps"] * (chunk + 1)
+        t0 = time.perf_counter()
+        result = train(config, progress=True)
+        seconds += time.perf_counter() - t0
+        config.resume = True
+        ckpt = result.last_checkpoint
+        predicted = {}
+
+        def predict(stream, ckpt=ckpt, predicted=predicted):
+            if stream.sequence not in predicted:
+                predicted[stream.sequence] = infer.predict_stream(ckpt, stream, device="cpu", progress=False)
+            return predicted[stream.sequence]
+
+        yield result.steps, seconds, scorer.score(f"{preset} ({result.steps} steps)", predict)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench_learn")
-    ap.add_argument("--minutes", type=float, default=10.0, help="training budget per preset")
-    ap.add_argument("--presets", default="sfmlearner,full")
+    ap.add_argument("--data", default=None,
+                    help="folder holding synth/, synth_test/ and cache/ of an earlier run (default: --out)")
+    budget = ap.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=float, default=None, help="training budget per preset (default 10)")
+    budget.add_argument("--steps", type=int, default=None,
+                        help="fixed step budget per preset instead of minutes (insensitive to machine load)")
+    ap.add_argument("--presets", default="sfmlearner,full",
+                    help="savo presets, and 'reference' for bench/sfm_reference.py's independent SfMLearner")
     ap.add_argument("--train-drives", type=int, default=4)
     ap.add_argument("--test-drives", type=int, default=2)
     ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
@@ -131,28 +289,27 @@ def main() -> None:
                     help="split each budget into this many slices and score the last checkpoint after each "
                          "(a learning curve: learn_curve.png)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a training option for every preset (repeatable)")
+                    help="a training option for every savo preset (repeatable)")
+    ap.add_argument("--no-baselines", action="store_true", help="leave the baseline rows out")
     args = ap.parse_args()
-    if args.chunks < 1 or args.supersample < 1:
-        ap.error("--chunks and --supersample must be positive integers")
+    if args.chunks < 1 or args.supersample < 1 or (args.steps is not None and args.steps < 1):
+        ap.error("--chunks, --supersample and --steps must be positive integers")
+    if args.minutes is None and args.steps is None:
+        args.minutes = 10.0
 
     import torch
 
     from savo.atomic import atomic_write_text
-    from savo.eval import infer
-    from savo.eval.depth import evaluate_depth_maps
-    from savo.eval.pose import snippet_ate
     from savo.kitti import find_odometry_sequences, stream_poses
     from savo.prep import PrepConfig, prep
     from savo.synth import synthesize
-    from savo.train.config import build_config
-    from savo.train.trainer import train
 
     torch.set_num_threads(args.threads)
     out = Path(args.out)
+    data = Path(args.data) if args.data else out
     size = tuple(int(v) for v in args.size.split("x"))
     render_size = (size[0] * args.supersample, size[1] * args.supersample)
-    synth, synth_test, cache = out / "synth", out / "synth_test", out / "cache"
+    synth, synth_test, cache = data / "synth", data / "synth_test", data / "cache"
     if not (synth / "sequences").is_dir():
         synthesize(out=synth, layout="odometry", drives=args.train_drives, frames=args.frames, size=render_size,
                    seed=args.seed, workers=args.threads, progress=False)
@@ -164,84 +321,51 @@ def main() -> None:
     train_names, test_names = sorted(train_streams), sorted(test_streams)
     if not (cache / "manifest.json").is_file():
         prep(PrepConfig(data_root=synth, layout="odometry", out=cache, split="train", seqs=tuple(train_names),
-                        size=size, val_fraction=1.0 / args.train_drives, min_flow=0.25, window=5,
+                        size=size, val_fraction=1.0 / len(train_names), min_flow=0.25, window=5,
                         seed=args.seed), progress=False)
 
+    scorer = Scorer(test_streams)
     rows = []
+    turning = [heading_change_deg(scorer.gt_poses[n_]) for n_ in test_names]
+    if not args.no_baselines:
+        T_mean = mean_motion([stream_poses(train_streams[n_]) for n_ in train_names])
+        rows.append(scorer.score("zero motion / constant depth", lambda s: (
+            repeat_motion(np.eye(4), len(s.image_paths)), [np.ones_like(g) for g in scorer.gt_depths[s.sequence]])))
+        rows.append(scorer.score("mean training motion", lambda s: (repeat_motion(T_mean, len(s.image_paths)), None)))
 
-    def score(label, poses_fn, depth_fn, keep=True):
-        ates, depth = [], None
-        gts_all, preds_all = [], []
-        for name in test_names:
-            stream = test_streams[name]
-            gt = stream_poses(stream)
-            ates.append(snippet_ate(gt, poses_fn(stream), 5)[0])
-            if depth_fn is not None:
-                gts = [infer.read_depth_png(p) for p in infer.depth_gt_paths(stream, infer.dense_depth_dir(stream))]
-                gts_all += gts
-                preds_all += depth_fn(stream, gts)
-        if preds_all:
-            depth = evaluate_depth_maps(gts_all, preds_all, crop="none", max_depth=80.0)
-        row = {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates], "depth": depth}
-        if keep:
-            rows.append(row)
-        return row
-
-    train_poses = [stream_poses(train_streams[n_]) for n_ in train_names]
-    turning = [heading_change_deg(stream_poses(test_streams[n_])) for n_ in test_names]
-    T_mean = mean_motion(train_poses)
-    score("zero motion / constant depth", lambda s: repeat_motion(np.eye(4), len(s.image_paths)),
-          lambda s, gts: [np.ones_like(g) for g in gts])
-    score("mean training motion", lambda s: repeat_motion(T_mean, len(s.image_paths)), None)
-
+    budget = {"steps": args.steps // args.chunks} if args.steps else {"seconds": args.minutes * 60 / args.chunks}
     budgets = {}
+    out.mkdir(parents=True, exist_ok=True)
     for preset in filter(None, args.presets.split(",")):
-        run = out / "runs" / preset
-        seq_len = args.sfm_seq_len if preset == "sfmlearner" else args.seq_len
-        intervals = [k for k in (2, 4, 8) if k < seq_len]
-        overrides = ([] if preset == "sfmlearner" else [f"loss.intervals={intervals}"]) + list(args.set)
-        cli = {"data": cache, "out": run, "ablation": preset, "steps": 10 ** 7,
-               "max_seconds": args.minutes * 60 / args.chunks,
-               "batch_size": args.batch, "seq_len": seq_len, "width_mult": args.width_mult, "device": "cpu",
-               "seed": args.seed, "log_every": 25, "val_every": 250, "ckpt_every": 250, "val_batches": 10,
-               "resume": (run / "config.json").is_file()}
-        config = build_config(cli=cli, overrides=overrides)
-        train_seconds, curve = 0.0, []
-        for chunk in range(args.chunks):  # train a slice of the budget, resume, score the last checkpoint
-            t0 = time.perf_counter()
-            result = train(config, progress=True)
-            train_seconds += time.perf_counter() - t0
-            config.resume = True
-            ckpt = result.last_checkpoint
-            predicted = {}  # one pass over each held-out drive gives its poses and depths
+        slices = (train_reference(args, cache, scorer, size, budget) if preset == "reference"
+                  else train_savo(args, preset, cache, out, scorer, budget))
+        curve = []
+        for steps, seconds, row in slices:
+            d = row["depth"]
+            curve.append({"steps": steps, "train_seconds": seconds, "ate5": row["ate5"], "abs_rel": d["abs_rel"],
+                          "a1": d["a1"], "spearman": d["spearman"], "dir_err_deg": row["dir_err_deg"]})
+            print(f"{preset}: {steps} steps in {seconds:.0f} s, 5-frame ATE {row['ate5']:.4f}, "
+                  f"Abs Rel {d['abs_rel']:.3f}, δ<1.25 {d['a1']:.3f}, ρ {d['spearman']:+.2f}, "
+                  f"direction {row['dir_err_deg']:.2f}°", flush=True)
+        rows.append(row)
+        budgets[preset] = {"steps": steps, "seconds": seconds, "curve": curve}
 
-            def predict(stream, ckpt=ckpt, predicted=predicted):
-                if stream.sequence not in predicted:
-                    predicted[stream.sequence] = infer.predict_stream(ckpt, stream, device="cpu", progress=False)
-                return predicted[stream.sequence]
-
-            last = chunk == args.chunks - 1
-            row = score(f"{preset} ({result.steps} steps)", lambda s: predict(s)[0], lambda s, gts: predict(s)[1],
-                        keep=last)
-            curve.append({"steps": result.steps, "train_seconds": train_seconds, "ate5": row["ate5"],
-                          "abs_rel": row["depth"]["abs_rel"]})
-            print(f"{preset}: {result.steps} steps, 5-frame ATE {row['ate5']:.4f}, "
-                  f"Abs Rel {row['depth']['abs_rel']:.3f}", flush=True)
-        budgets[preset] = {"steps": result.steps, "seconds": train_seconds, "curve": curve}
-
+    budget_text = (f"{args.steps} steps" if args.steps else f"{args.minutes:g} min") + " per preset"
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}, rendered at "
              f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of seed {args.seed} "
-             f"({args.frames} frames each); {args.minutes:g} min per preset on {args.threads} CPU threads, "
+             f"({args.frames} frames each); {budget_text} on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
-             f"({args.sfm_seq_len} for sfmlearner)" + (f", {' '.join(args.set)}" if args.set else "") + "; "
-             + ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items()) + ".",
+             f"({args.sfm_seq_len} for sfmlearner and the reference)" + (f", {' '.join(args.set)}" if args.set else "")
+             + "; " + ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items()) + ".",
              "",
-             "| method | 5-frame ATE (m) | Abs Rel | Sq Rel | RMSE | δ<1.25 |", "|---|---|---|---|---|---|"]
+             "| method | 5-frame ATE (m) | direction (°) | Abs Rel | Sq Rel | RMSE | δ<1.25 | depth ρ |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         d = r["depth"]
-        cells = [f"{d[k]:.3f}" for k in ("abs_rel", "sq_rel", "rmse", "a1")] if d else ["", "", "", ""]
-        lines.append(f"| {r['method']} | {r['ate5']:.4f} | " + " | ".join(cells) + " |")
+        cells = ([f"{d[k]:.3f}" for k in ("abs_rel", "sq_rel", "rmse", "a1")] + [f"{d['spearman']:+.2f}"]
+                 if d else [""] * 5)
+        lines.append(f"| {r['method']} | {r['ate5']:.4f} | {r['dir_err_deg']:.2f} | " + " | ".join(cells) + " |")
     table = "\n".join(lines)
     print(table)
     atomic_write_text(out / "learn.md", table + "\n")

@@ -26,8 +26,19 @@ from typing import Optional
 import kornia
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from savo.geometry import full_precision, mat_to_pose_vec
+
+
+def window_valid(valid: torch.Tensor, window: int) -> torch.Tensor:
+    """Pixels whose whole ``window``×``window`` neighbourhood is valid (an erosion of ``valid`` B×1×H×W).
+
+    Beyond the image border nothing counts as invalid (the SSIM reflects the image there).
+    """
+    if window <= 1:
+        return valid
+    return 1.0 - F.max_pool2d(1.0 - valid, window, stride=1, padding=window // 2)
 
 
 def photometric_map(target: torch.Tensor, warped: torch.Tensor, alpha: float = 0.85,
@@ -41,10 +52,25 @@ def photometric_map(target: torch.Tensor, warped: torch.Tensor, alpha: float = 0
 
 
 def appearance_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor,
-                    mask: Optional[torch.Tensor] = None, alpha: float = 0.85, ssim_window: int = 3) -> torch.Tensor:
-    """Explainability-masked photometric error over the valid pixels: sum(v·m·e) / sum(v)."""
+                    mask: Optional[torch.Tensor] = None, alpha: float = 0.85, ssim_window: int = 3,
+                    ssim_valid: str = "window", normalise: str = "valid") -> torch.Tensor:
+    """Explainability-masked photometric error of the pixels that can be compared.
+
+    ``ssim_valid="window"`` (with α > 0) counts a pixel only when its whole SSIM
+    window lies in view: an SSIM window that straddles the zero-filled
+    out-of-view region compares the target with black, and that error pushes
+    depths toward whatever keeps pixels in view (far, at the image bottom and
+    sides under forward motion). ``"pixel"`` counts every valid pixel.
+    ``normalise="valid"`` divides by the number of counted pixels, so throwing
+    pixels out of view gains nothing; ``"all"`` divides by all pixels
+    (SfMLearner's mean, in which an out-of-view pixel has zero error).
+    """
     err = photometric_map(target, warped, alpha, ssim_window)
+    if alpha > 0 and ssim_valid == "window":
+        valid = window_valid(valid, ssim_window)
     weight = valid if mask is None else valid * mask
+    if normalise == "all":
+        return (weight * err).mean()
     return (weight * err).sum() / valid.sum().clamp_min(1.0)
 
 
@@ -58,9 +84,23 @@ def mask_regulariser(mask: torch.Tensor) -> torch.Tensor:
     return -torch.log(mask.clamp_min(1e-30)).mean()
 
 
-def smoothness_loss(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-    """Edge-aware first-order smoothness of the mean-normalised disparity B×1×h×w guided by image B×3×h×w."""
-    d = disp / disp.mean(dim=(2, 3), keepdim=True).clamp_min(1e-7)
+def smoothness_loss(disp: torch.Tensor, image: torch.Tensor, kind: str = "edge_aware",
+                    target: str = "disp") -> torch.Tensor:
+    """Smoothness of a disparity map B×1×h×w (or of its depth, ``target="depth"``), guided by image B×3×h×w.
+
+    ``edge_aware`` (monodepth2): first-order |∂m*|·exp(−|∂I|) in x and y on the
+    mean-normalised map m* = m / mean(m), which cannot be lowered by shrinking
+    the depth scale; weights of the order of 1e-3 against a photometric error
+    of order 0.1. ``second_order`` (SfMLearner): mean |∂²m| over xx, xy, yx, yy
+    of the map as it is (no image term, no normalisation).
+    """
+    m = 1.0 / disp if target == "depth" else disp
+    if kind == "second_order":
+        dx = m[..., :, 1:] - m[..., :, :-1]
+        dy = m[..., 1:, :] - m[..., :-1, :]
+        return ((dx[..., :, 1:] - dx[..., :, :-1]).abs().mean() + (dx[..., 1:, :] - dx[..., :-1, :]).abs().mean()
+                + (dy[..., :, 1:] - dy[..., :, :-1]).abs().mean() + (dy[..., 1:, :] - dy[..., :-1, :]).abs().mean())
+    d = m / m.mean(dim=(2, 3), keepdim=True).clamp_min(1e-7)
     dx = (d[..., :, 1:] - d[..., :, :-1]).abs()
     dy = (d[..., 1:, :] - d[..., :-1, :]).abs()
     ix = (image[..., :, 1:] - image[..., :, :-1]).abs().mean(1, keepdim=True)

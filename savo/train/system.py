@@ -59,6 +59,7 @@ import torch.nn.functional as F
 from savo.errors import ConfigError
 from savo.geometry import compose, invert_se3, inverse_warp, pose_vec_to_mat, scale_intrinsics
 from savo.train import losses as L
+from savo.train.models.common import INPUT_NORMS
 from savo.train.models import (DispNet, FlowEncoder, PatchGAN, PoseNet, SequenceModel, SfMDispNet, SfMPoseNet,
                                WGANCritic)
 from savo.train.presets import Preset, get_preset
@@ -76,6 +77,7 @@ class ModelConfig:
     lstm_hidden: int = 128
     explainability: bool = True
     scales: int = 4
+    input_norm: str = "none"            # none: images in [0, 1] | centered: (x − 0.5) / 0.5 (SfMLearner)
 
     def __post_init__(self) -> None:
         self.size = tuple(int(v) for v in self.size)  # type: ignore[assignment]
@@ -89,6 +91,8 @@ class ModelConfig:
             raise ConfigError(f"scales must be 1..4, got {self.scales}.")
         if self.lstm_hidden < 1:
             raise ConfigError(f"lstm_hidden must be positive, got {self.lstm_hidden}.")
+        if self.input_norm not in INPUT_NORMS:
+            raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
 
 
 @dataclass
@@ -112,9 +116,21 @@ class LossWeights:
     wgan_clip: float = 0.01
     gradient_penalty: float = 0.0
     trajectory_detach: bool = True
+    ssim_valid: str = "pixel"           # window: SSIM only where its whole window is in view | pixel
+    photo_norm: str = "valid"           # valid: mean over counted pixels | all: mean over all (SfMLearner)
+    smooth_kind: str = "edge_aware"     # edge_aware (monodepth2) | second_order (SfMLearner)
+    smooth_target: str = "disp"         # disp | depth: the map the smoothness acts on
+    smooth_decay: float = 2.0           # per-scale divisor of the smoothness (SfmLearner-Pytorch: 2.3)
 
     def __post_init__(self) -> None:
         self.intervals = tuple(int(k) for k in self.intervals)
+        for name, allowed in (("ssim_valid", ("window", "pixel")), ("photo_norm", ("valid", "all")),
+                              ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth"))):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
+                                  f"got {getattr(self, name)!r}.")
+        if not self.smooth_decay >= 1:
+            raise ConfigError(f"smooth_decay must be at least 1, got {self.smooth_decay}.")
         for name in ("appearance", "smooth", "trajectory", "gan", "mask_reg", "cycle", "wgan_clip",
                      "gradient_penalty"):
             if getattr(self, name) < 0:
@@ -157,12 +173,12 @@ class SavoSystem(nn.Module):
                 self.sequence = SequenceModel(ctx_dim, self.cfg.lstm_hidden)
                 ctx_dim = self.cfg.lstm_hidden
             self.context_dim = ctx_dim
-            self.disp_net: nn.Module = DispNet(w, code_dim=ctx_dim)
-            self.pose_net: nn.Module = PoseNet(w, self.cfg.explainability)
+            self.disp_net: nn.Module = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm)
+            self.pose_net: nn.Module = PoseNet(w, self.cfg.explainability, self.cfg.input_norm)
         else:
             self.context_dim = 0
-            self.disp_net = SfMDispNet(w)
-            self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability)
+            self.disp_net = SfMDispNet(w, self.cfg.input_norm)
+            self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability, self.cfg.input_norm)
         self.discriminator: Optional[nn.Module] = None
         if self.preset.gan == "wgan":
             self.discriminator = WGANCritic(w)
@@ -298,7 +314,8 @@ def _multiscale_appearance(targets: torch.Tensor, sources: torch.Tensor, disps: 
         K_s = scale_intrinsics(K, size[1] / w, size[0] / h)
         warped, valid = inverse_warp(src_s, 1.0 / disps[s], T_src_tgt, K_s)
         mask = masks[s] if masks is not None else None
-        photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window)
+        photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
+                                          weights.ssim_valid, weights.photo_norm)
         if mask is not None:
             reg = reg + L.mask_regulariser(mask)
         if s == 0:
@@ -306,10 +323,13 @@ def _multiscale_appearance(targets: torch.Tensor, sources: torch.Tensor, disps: 
     return photo / n_scales, reg / n_scales, scale0
 
 
-def _smoothness(disps: List[torch.Tensor], images: torch.Tensor, n_scales: int) -> torch.Tensor:
+def _smoothness(disps: List[torch.Tensor], images: torch.Tensor, n_scales: int, weights: LossWeights
+                ) -> torch.Tensor:
     total = images.new_zeros(())
     for s in range(n_scales):
-        total = total + L.smoothness_loss(disps[s], _resize(images, tuple(disps[s].shape[-2:]))) / 2 ** s
+        term = L.smoothness_loss(disps[s], _resize(images, tuple(disps[s].shape[-2:])), weights.smooth_kind,
+                                 weights.smooth_target)
+        total = total + term / weights.smooth_decay ** s
     return total / n_scales
 
 
@@ -338,7 +358,7 @@ def _run_sequential(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
     photo, reg, scale0 = _multiscale_appearance(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
     terms = {"photometric": photo, "mask_reg": reg,
-             "smooth": _smoothness(disps, rgb.flatten(0, 1), ns)}
+             "smooth": _smoothness(disps, rgb.flatten(0, 1), ns, weights)}
     T_bl = T.reshape(b, n - 1, 4, 4)
     if system.preset.trajectory:
         terms["trajectory"] = _trajectory(system, rgb, disps_bl[0], T_bl, weights)
@@ -389,7 +409,7 @@ def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     K_rep = K[:, None].expand(b, s, 3, 3).flatten(0, 1)
     photo, reg, scale0 = _multiscale_appearance(targets.flatten(0, 1), rgb[:, src_idx].flatten(0, 1), rep,
                                                 T_sc.flatten(0, 1), K_rep, masks_flat, weights, ns)
-    terms = {"photometric": photo, "mask_reg": reg, "smooth": _smoothness(disps, rgb[:, c], ns)}
+    terms = {"photometric": photo, "mask_reg": reg, "smooth": _smoothness(disps, rgb[:, c], ns, weights)}
     preds = {"disp": disp_all, "T_src_tgt": T_cons, "T_src_tgt_snippet": T_sc, "sources": src_idx,
              "target": targets}
     preds.update({k: v.reshape(b, s, *v.shape[1:]) for k, v in scale0.items()})

@@ -6,6 +6,13 @@ import torch
 import torch.nn as nn
 
 MIN_CHANNELS = 4
+INPUT_NORMS = ("none", "centered")
+
+
+def normalise_input(image: torch.Tensor, mode: str) -> torch.Tensor:
+    """Network input of an image in [0, 1]: unchanged (``none``) or (x − 0.5) / 0.5 in [−1, 1] (``centered``,
+    SfMLearner's normalisation)."""
+    return image if mode == "none" else (image - 0.5) * 2.0
 
 
 def scaled(channels: int, width_mult: float) -> int:

@@ -16,7 +16,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .common import conv, crop_like, init_weights, scaled, upconv
+from .common import conv, crop_like, init_weights, normalise_input, scaled, upconv
 
 DISP_CHANNELS = (32, 64, 128, 256, 512, 512, 512)
 DISP_KERNELS = (7, 5, 3, 3, 3, 3, 3)
@@ -42,8 +42,9 @@ class DispNet(nn.Module):
     ``forward(image, code=None) -> [disp0, disp1, disp2, disp3]``, each B×1×h×w.
     """
 
-    def __init__(self, width_mult: float = 1.0, code_dim: Optional[int] = None) -> None:
+    def __init__(self, width_mult: float = 1.0, code_dim: Optional[int] = None, input_norm: str = "none") -> None:
         super().__init__()
+        self.input_norm = input_norm
         enc = [scaled(c, width_mult) for c in DISP_CHANNELS]
         up = [scaled(c, width_mult) for c in UP_CHANNELS]
         self.encoder = down_blocks(3, width_mult)
@@ -62,6 +63,7 @@ class DispNet(nn.Module):
         init_weights(self)
 
     def forward(self, image: torch.Tensor, code: Optional[torch.Tensor] = None) -> List[torch.Tensor]:
+        image = normalise_input(image, self.input_norm)
         feats, x = [], image
         for block in self.encoder:
             x = block(x)
@@ -87,5 +89,5 @@ class DispNet(nn.Module):
 class SfMDispNet(DispNet):
     """SfMLearner's single-image DispNet (no code): ``forward(image) -> 4 disparities``."""
 
-    def __init__(self, width_mult: float = 1.0) -> None:
-        super().__init__(width_mult, code_dim=None)
+    def __init__(self, width_mult: float = 1.0, input_norm: str = "none") -> None:
+        super().__init__(width_mult, code_dim=None, input_norm=input_norm)

@@ -14,7 +14,7 @@ from typing import List, Optional, Tuple
 import torch
 import torch.nn as nn
 
-from .common import conv, crop_like, init_weights, scaled, upconv
+from .common import conv, crop_like, init_weights, normalise_input, scaled, upconv
 
 POSE_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 POSE_KERNELS = (7, 5, 3, 3, 3, 3, 3)
@@ -74,13 +74,15 @@ class PoseNet(nn.Module):
     network, so the pose does not depend on the (arbitrary) depth scale.
     """
 
-    def __init__(self, width_mult: float = 1.0, explainability: bool = True) -> None:
+    def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none") -> None:
         super().__init__()
+        self.input_norm = input_norm
         self.net = _PoseExpBackbone(7, 1, width_mult, explainability)
 
     def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
         disp_n = disp / disp.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
+        prev, cur = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
         pose, masks = self.net(torch.cat([prev, cur, disp_n], 1), with_mask)
         return pose[:, 0], masks
 
@@ -92,14 +94,16 @@ class SfMPoseNet(nn.Module):
     pose s is ``T_src_tgt`` of source s, masks are 4 maps B×S×h×w (one channel per source) or None.
     """
 
-    def __init__(self, n_sources: int = 2, width_mult: float = 1.0, explainability: bool = True) -> None:
+    def __init__(self, n_sources: int = 2, width_mult: float = 1.0, explainability: bool = True,
+                 input_norm: str = "none") -> None:
         super().__init__()
         self.n_sources = n_sources
+        self.input_norm = input_norm
         self.net = _PoseExpBackbone(3 * (1 + n_sources), n_sources, width_mult, explainability)
 
     def forward(self, target: torch.Tensor, sources: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
         if sources.shape[1] != self.n_sources:
             raise ValueError(f"SfMPoseNet was built for {self.n_sources} sources, got {sources.shape[1]}")
-        x = torch.cat([target, sources.flatten(1, 2)], 1)
+        x = normalise_input(torch.cat([target, sources.flatten(1, 2)], 1), self.input_norm)
         return self.net(x, with_mask)
