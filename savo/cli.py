@@ -62,11 +62,34 @@ def cli(ctx: click.Context, debug: bool) -> None:
     """savo: self-supervised deep visual odometry on KITTI.
 
     \b
-    Pipeline:  savo synth | KITTI  ->  savo prep  ->  savo train  ->  savo eval
+    Pipeline:  savo synth | KITTI  ->  savo prep  ->  savo train  ->  savo eval  (savo predict: your images)
     Quick look at everything on a laptop:  savo demo
+
+    \b
+    Where KITTI lives, said once: SAVO_KITTI_RAW / SAVO_KITTI_ODOMETRY, or [kitti] raw / odometry
+    in ./savo.toml or ~/.config/savo/config.toml (also defaults of every command); see savo config.
     """
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
+    from savo.settings import load_settings
+
+    try:  # savo.toml and the environment: defaults of every command (savo config shows them)
+        ctx.obj["settings"] = load_settings(commands=cli.commands)
+        ctx.default_map = ctx.obj["settings"].default_map
+    except SavoError as exc:  # raised by the command that runs, so that --help still works
+        ctx.obj["settings"] = exc
+
+
+def _settings():
+    """The settings the group loaded (raising their error now, if they had one)."""
+    found = (click.get_current_context().find_root().obj or {}).get("settings")
+    if isinstance(found, Exception):
+        raise found
+    if found is None:  # a command invoked without the group (tests of a single command)
+        from savo.settings import load_settings
+
+        found = load_settings(commands=cli.commands)
+    return found
 
 
 # --------------------------------------------------------------------------- synth
@@ -91,6 +114,7 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
       savo synth --out data/synth_raw --layout raw --drives 3 --frames 200 --size 416x128
       savo synth --out data/synth_odo --layout odometry --drives 1 --stereo
     """
+    _settings()  # a broken savo.toml stops every command, not only those that read KITTI
     synthesize = _library("savo.synth", "synthesize", "synth")
     summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
                          seed=seed, stereo=stereo, overwrite=overwrite, workers=workers)
@@ -100,9 +124,11 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
 # --------------------------------------------------------------------------- prep
 @cli.command()
 @click.option("--data-root", type=click.Path(file_okay=False, path_type=Path),
-              help="Root of a KITTI raw or odometry tree (or savo synth output).")
-@click.option("--layout", type=click.Choice(["raw", "odometry"]), help="Layout of --data-root.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Output folder, e.g. cache/kitti.")
+              help="Root of a KITTI raw or odometry tree (or savo synth output) [default: the configured raw "
+                   "tree, else odometry; see savo config].")
+@click.option("--layout", type=click.Choice(["raw", "odometry"]), help="Layout of --data-root [default: detected].")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder [default: cache/kitti (raw) or cache/kitti_odometry; _test added for --split test].")
 @click.option("--split", type=click.Choice(["train", "test"]), default="train", show_default=True,
               help="train drops static frames and sets aside validation drives; test keeps every frame.")
 @click.option("--seqs", default=None, help="Sequences: 00-08, 09,10 or names.")
@@ -139,6 +165,7 @@ def prep(**opts):
 
     \b
     Examples:
+      savo prep --flow farneback                  # the configured KITTI raw tree -> cache/kitti
       savo prep --data-root ~/kitti/raw --layout raw --out cache/kitti --flow farneback
       savo prep --data-root ~/kitti/odometry --layout odometry --split test --seqs 09,10 --out cache/odo_test
       savo prep --data-root ~/kitti/raw --layout raw --out cache/big --backend dask --scheduler tcp://head:8786
@@ -146,14 +173,15 @@ def prep(**opts):
       savo prep --list-flows
     """
     command = _library("savo.prep", "run_prep_command", "prep")
-    click.echo(command(**opts))
+    click.echo(command(settings=_settings(), **opts))
 
 
 # --------------------------------------------------------------------------- train
 @cli.command()
-@click.option("--data", type=click.Path(file_okay=False, path_type=Path), help="Prep output folder (shards).")
-@click.option("--ablation", default=None, help="Preset: sfmlearner, flow-lstm, ..., full.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder.")
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path),
+              help="Prep output folder (shards) [default: cache/kitti].")
+@click.option("--ablation", default=None, help="Preset: sfmlearner, flow-lstm, ..., full [default: full].")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder [default: runs/<ablation>].")
 @click.option("--steps", type=int, default=None, help="Generator steps [default: 1000].")
 @click.option("--batch-size", type=int, default=None, help="Windows per step and process [default: 4].")
 @click.option("--seq-len", type=int, default=None, help="Frames per training window [default: 9].")
@@ -161,7 +189,9 @@ def prep(**opts):
 @click.option("--width-mult", type=float, default=None, help="Channel width multiplier of every network [default: 1].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None, help="[default: auto]")
 @click.option("--seed", type=int, default=None, help="Seed of weights, batch order and augmentation [default: 0].")
-@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint, with the options "
+              "given now (a run with the same options continues without it).")
+@click.option("--overwrite", is_flag=True, help="Delete the run in --out and start over.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
               help="JSON file of options (command-line options win).")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
@@ -181,44 +211,105 @@ def train(**opts):
 
     \b
     Examples:
+      savo train --ablation full                  # cache/kitti -> runs/full
       savo train --data cache/kitti --ablation full --out runs/full
       savo train --data cache/kitti --ablation sfmlearner --out runs/sfm --steps 2000 --batch-size 4
       savo train --out runs/full --resume
       torchrun --nproc_per_node 2 -m savo.cli train --data cache/kitti --ablation full --out runs/ddp
     """
+    _settings()
     command = _library("savo.train", "run_train_command", "train")
     click.echo(command(**opts))
 
 
 # --------------------------------------------------------------------------- eval
 @cli.command(name="eval")
-@click.option("--data-root", type=click.Path(file_okay=False, path_type=Path), help="KITTI tree.")
-@click.option("--seq", default=None, help="Odometry sequence, e.g. 09.")
-@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), help="savo checkpoint (.pt).")
+@click.option("--data-root", type=click.Path(file_okay=False, path_type=Path),
+              help="KITTI tree [default: the configured odometry tree; the raw tree for --split-file].")
+@click.option("--seq", default=None, help="Odometry sequence, e.g. 09 (or a raw drive name).")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
+              help="savo checkpoint (.pt) [default: the best checkpoint of the most recent run in runs/].")
+@click.option("--run", default=None, help="Score the best checkpoint of this run (a name in runs/ or a folder).")
 @click.option("--poses", type=click.Path(dir_okay=False, path_type=Path), help="Score an existing KITTI pose file.")
 @click.option("--method", type=click.Choice(["orb", "zero"]), default=None, help="Classical baseline.")
-@click.option("--depth", is_flag=True, help="Run the Eigen depth protocol instead of the pose protocol.")
-@click.option("--split-file", type=click.Path(dir_okay=False, path_type=Path), help="Depth test frames.")
+@click.option("--depth", is_flag=True, help="Score depth instead of poses: the Eigen split (--split-file) or the "
+              "dense depth maps of a sequence (--seq).")
+@click.option("--split-file", type=click.Path(dir_okay=False, path_type=Path), help="Depth test frames (Eigen split).")
+@click.option("--depth-dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Dense depth PNGs (depth x 256) of --seq [default: the depth folder beside its images].")
 @click.option("--align", type=click.Choice(["none", "se3", "scale", "sim3"]), default="sim3", show_default=True,
               help="Alignment of the prediction onto the ground truth before ATE, KITTI errors and RPE.")
 @click.option("--segment-lengths", default=None,
               help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("results"),
-              show_default=True, help="Results folder.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Results folder [default: results/<run> for a run's checkpoint, else results].")
 def eval_(**opts):
     """Score trajectories (KITTI odometry) or depth (Eigen split).
 
     \b
     Examples:
+      savo eval --seq 09                          # the most recent run in runs/, the configured odometry tree
+      savo eval --seq 09 --run sfmlearner
       savo eval --data-root ~/kitti/odometry --seq 09 --checkpoint runs/full/checkpoints/best.pt
       savo eval --data-root ~/kitti/odometry --seq 09 --poses my_09.txt
       savo eval --data-root ~/kitti/odometry --seq 09 --method orb
       savo eval --data-root ~/kitti/odometry --seq 09 --method zero --align scale
       savo eval --depth --data-root ~/kitti/raw --split-file eigen_test_files.txt --checkpoint best.pt
+      savo eval --depth --data-root data/synth_odo --seq 00   # dense depth maps, as savo synth writes
     """
     command = _library("savo.eval", "run_eval_command", "eval")
+    click.echo(command(settings=_settings(), **opts))
+
+
+# --------------------------------------------------------------------------- predict
+@cli.command()
+@click.argument("images", nargs=-1, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--dir", "folder", type=click.Path(file_okay=False, path_type=Path),
+              help="A folder of consecutive frames: depth of each and the trajectory.")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
+              help="savo checkpoint (.pt) [default: the best checkpoint of the most recent run in runs/].")
+@click.option("--run", default=None, help="Use the best checkpoint of this run (a name in runs/ or a folder).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("predictions"),
+              show_default=True, help="Output folder: depth/, preview/ (and poses.txt, trajectory.png for --dir).")
+@click.option("--batch-size", type=int, default=8, show_default=True, help="Images per network pass.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+def predict(**opts):
+    """Depth of your own images (and the trajectory of a folder of frames) with a trained checkpoint.
+
+    \b
+    Writes depth/<name>.png (uint16, depth x 256, as KITTI), depth/<name>.npy, preview/<name>.png;
+    with --dir also poses.txt (KITTI format) and trajectory.png. Depth and motion are in the
+    network's scale (monocular). Images of another size are resized as savo prep resizes KITTI.
+
+    \b
+    Examples:
+      savo predict --checkpoint runs/full/checkpoints/best.pt photo1.png photo2.jpg --out pred
+      savo predict --dir ~/kitti/odometry/sequences/09/image_2 --out pred_09
+      savo predict --run sfmlearner --dir my_drive/ --device cuda
+    """
+    _settings()
+    command = _library("savo.predict", "run_predict_command", "predict")
     click.echo(command(**opts))
+
+
+# --------------------------------------------------------------------------- config
+@cli.command()
+def config():
+    """Print where savo looks for KITTI and the defaults of each command, with where each came from.
+
+    \b
+    Sources, earlier ones win: command-line options; SAVO_KITTI_RAW and SAVO_KITTI_ODOMETRY;
+    ./savo.toml; ~/.config/savo/config.toml ($XDG_CONFIG_HOME/savo/config.toml). SAVO_CONFIG=FILE
+    reads that file instead of the two. The output is TOML: it can start a savo.toml.
+
+    \b
+    Example:
+      savo config
+    """
+    from savo.defaults import describe_settings
+
+    click.echo(describe_settings(_settings()))
 
 
 # --------------------------------------------------------------------------- ablate
@@ -256,6 +347,7 @@ def ablate(**opts):
       savo ablate --data cache/kitti --out runs/ablate --steps 20000 --test-root ~/kitti/odometry
       savo ablate --data cache/synth --out runs/ab --steps 200 --test-root synth --seqs 01 --presets sfmlearner,full
     """
+    _settings()
     command = _library("savo.eval.ablate", "run_ablate_command", "ablate")
     click.echo(command(**opts))
 
@@ -273,6 +365,7 @@ def demo(out, minutes, device, fresh):
     Example:
       savo demo --out demo --minutes 10
     """
+    _settings()
     run_demo = _library("savo.demo", "run_demo", "demo")
     click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh))
 

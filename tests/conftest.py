@@ -41,3 +41,13 @@ def odometry_snippet(shared_data) -> Path:
 def raw_calib(shared_data) -> Path:
     """The real 2011_09_26 calibration folder, with one drive's OXTS packet and timestamps."""
     return shared_data / "kitti_raw_calib" / "2011_09_26"
+
+
+@pytest.fixture(autouse=True)
+def no_user_settings(monkeypatch):
+    """Every test runs without the developer's KITTI settings: no SAVO_KITTI_* and no settings file
+    (SAVO_CONFIG=/dev/null hides ./savo.toml and ~/.config/savo/config.toml). Tests of the settings
+    themselves undo this with monkeypatch.delenv("SAVO_CONFIG")."""
+    for var in ("SAVO_KITTI_RAW", "SAVO_KITTI_ODOMETRY"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("SAVO_CONFIG", os.devnull)

@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from savo import __version__
 from savo.cli import cli, main, parse_size
 
-COMMANDS = ["synth", "prep", "train", "eval", "ablate", "demo"]
+COMMANDS = ["synth", "prep", "train", "eval", "predict", "ablate", "demo", "config"]
 
 
 def test_version():
@@ -49,3 +49,19 @@ def test_savo_error_is_one_line_and_exit_2(tmp_path, capsys):
 def test_help_is_fast_and_imports_no_torch():
     code = "import sys, savo.cli; assert 'torch' not in sys.modules and 'cv2' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_train_fields_named_by_their_options_are_options_of_savo_train():
+    # error messages name these TrainConfig fields by `--` + the field with dashes: those must exist
+    from savo.train.config import CLI_FIELDS, FIELD_TYPES
+
+    options = {opt for p in cli.commands["train"].params for opt in getattr(p, "opts", [])}
+    for key in CLI_FIELDS:
+        assert key in FIELD_TYPES and "--" + key.replace("_", "-") in options, key
+
+
+def test_a_subcommand_help_with_settings_imports_no_torch(tmp_path):
+    code = ("import sys; from savo.cli import main\n"
+            "try:\n    main(['train', '--help'])\nexcept SystemExit:\n    pass\n"
+            "assert 'torch' not in sys.modules and 'cv2' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path, capture_output=True)

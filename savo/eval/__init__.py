@@ -2,7 +2,8 @@
 
 Submodules: :mod:`savo.eval.pose` (numpy trajectory metrics), :mod:`savo.eval.depth`
 (Eigen depth protocol), :mod:`savo.eval.orb` (ORB monocular VO), :mod:`savo.eval.run`
-(the command). Heavy modules are imported only when a command runs.
+(scoring and reports), :mod:`savo.eval.command` (the command and its defaults). Heavy
+modules are imported only when a command runs.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 def run_eval_command(**options) -> str:
     """Run ``savo eval`` with the command line's options; returns the printed summary."""
-    from savo.eval.run import run_eval_command as command
+    from savo.eval.command import run_eval_command as command
 
     return command(**options)
 

@@ -68,8 +68,12 @@ def parse_lengths(value: "str | Sequence[float] | None") -> tuple:
 
 # --------------------------------------------------------------------------- sequences and predictors
 def find_sequence(data_root: "Path | str", seq: str):
-    """The stream of odometry sequence ``seq`` under ``data_root`` (camera image_2, else image_0, else any)."""
-    from savo.kitti import default_odometry_camera, find_odometry_sequences
+    """The stream of odometry sequence ``seq`` under ``data_root`` (camera image_2, else image_0, else any).
+
+    A raw tree works too: ``seq`` then names a drive (``2011_09_26_drive_0001_sync`` or without
+    ``_sync``), camera image_02 where it exists.
+    """
+    from savo.kitti import default_odometry_camera, find_odometry_sequences, find_raw_drives
 
     root = Path(data_root)
     if not root.is_dir():
@@ -79,6 +83,11 @@ def find_sequence(data_root: "Path | str", seq: str):
     stream = default_odometry_camera(streams, seq)
     if stream is None:
         stream = next((s for s in streams if s.sequence == seq), None)
+    if stream is None:
+        raw = find_raw_drives(root)
+        drives = [s for s in raw if seq in (s.sequence, s.drive)]
+        stream = next((s for s in drives if s.camera == "image_02"), drives[0] if drives else None)
+        streams = streams + raw
     if stream is None:
         names = sorted({s.sequence for s in streams})
         have = f"it has {', '.join(names)}" if names else "it holds no sequences/NN/image_X/*.png"

@@ -123,6 +123,24 @@ def discover(root: "Path | str", layout: str = "auto") -> list[Stream]:
     return streams
 
 
+def tree_layouts(root: "Path | str") -> tuple[str, ...]:
+    """Which KITTI layouts ``root`` holds, from its folder structure alone: ``("raw",)``,
+    ``("odometry",)``, both, or none (frames are not listed, so this is cheap on a full tree)."""
+    root = Path(root)
+    found = []
+    if root.is_dir():
+        for date_dir in (p for p in root.iterdir() if p.is_dir() and _DATE_RE.match(p.name)):
+            drives = (d for d in date_dir.iterdir() if _DRIVE_RE.match(d.name) and d.is_dir())
+            if any((c / "data").is_dir() for d in drives for c in d.iterdir() if _RAW_CAM_RE.match(c.name)):
+                found.append("raw")
+                break
+        seq_root = root / "sequences"
+        if seq_root.is_dir() and any(c.is_dir() and _ODO_CAM_RE.match(c.name)
+                                     for s in seq_root.iterdir() if s.is_dir() for c in s.iterdir()):
+            found.append("odometry")
+    return tuple(found)
+
+
 def default_odometry_camera(streams: list[Stream], sequence: str) -> Optional[Stream]:
     """The stream of ``sequence`` to use by default: the first of image_2, image_0 that exists."""
     by_cam = {s.camera: s for s in streams if s.layout == "odometry" and s.sequence == sequence}

@@ -80,8 +80,12 @@ class TrainConfig:
         """Raise ConfigError naming the first invalid key; return self."""
         def need(key: str, ok: bool, what: str) -> None:
             if not ok:
-                raise ConfigError(f"Option {key} = {getattr(self, key)!r} is invalid: it must be {what}; "
-                                  f"fix it on the command line or with --set {key}=VALUE.")
+                raise ConfigError(f"{as_typed(key, getattr(self, key))} is invalid: it must be {what}; "
+                                  f"pass another {option_name(key)}.")
+
+        for key, what in (("data", "the prep output folder"), ("out", "the run folder")):
+            if getattr(self, key) is None:
+                raise ConfigError(f"savo train needs {option_name(key)} ({what}); pass it.")
 
         positive_int = ("seq_len", "batch_size", "steps", "log_every", "ckpt_every", "val_every",
                         "val_batches", "critic_steps")
@@ -97,6 +101,7 @@ class TrainConfig:
         for key in ("lr", "width_mult", "lr_gamma"):
             v = getattr(self, key)
             need(key, _is_number(v) and v > 0, "a positive number")
+        need("width_mult", self.width_mult <= 4, "at most 4 (e.g. 1.0 or 0.25)")
         need("max_seconds", self.max_seconds is None or (_is_number(self.max_seconds) and self.max_seconds > 0),
              "a positive number of seconds or null")
         need("critic_lr", self.critic_lr is None or (_is_number(self.critic_lr) and self.critic_lr > 0),
@@ -118,8 +123,6 @@ class TrainConfig:
         for key in ("amp", "skip_nonfinite", "resume"):
             need(key, isinstance(getattr(self, key), bool), "true or false")
         need("ablation", isinstance(self.ablation, str) and bool(self.ablation), "a preset name")
-        need("data", self.data is not None, "the prep output folder (--data)")
-        need("out", self.out is not None, "the run folder (--out)")
         return self
 
     def to_dict(self) -> Dict[str, Any]:
@@ -137,6 +140,29 @@ def _is_number(v: Any) -> bool:
 
 
 FIELD_TYPES: Dict[str, str] = {f.name: str(f.type) for f in dataclasses.fields(TrainConfig)}
+#: Fields that `savo train` has an option of their own for (``seq_len`` -> ``--seq-len``); the others are
+#: set with ``--set KEY=VALUE``. Error messages name a field by the option a user types.
+CLI_FIELDS = ("data", "out", "ablation", "steps", "epochs", "batch_size", "seq_len", "size", "width_mult", "device",
+              "seed", "lr", "critic_steps", "grad_clip", "log_every", "val_every", "ckpt_every", "workers",
+              "skip_nonfinite", "resume")
+
+
+def option_name(key: str) -> str:
+    """How a user sets field ``key``: ``--seq-len`` for a field with an option, else ``--set KEY=VALUE``."""
+    return "--" + key.replace("_", "-") if key in CLI_FIELDS else f"--set {key}=VALUE"
+
+
+def as_typed(key: str, value: Any) -> str:
+    """Field ``key`` with ``value`` written as on the command line: ``--seq-len 1``, ``--set lr_gamma=-1.0``."""
+    if isinstance(value, (tuple, list)) and len(value) == 2 and key == "size":
+        text = f"{value[0]}x{value[1]}"
+    elif value is None or isinstance(value, (bool, dict, list)):
+        text = json.dumps(value)
+    else:
+        text = str(value)
+    if key not in CLI_FIELDS:
+        return f"--set {key}={text}"
+    return "--" + key.replace("_", "-") + ("" if value is True else f" {text}")
 
 
 def _coerce(key: str, value: Any, source: str) -> Any:
@@ -145,6 +171,9 @@ def _coerce(key: str, value: Any, source: str) -> Any:
     text = value.strip() if isinstance(value, str) else None
 
     def bad(what: str) -> ConfigError:
+        if source == "command line":
+            return ConfigError(f"{option_name(key)} {value!r} is not {what}; give {option_name(key)} a value of "
+                               f"that kind.")
         return ConfigError(f"{source}: {key} = {value!r} is not {what}; give {key} a value of that kind.")
 
     if text is not None and text.lower() in ("none", "null") and kind.startswith("Optional"):
@@ -231,8 +260,8 @@ def apply_values(config: TrainConfig, values: Mapping[str, Any], source: str) ->
             else:
                 changes[key] = coerced
         else:
-            raise ConfigError(f"{source}: unknown option {key!r}; the options are the fields of "
-                              f"savo.train.config.TrainConfig, w_<loss term> and model.<field>.")
+            raise ConfigError(f"{source}: unknown option {key!r}; the options are the keys listed in docs/train.md "
+                              f"(Options), w_<loss term> and model.<field>.")
     return dataclasses.replace(config, loss=loss, model=model, **changes)
 
 

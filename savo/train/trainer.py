@@ -249,7 +249,8 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
             check_writable(out)
             if not config.resume and (ckpt_dir / "last.pt").exists():
                 raise file_error(out, "already holds a training run",
-                                 fix="pass --resume to continue it or choose another --out", cls=ConfigError)
+                                 fix="pass --resume to continue it, --overwrite to start over, or choose "
+                                     "another --out", cls=ConfigError)
         except SavoError as exc:
             problem = exc
     problem = broadcast_object(problem, ctx)  # every rank stops, not only the one that writes
@@ -271,7 +272,7 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
     sampler = WindowSampler(len(train_set), seed=config.seed, rank=ctx.rank, world_size=ctx.world_size)
     steps_per_epoch = sampler.per_rank() // config.batch_size
     if steps_per_epoch < 1:
-        raise ConfigError(f"batch_size {config.batch_size} is larger than the {sampler.per_rank()} training "
+        raise ConfigError(f"--batch-size {config.batch_size} is larger than the {sampler.per_rank()} training "
                           f"windows per process of {config.data}; lower --batch-size or --seq-len.")
     total_steps = config.epochs * steps_per_epoch if config.epochs else config.steps
     description = run_description(config, size)

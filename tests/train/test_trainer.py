@@ -149,7 +149,7 @@ def test_bad_options_name_the_key(one_window, tmp_path):
         _config(one_window, tmp_path, "full", 1, ["lrr=1"])
     with pytest.raises(ConfigError, match="batch_size = 'two'"):
         _config(one_window, tmp_path, "full", 1, ["batch_size=two"])
-    with pytest.raises(ConfigError, match="Option lr = -1.0 is invalid"):
+    with pytest.raises(ConfigError, match="--lr -1.0 is invalid: it must be a positive number; pass another --lr"):
         _config(one_window, tmp_path, "full", 1, ["lr=-1"])
     with pytest.raises(ConfigError, match="unknown loss weight w_smoothness"):
         train(_config(one_window, tmp_path / "r", "full", 1, ["w_smoothness=1"]), progress=False)
