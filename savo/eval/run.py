@@ -222,8 +222,11 @@ def plot_trajectory(path: Path, gt: np.ndarray, pred_aligned: np.ndarray, title:
     plot_trajectories(path, gt, {"prediction (aligned)": pred_aligned}, title)
 
 
-def plot_trajectories(path: Path, gt: np.ndarray, aligned: Mapping[str, np.ndarray], title: str) -> None:
-    """Top view (x right, z forward, metres) of ground truth and several aligned predictions (PNG, atomic)."""
+def plot_trajectories(path: Path, gt: Optional[np.ndarray], aligned: Mapping[str, np.ndarray], title: str) -> None:
+    """Top view (x right, z forward, metres) of ground truth and several aligned predictions (PNG, atomic).
+
+    ``gt`` None: the predictions alone (``savo predict`` on frames without ground truth).
+    """
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -231,10 +234,12 @@ def plot_trajectories(path: Path, gt: np.ndarray, aligned: Mapping[str, np.ndarr
 
     fig = Figure(figsize=(5.5, 5.5), dpi=100)
     ax = fig.add_subplot(1, 1, 1)
-    ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
+    if gt is not None:
+        ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
     for (name, poses), style in zip(aligned.items(), ("r--", "b-", "g-.", "m:", "c--", "y-")):
         ax.plot(poses[:, 0, 3], poses[:, 2, 3], style, lw=1.5, label=name)
-    ax.plot(gt[0, 0, 3], gt[0, 2, 3], "go", label="start")
+    first = gt if gt is not None else next(iter(aligned.values()))
+    ax.plot(first[0, 0, 3], first[0, 2, 3], "go", label="start")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
     ax.set_title(title, fontsize=9)
@@ -307,36 +312,3 @@ def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_de
     result.update({"split_file": str(split_file), "crop": crop})
     write_json(Path(out) / "depth.json", result)
     return result
-
-
-# --------------------------------------------------------------------------- command
-def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None,
-                     checkpoint: Optional[Path] = None, poses: Optional[Path] = None,
-                     method: Optional[str] = None, depth: bool = False, split_file: Optional[Path] = None,
-                     align: str = "sim3", device: str = "auto", out: "Path | str" = Path("results"),
-                     segment_lengths: "str | Sequence[float] | None" = None, **_ignored) -> str:
-    """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths)."""
-    out = Path(out)
-    if data_root is None:
-        raise ConfigError("savo eval needs --data-root (the KITTI tree to score against); pass it.")
-    if depth:
-        if split_file is None:
-            raise ConfigError("savo eval --depth needs --split-file (the test frames); pass it.")
-        if checkpoint is None:
-            raise ConfigError("savo eval --depth needs --checkpoint (the depth network to score); pass it.")
-        result = run_depth_eval(data_root, split_file, depth_predictor(checkpoint, device), out)
-        return "\n".join([f"depth, {result['images']} frames of {split_file}, {result['crop']} crop, median scaling",
-                          "", format_depth_table(result), "", f"wrote {out / 'depth.json'}"])
-    if seq is None:
-        raise ConfigError("savo eval needs --seq (the odometry sequence to score, e.g. 09); pass it.")
-    lengths = parse_lengths(segment_lengths)
-    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device)
-    stream = find_sequence(data_root, seq)
-    result = evaluate_sequence(stream, predictor, name, out, align, lengths)
-    lines = [f"sequence {stream.sequence} ({stream.camera}, {result['frames']} frames, "
-             f"{result['gt_length_m']:.1f} m), {align} alignment", "", format_table({name: result})]
-    if result["kitti_note"]:
-        lines += ["", f"note: {result['kitti_note']}."]
-    lines += ["", f"wrote {out / (stream.sequence + '.json')}, {out / ('pred_' + stream.sequence + '.txt')}, "
-                  f"{out / ('trajectory_' + stream.sequence + '.png')}"]
-    return "\n".join(lines)

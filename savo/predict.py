@@ -1,0 +1,222 @@
+"""`savo predict`: run a trained checkpoint on your own images.
+
+Outputs under ``out`` (each file written to a temporary name and renamed when whole)::
+
+    depth/<stem>.png    depth × 256 as uint16, at the image's own size (KITTI's depth format; 0 = none)
+    depth/<stem>.npy    the same depth, float32 H×W
+    preview/<stem>.png  the image above its disparity, colourised (magma, clipped at the 95th percentile)
+    poses.txt           --dir only: T_w_c of every frame in KITTI format (12 numbers a row), first = identity
+    trajectory.png      --dir only: top view (x right, z forward) of that trajectory
+
+Depth and trajectory are in the network's scale: a monocular model knows
+depth and motion only up to one unknown factor (``savo eval`` aligns it).
+
+Frames are prepared as for training (:mod:`savo.eval.infer`): read, resized with
+area interpolation to the size of the run's shards, then to its training size;
+no network takes the camera intrinsics, so images of another camera or size need
+no calibration (an aspect ratio other than the training one is stretched, and
+said so). ``--dir`` treats the folder's images, in natural name order, as
+consecutive frames: sequential presets compute optical flow between neighbours
+with the flow backend and parameters the checkpoint records, carry the LSTM
+state along, and the relative poses compose into the trajectory. Single images
+(``IMAGES...``) are independent: they are run in batches of ``batch_size``, and a
+sequential preset sees each as the first frame of a sequence (no motion code,
+as the first frame of every training window).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from savo.errors import ConfigError, DataError, file_error
+
+#: File suffixes taken from a --dir folder (case-insensitive); other files there are ignored.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
+#: Largest depth a 16-bit PNG of depth × 256 holds (metres).
+MAX_PNG_DEPTH = 65535 / 256.0
+
+
+@dataclass
+class PredictSummary:
+    """What `savo predict` wrote."""
+
+    out: Path
+    checkpoint_note: str
+    images: int
+    notes: List[str] = field(default_factory=list)
+    poses: Optional[Path] = None
+    trajectory: Optional[Path] = None
+
+    def __str__(self) -> str:
+        lines = [f"savo predict: {self.checkpoint_note}; {self.images} images."]
+        lines += [f"note: {n}" for n in self.notes]
+        wrote = (f"wrote {self.images} depth maps to {self.out / 'depth'} (uint16 PNG of depth × 256, as KITTI, and "
+                 f".npy; in the network's scale) and previews to {self.out / 'preview'}")
+        if self.poses is not None:
+            wrote += f"; the trajectory to {self.poses} (KITTI poses) and {self.trajectory}"
+        return "\n".join(lines + [wrote + "."])
+
+
+def _natural_key(path: Path) -> Tuple:
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path.name))
+
+
+def _is_image(path: Path) -> bool:
+    import cv2
+
+    have = getattr(cv2, "haveImageReader", None)
+    return bool(have(str(path))) if have is not None else path.suffix.lower() in IMAGE_SUFFIXES
+
+
+def list_images(images: Sequence["Path | str"] = (), folder: "Path | str | None" = None) -> Tuple[List[Path], List[str]]:
+    """The images to run, in order, and notes (files of ``folder`` that were not taken).
+
+    Exactly one of ``images`` and ``folder``. A given file that is not an image, a
+    folder without images, or two images with the same file stem (their outputs
+    would collide) is a SavoError naming the file.
+    """
+    if bool(images) == (folder is not None):
+        raise ConfigError("savo predict needs images: name them (savo predict A.png B.png) or give a folder of "
+                          "consecutive frames with --dir, not both.")
+    notes: List[str] = []
+    if folder is not None:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise file_error(folder, "folder not found", fix="give --dir a folder of consecutive frames",
+                             cls=ConfigError)
+        files = sorted((p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")), key=_natural_key)
+        paths = [p for p in files if p.suffix.lower() in IMAGE_SUFFIXES]
+        others = [p.name for p in files if p.suffix.lower() not in IMAGE_SUFFIXES]
+        if not paths:
+            raise file_error(folder, "holds no images", fix=f"give --dir a folder of {', '.join(IMAGE_SUFFIXES)} "
+                             "frames", cls=ConfigError)
+        if others:
+            shown = ", ".join(others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
+            notes.append(f"ignored {len(others)} file(s) of {folder} that are not images ({shown}).")
+    else:
+        paths = [Path(p) for p in images]
+    for path in paths:
+        if not path.is_file():
+            raise file_error(path, "file not found", fix="give savo predict existing images", cls=DataError)
+        if not _is_image(path):
+            raise file_error(path, "is not an image savo can read", fix="give PNG or JPEG images (or any format "
+                             "OpenCV reads)", cls=DataError)
+    stems: dict = {}
+    for path in paths:
+        if path.stem in stems:
+            raise file_error(path, f"has the same name as {stems[path.stem]}, so their depth maps would collide",
+                             fix="predict them into different --out folders", cls=ConfigError)
+        stems[path.stem] = path
+    return paths, notes
+
+
+def size_note(sizes: Sequence[Tuple[int, int]], shard_size: Tuple[int, int], train_size: Tuple[int, int]) -> Optional[str]:
+    """The one line saying that images of another size than the training frames are resized, or None."""
+    other = sorted({tuple(s) for s in sizes if tuple(s) != tuple(shard_size)})
+    if not other:
+        return None
+    shown = ", ".join(f"{w}x{h}" for w, h in other[:3]) + (" and others" if len(other) > 3 else "")
+    aspect = shard_size[0] / shard_size[1]
+    stretched = any(abs((w / h) / aspect - 1) > 0.02 for w, h in other)
+    chain = f"{shard_size[0]}x{shard_size[1]}" + (f", then {train_size[0]}x{train_size[1]}"
+                                                  if tuple(train_size) != tuple(shard_size) else "")
+    return (f"images of {shown} are resized as savo prep resizes KITTI (area interpolation) to the model's "
+            f"{chain}{', stretching them to its aspect ratio' if stretched else ''}; depth is written at each "
+            f"image's own size.")
+
+
+def colourise(disp: np.ndarray) -> np.ndarray:
+    """uint8 H×W×3 RGB of a disparity map (magma; 0 … 95th percentile, as monodepth2 shows disparity)."""
+    import cv2
+
+    top = float(np.percentile(disp, 95)) or 1.0
+    grey = np.clip(disp / top * 255.0, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_MAGMA), cv2.COLOR_BGR2RGB)
+
+
+def depth_png(depth: np.ndarray) -> np.ndarray:
+    """uint16 KITTI depth image (round(depth × 256), clipped to 1 … 65535 so that no pixel reads as 'none')."""
+    return np.clip(np.rint(np.asarray(depth, dtype=np.float64) * 256.0), 1, 65535).astype(np.uint16)
+
+
+def write_outputs(out: Path, path: Path, image: np.ndarray, disp: np.ndarray) -> None:
+    """depth/<stem>.png, depth/<stem>.npy and preview/<stem>.png of one image (atomic writes)."""
+    from savo.atomic import atomic_path
+    from savo.eval.infer import disp_to_depth
+    from savo.kitti import write_png
+
+    h, w = image.shape[:2]
+    depth = disp_to_depth(disp, (w, h)).astype(np.float32)
+    write_png(out / "depth" / f"{path.stem}.png", depth_png(depth))
+    with atomic_path(out / "depth" / f"{path.stem}.npy") as tmp, open(tmp, "wb") as fh:
+        np.save(fh, depth)
+    preview = colourise(1.0 / np.maximum(depth, 1e-6))
+    write_png(out / "preview" / f"{path.stem}.png", np.concatenate([image, preview], axis=0))
+
+
+def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folder: "Path | str | None" = None,
+            out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
+            progress: bool = True, checkpoint_note: Optional[str] = None) -> PredictSummary:
+    """Depth of every image (and, for ``folder``, the trajectory) with a savo checkpoint; see the module docstring."""
+    import torch
+    from tqdm import tqdm
+
+    from savo.eval.infer import load, run_system
+    from savo.kitti import read_image
+    from savo.kitti.images import png_size
+    from savo.prep.frames import resize_frame
+
+    if not isinstance(batch_size, int) or batch_size < 1:
+        raise ConfigError(f"--batch-size {batch_size} is not a positive number of images; use e.g. 8.")
+    paths, notes = list_images(images, folder)
+    out = Path(out)
+    system, source = load(checkpoint, device)
+    prep = source.prep
+    note = size_note([png_size(p) for p in paths], prep.shard_size, prep.train_size)
+    if note:
+        notes.append(note)
+    summary = PredictSummary(out, checkpoint_note or f"checkpoint {checkpoint}", len(paths), notes)
+    bar = dict(unit="image", disable=not progress, dynamic_ncols=True)
+    if folder is not None:
+        run = run_system(system, source, paths, want_depth=True, progress=progress)
+        for path, disp in tqdm(list(zip(paths, run.disps)), desc="savo predict: writing", **bar):
+            write_outputs(out, path, read_image(path), disp)
+        from savo.eval.run import plot_trajectories
+        from savo.kitti import write_poses
+
+        summary.poses, summary.trajectory = out / "poses.txt", out / "trajectory.png"
+        write_poses(summary.poses, run.poses)
+        plot_trajectories(summary.trajectory, None, {"prediction (network scale)": run.poses},
+                          f"{Path(folder).name}: {len(paths)} frames, trajectory up to scale")
+        return summary
+    if system.preset.sequential:
+        notes.append(f"{system.preset.name} is a sequence model: each image gets the depth of a first frame (no "
+                     "motion code); give consecutive frames with --dir for depth from the sequence and the trajectory.")
+    with tqdm(total=len(paths), desc="savo predict", **bar) as progress_bar:
+        for start in range(0, len(paths), batch_size):
+            chunk = paths[start:start + batch_size]
+            originals = [read_image(p) for p in chunk]
+            x = torch.cat([source.tensors(resize_frame(im, prep.shard_size), None)[0] for im in originals])
+            with torch.no_grad():
+                disp, _, _ = system.predict_step(None, x, None, system.init_state())
+            for path, image, d in zip(chunk, originals, disp[:, 0].float().cpu().numpy()):
+                write_outputs(out, path, image, d)
+            progress_bar.update(len(chunk))
+    return summary
+
+
+def run_predict_command(*, images: Sequence[Path] = (), folder: Optional[Path] = None,
+                        checkpoint: Optional[Path] = None, run: Optional[str] = None,
+                        out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
+                        progress: bool = True, **_ignored) -> str:
+    """Body of ``savo predict``: pick the checkpoint (:func:`savo.defaults.choose_checkpoint`), predict, summarise."""
+    from savo.defaults import choose_checkpoint
+
+    choice = choose_checkpoint(checkpoint, run, command="savo predict")
+    return str(predict(choice.path, images=tuple(images), folder=folder, out=out, batch_size=batch_size,
+                       device=device, progress=progress, checkpoint_note=choice.note))
