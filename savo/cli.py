@@ -245,7 +245,7 @@ def train(**opts):
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path),
               help="Results folder [default: results/<run> for a run's checkpoint, else results].")
 def eval_(**opts):
-    """Score trajectories (KITTI odometry) or depth (Eigen split).
+    """Score trajectories (KITTI odometry) or depth (Eigen split, or dense depth maps).
 
     \b
     Examples:

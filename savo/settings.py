@@ -201,11 +201,11 @@ def _toml_value(value: Any) -> str:
 def check_tree_exists(found: Setting, layout: str) -> None:
     """ConfigError naming the setting's source when the configured KITTI folder does not exist."""
     path = Path(found.value)
-    if not path.is_dir():
-        where = {"--data-root": "pass --data-root the folder"}.get(found.source)
-        fix = where or (f"point {found.source} at the KITTI {layout} tree" if found.source in KITTI_ENV.values()
-                        else f"fix `{layout} = ...` under [kitti] in {found.source}")
-        raise ConfigError(f"{path}: folder not found (the KITTI {layout} tree, from {found.source}); {fix}.")
+    if path.is_dir():
+        return
+    fix = (f"point {found.source} at the KITTI {layout} tree" if found.source in KITTI_ENV.values()
+           else f"fix `{layout} = ...` under [kitti] in {found.source}")
+    raise ConfigError(f"{path}: folder not found (the KITTI {layout} tree, from {found.source}); {fix}.")
 
 
 # --------------------------------------------------------------------------- loading
