@@ -17,7 +17,7 @@ SfMLearner; any L ≥ 2 works): the target is the centre frame L // 2 and every
 other frame is a source; SfMPoseNet sees them stacked and predicts
 ``T_{s,c}`` for each source s (in frame order, centre skipped). DispNet runs
 on the target only with gradients (the other frames' disparities are filled
-in without gradients so ``preds["disp"]`` has every frame). The consecutive
+in without gradients only when ``compute_losses(..., all_disps=True)`` asks). The consecutive
 poses of ``preds["T_src_tgt"]`` are derived: ``T_{t−1,t} = T_{t−1,c} @ inv(T_{t,c})``.
 
 Deviations from docs/contracts.md / notes for users of this module
@@ -365,8 +365,8 @@ def _run_sequential(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     if weights.cycle > 0:
         back, _ = system.pose_net(cur, prev, disps_bl[0][:, :-1].flatten(0, 1), with_mask=False)
         terms["cycle"] = L.cycle_loss(T, pose_vec_to_mat(back))
-    preds = {"disp": disps_bl[0], "T_src_tgt": T_bl, "pose_vec": pose.reshape(b, n - 1, 6),
-             "target": rgb[:, 1:]}
+    preds = {"disp": disps_bl[0], "disp_frames": list(range(n)), "T_src_tgt": T_bl,
+             "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:]}
     preds.update({k: v.reshape(b, n - 1, *v.shape[1:]) for k, v in scale0.items()})
     return terms, preds
 
@@ -390,8 +390,8 @@ def _trajectory(system: SavoSystem, rgb: torch.Tensor, disp0: torch.Tensor, T_co
     return L.trajectory_loss(T_direct, torch.cat(composed, 1), weights.trajectory_detach)
 
 
-def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights: LossWeights
-                    ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
+def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights: LossWeights,
+                    all_disps: bool = False) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
     rgb, K = batch["rgb"], batch["K"]
     b, n, _, h, w = rgb.shape
     ns = system.cfg.scales
@@ -399,9 +399,12 @@ def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     src_idx = [i for i in range(n) if i != c]
     s = len(src_idx)
     disps = system.disp_net(rgb[:, c])
-    with torch.no_grad():
-        others = system.disp_net(rgb[:, src_idx].flatten(0, 1))[0].reshape(b, s, 1, h, w)
-    disp_all = torch.cat([others[:, :c], disps[0][:, None], others[:, c:]], 1)
+    if all_disps:  # the other frames' disparities, for pictures and tests only (no gradients)
+        with torch.no_grad():
+            others = system.disp_net(rgb[:, src_idx].flatten(0, 1))[0].reshape(b, s, 1, h, w)
+        disp_all = torch.cat([others[:, :c], disps[0][:, None], others[:, c:]], 1)
+    else:
+        disp_all = disps[0][:, None]
     T_cons, T_sc, masks = system._snippet_poses(rgb, with_mask=True)
     targets = rgb[:, c:c + 1].expand(b, s, 3, h, w)
     rep = [d[:, None].expand(b, s, *d.shape[1:]).flatten(0, 1) for d in disps]
@@ -410,26 +413,29 @@ def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     photo, reg, scale0 = _multiscale_appearance(targets.flatten(0, 1), rgb[:, src_idx].flatten(0, 1), rep,
                                                 T_sc.flatten(0, 1), K_rep, masks_flat, weights, ns)
     terms = {"photometric": photo, "mask_reg": reg, "smooth": _smoothness(disps, rgb[:, c], ns, weights)}
-    preds = {"disp": disp_all, "T_src_tgt": T_cons, "T_src_tgt_snippet": T_sc, "sources": src_idx,
-             "target": targets}
+    preds = {"disp": disp_all, "disp_frames": list(range(n)) if all_disps else [c], "T_src_tgt": T_cons,
+             "T_src_tgt_snippet": T_sc, "sources": src_idx, "target": targets}
     preds.update({k: v.reshape(b, s, *v.shape[1:]) for k, v in scale0.items()})
     return terms, preds
 
 
 def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],
-                   weights: Optional[LossWeights] = None) -> StepOutput:
+                   weights: Optional[LossWeights] = None, all_disps: bool = False) -> StepOutput:
     """Run the preset's networks on a batch and return the weighted total, every term and the predictions.
 
     batch: ``{"rgb": B×L×3×H×W [0,1], "flow": B×(L−1)×2×H×W px, "K": B×3×3}`` (flow unused by
     ``sfmlearner``). Terms: photometric, mask_reg, smooth, and trajectory / gan / cycle where the
     preset or weights turn them on; all detached, ``total`` carries the graph.
+    ``preds["disp"]`` is B×F×1×H×W for the frames ``preds["disp_frames"]``: every frame for the
+    sequential presets; for ``sfmlearner`` the target only (the loss uses no other), unless
+    ``all_disps`` asks for every frame (computed without gradients, for pictures and tests).
     """
     weights = weights or LossWeights()
     _check_batch(system, batch)
     if system.preset.sequential:
         terms, preds = _run_sequential(system, batch, weights)
     else:
-        terms, preds = _run_sfmlearner(system, batch, weights)
+        terms, preds = _run_sfmlearner(system, batch, weights, all_disps)
     if system.discriminator is not None:
         with _frozen(system.discriminator):
             scores = system.discriminator(_gan_fake(preds))

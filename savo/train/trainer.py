@@ -489,7 +489,7 @@ def _sample_picture(system, dataset, compute_losses, weights, device, path: Path
     system.train(was_training)
     # the first target of each window: frame 1 (sequential presets) or the centre frame (sfmlearner)
     centre = 1 if system.preset.sequential else batch["rgb"].shape[1] // 2
-    disp = preds["disp"][:, centre, 0].float().cpu().numpy()
+    disp = preds["disp"][:, preds["disp_frames"].index(centre), 0].float().cpu().numpy()
     target = preds["target"][:, 0].permute(0, 2, 3, 1).float().cpu().numpy()
     warped = preds.get("warped")
     if warped is not None:

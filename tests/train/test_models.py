@@ -49,10 +49,17 @@ def test_network_output_shapes(w, h):
 def test_every_preset_prediction_shapes(name, w, h):
     n = 3
     system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(w, h), seq_len=n))
+    batch = _batch(2, n, w, h)
     with torch.no_grad():
-        out = compute_losses(system, _batch(2, n, w, h), LossWeights())
+        out = compute_losses(system, batch, LossWeights())
+        every = compute_losses(system, batch, LossWeights(), all_disps=True)
     p = out.preds
-    assert p["disp"].shape == (2, n, 1, h, w)
+    # sfmlearner's loss needs the target's disparity only; the others are computed on request
+    frames = [n // 2] if name == "sfmlearner" else list(range(n))
+    assert p["disp_frames"] == frames and p["disp"].shape == (2, len(frames), 1, h, w)
+    assert every.preds["disp_frames"] == list(range(n)) and every.preds["disp"].shape == (2, n, 1, h, w)
+    torch.testing.assert_close(every.preds["disp"][:, frames], p["disp"])
+    assert float(every.total) == float(out.total)
     assert p["T_src_tgt"].shape == (2, n - 1, 4, 4)
     assert p["warped"].shape == (2, n - 1, 3, h, w)
     assert p["valid"].shape == p["mask"].shape == (2, n - 1, 1, h, w)

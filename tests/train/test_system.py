@@ -136,7 +136,7 @@ def test_streaming_inference_matches_the_batched_predictions(plane, name):
     batch = _plane_batch(plane, n, seeds=(4,))
     system = _system(name, n=n).eval()
     with torch.no_grad():
-        out = compute_losses(system, batch)
+        out = compute_losses(system, batch, all_disps=True)
     state = system.init_state()
     disps, poses = [], []
     for t in range(n):
