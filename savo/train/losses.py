@@ -5,11 +5,10 @@ Conventions
 - Images B×3×H×W in [0, 1]; masks and valid maps B×1×H×W in [0, 1].
 - Photometric error per pixel: ``(1 − α)·|I − Î|₁ + α·(1 − SSIM(I, Î))/2``,
   channel-averaged, α = 0.85. ``(1 − SSIM)/2`` lies in [0, 1] and is 0 for
-  identical images (the seed report's sign), taken from
-  ``kornia.losses.ssim_loss`` (Gaussian window, 'same' padding) because it is
-  a maintained, tested SSIM; the default window is 3 px (the 10 × 10 of the
-  seed report is not an odd size; 3 is monodepth2's and works down to the
-  coarsest scale of small images).
+  identical images, computed by :func:`ssim_map` (Gaussian window σ = 1.5 px
+  with reflect padding: the values of ``kornia.metrics.ssim``, which the tests
+  check, in one fused pass; or a box window). The default window is 3 px
+  (monodepth2's; it works down to the coarsest scale of small images).
 - The appearance loss averages ``valid · mask · error`` over the *valid* pixels
   (sum / sum(valid)), so a pose that throws pixels out of view gains nothing.
 - Smoothness is edge-aware (|∂d*| · exp(−|∂I|), x and y) on the mean-normalised
@@ -23,7 +22,6 @@ from __future__ import annotations
 
 from typing import Optional
 
-import kornia
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -41,19 +39,52 @@ def window_valid(valid: torch.Tensor, window: int) -> torch.Tensor:
     return 1.0 - F.max_pool2d(1.0 - valid, window, stride=1, padding=window // 2)
 
 
+SSIM_C1, SSIM_C2 = 0.01 ** 2, 0.03 ** 2  # SSIM's stabilisers for images in [0, 1]
+SSIM_SIGMA = 1.5                        # width of the Gaussian window (px), as kornia and Wang et al.
+
+
+def ssim_map(x: torch.Tensor, y: torch.Tensor, window: int = 3, kernel: str = "gaussian") -> torch.Tensor:
+    """Per-pixel SSIM B×C×H×W of two images B×C×H×W in [0, 1], in one pass over the five local moments.
+
+    ``kernel="gaussian"``: the window of Wang et al. (σ = 1.5 px), the values of
+    ``kornia.metrics.ssim(x, y, window)`` (reflect padding); ``"box"``: a uniform
+    window (monodepth2's 3×3 average pooling). The moments of x, y, x², y², xy
+    are filtered together (a separable depthwise convolution, or one average
+    pooling), which is cheaper than filtering each separately.
+    """
+    c = x.shape[1]
+    p = window // 2
+    moments = F.pad(torch.cat([x, y, x * x, y * y, x * y], 1), (p, p, p, p), mode="reflect")
+    if kernel == "box":
+        moments = F.avg_pool2d(moments, window, stride=1)
+    else:
+        r = torch.arange(window, dtype=x.dtype, device=x.device) - (window - 1) / 2
+        g = torch.exp(-r * r / (2 * SSIM_SIGMA ** 2))
+        g = g / g.sum()
+        k = moments.shape[1]
+        moments = F.conv2d(moments, g.view(1, 1, 1, window).expand(k, 1, 1, window), groups=k)
+        moments = F.conv2d(moments, g.view(1, 1, window, 1).expand(k, 1, window, 1), groups=k)
+    mx, my, xx, yy, xy = moments.split(c, 1)
+    mx2, my2, mxy = mx * mx, my * my, mx * my
+    num = (2 * mxy + SSIM_C1) * (2 * (xy - mxy) + SSIM_C2)
+    den = (mx2 + my2 + SSIM_C1) * ((xx - mx2) + (yy - my2) + SSIM_C2)
+    return num / den
+
+
 def photometric_map(target: torch.Tensor, warped: torch.Tensor, alpha: float = 0.85,
-                    ssim_window: int = 3) -> torch.Tensor:
+                    ssim_window: int = 3, ssim_kernel: str = "gaussian") -> torch.Tensor:
     """Per-pixel photometric error B×1×H×W: (1 − α)·L1 + α·(1 − SSIM)/2, averaged over channels."""
     l1 = (target - warped).abs().mean(1, keepdim=True)
     if alpha == 0:
         return l1
-    dssim = kornia.losses.ssim_loss(warped, target, ssim_window, max_val=1.0, reduction="none")
+    dssim = ((1.0 - ssim_map(warped, target, ssim_window, ssim_kernel)) * 0.5).clamp(0.0, 1.0)
     return (1.0 - alpha) * l1 + alpha * dssim.mean(1, keepdim=True)
 
 
 def appearance_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor,
                     mask: Optional[torch.Tensor] = None, alpha: float = 0.85, ssim_window: int = 3,
-                    ssim_valid: str = "window", normalise: str = "valid") -> torch.Tensor:
+                    ssim_valid: str = "window", normalise: str = "valid", ssim_kernel: str = "gaussian"
+                    ) -> torch.Tensor:
     """Explainability-masked photometric error of the pixels that can be compared.
 
     ``ssim_valid="window"`` (with α > 0) counts a pixel only when its whole SSIM
@@ -65,7 +96,7 @@ def appearance_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Ten
     pixels out of view gains nothing; ``"all"`` divides by all pixels
     (SfMLearner's mean, in which an out-of-view pixel has zero error).
     """
-    err = photometric_map(target, warped, alpha, ssim_window)
+    err = photometric_map(target, warped, alpha, ssim_window, ssim_kernel)
     if alpha > 0 and ssim_valid == "window":
         valid = window_valid(valid, ssim_window)
     weight = valid if mask is None else valid * mask

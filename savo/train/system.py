@@ -105,7 +105,7 @@ class LossWeights:
     """
 
     appearance: float = 0.75
-    smooth: float = 0.1
+    smooth: float = 1e-3                # monodepth2's scale for the edge-aware, mean-normalised term (0.1 flattens)
     trajectory: float = 0.14
     gan: float = 0.01
     ssim_alpha: float = 0.85
@@ -116,7 +116,8 @@ class LossWeights:
     wgan_clip: float = 0.01
     gradient_penalty: float = 0.0
     trajectory_detach: bool = True
-    ssim_valid: str = "pixel"           # window: SSIM only where its whole window is in view | pixel
+    ssim_valid: str = "window"          # window: SSIM only where its whole window is in view | pixel
+    ssim_kernel: str = "gaussian"       # gaussian (σ 1.5 px, kornia's values) | box (monodepth2)
     photo_norm: str = "valid"           # valid: mean over counted pixels | all: mean over all (SfMLearner)
     smooth_kind: str = "edge_aware"     # edge_aware (monodepth2) | second_order (SfMLearner)
     smooth_target: str = "disp"         # disp | depth: the map the smoothness acts on
@@ -125,6 +126,7 @@ class LossWeights:
     def __post_init__(self) -> None:
         self.intervals = tuple(int(k) for k in self.intervals)
         for name, allowed in (("ssim_valid", ("window", "pixel")), ("photo_norm", ("valid", "all")),
+                              ("ssim_kernel", ("gaussian", "box")),
                               ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth"))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
@@ -141,6 +143,27 @@ class LossWeights:
             raise ConfigError(f"trajectory intervals must be at least 2, got {self.intervals}.")
         if self.ssim_window < 1 or self.ssim_window % 2 == 0:
             raise ConfigError(f"ssim_window must be a positive odd number, got {self.ssim_window}.")
+
+
+# Smoothness-to-photometric weight ratios above which depth is flattened (docs/learning.md): the
+# edge-aware term at 0.1 / 0.75 = 0.13 gave a constant depth map; its default is 1e-3 / 0.75.
+SMOOTH_RATIO_LIMIT = {"edge_aware": 0.02, "second_order": 1.0}
+
+
+def loss_warnings(weights: LossWeights) -> List[str]:
+    """Sentences describing loss settings under which depth and pose cannot learn (empty when sane)."""
+    found = []
+    if weights.appearance == 0:
+        found.append("the appearance weight is 0, so nothing photometric trains depth or pose; "
+                     "set w_appearance to e.g. 0.75.")
+        return found
+    ratio = weights.smooth / weights.appearance
+    limit = SMOOTH_RATIO_LIMIT[weights.smooth_kind]
+    if ratio > limit:
+        found.append(f"the {weights.smooth_kind} smoothness weight {weights.smooth:g} is {ratio:.3g}× the appearance "
+                     f"weight (sane up to {limit:g}×); depth will come out flat. Lower w_smooth (default "
+                     f"{LossWeights.smooth:g}).")
+    return found
 
 
 @dataclass
@@ -315,7 +338,7 @@ def _multiscale_appearance(targets: torch.Tensor, sources: torch.Tensor, disps: 
         warped, valid = inverse_warp(src_s, 1.0 / disps[s], T_src_tgt, K_s)
         mask = masks[s] if masks is not None else None
         photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
-                                          weights.ssim_valid, weights.photo_norm)
+                                          weights.ssim_valid, weights.photo_norm, weights.ssim_kernel)
         if mask is not None:
             reg = reg + L.mask_regulariser(mask)
         if s == 0:

@@ -194,3 +194,96 @@ def test_gradient_penalty_of_linear_critics_and_weight_clipping():
     assert float(L.gradient_penalty(lin, real, fake).detach()) == pytest.approx(4.0, rel=1e-5)
     L.clip_weights(lin, 0.01)
     assert float(lin[1].weight.detach().abs().max()) <= 0.01
+
+
+@pytest.mark.parametrize("window", [3, 5, 7])
+def test_fused_gaussian_ssim_is_kornias(window):
+    import kornia
+
+    a, b = _img(seed=2), _img(seed=3)
+    np.testing.assert_allclose(L.ssim_map(a, b, window).numpy(), kornia.metrics.ssim(a, b, window).numpy(),
+                               atol=1e-6)
+    dssim = kornia.losses.ssim_loss(a, b, window, reduction="none").mean(1, keepdim=True)
+    np.testing.assert_allclose(L.photometric_map(b, a, 1.0, window).numpy(), dssim.numpy(), atol=1e-6)
+
+
+def test_box_ssim_against_a_loop():
+    a, b = _img(b=1, h=8, w=10, seed=4).double(), _img(b=1, h=8, w=10, seed=5).double()
+    x = np.pad(a[0].double().numpy(), ((0, 0), (1, 1), (1, 1)), mode="reflect")
+    y = np.pad(b[0].double().numpy(), ((0, 0), (1, 1), (1, 1)), mode="reflect")
+    want = np.zeros((3, 8, 10))
+    for c in range(3):
+        for i in range(8):
+            for j in range(10):
+                p, q = x[c, i:i + 3, j:j + 3], y[c, i:i + 3, j:j + 3]
+                mp, mq = p.mean(), q.mean()
+                vp, vq, cov = (p * p).mean() - mp ** 2, (q * q).mean() - mq ** 2, (p * q).mean() - mp * mq
+                want[c, i, j] = ((2 * mp * mq + 1e-4) * (2 * cov + 9e-4)) / ((mp ** 2 + mq ** 2 + 1e-4) * (vp + vq + 9e-4))
+    np.testing.assert_allclose(L.ssim_map(a, b, 3, "box")[0].numpy(), want, atol=1e-9)
+
+
+def test_window_valid_is_an_erosion_that_ignores_the_image_border():
+    valid = torch.ones(1, 1, 5, 6)
+    valid[..., 2, 3] = 0
+    eroded = L.window_valid(valid, 3)
+    want = torch.ones(1, 1, 5, 6)
+    want[..., 1:4, 2:5] = 0
+    torch.testing.assert_close(eroded, want)
+    torch.testing.assert_close(L.window_valid(torch.ones(1, 1, 4, 4), 3), torch.ones(1, 1, 4, 4))
+
+
+def test_out_of_view_fill_cannot_change_the_loss_with_window_validity():
+    """What the warp writes outside the view (zeros, or anything) must not reach in-view pixels' SSIM.
+
+    With ``ssim_valid="pixel"`` an in-view pixel next to the out-of-view region compares its SSIM
+    window with the fill, and that error depends on the fill; with ``"window"`` it does not.
+    """
+    a = _img(b=1, seed=6)
+    valid = torch.ones(1, 1, 24, 32)
+    valid[..., 18:, :] = 0  # the bottom rows left the view (forward motion)
+    black, white = a.clone(), a.clone()
+    black[..., 18:, :] = 0.0
+    white[..., 18:, :] = 1.0
+    for mode, same in (("window", True), ("pixel", False)):
+        lb = float(L.appearance_loss(a, black, valid, ssim_valid=mode))
+        lw = float(L.appearance_loss(a, white, valid, ssim_valid=mode))
+        assert (abs(lb - lw) < 1e-7) == same, mode
+    assert float(L.appearance_loss(a, black, valid, ssim_valid="window")) == pytest.approx(0.0, abs=1e-6)
+    assert float(L.appearance_loss(a, black, valid, ssim_valid="pixel")) > 1e-3
+
+
+def test_photometric_normalisation_modes():
+    a = _img(b=1)
+    bad = (a + 0.1).clamp(0, 1)
+    half = torch.zeros(1, 1, 24, 32)
+    half[..., :, :16] = 1
+    by_valid = float(L.appearance_loss(a, bad, half, alpha=0.0, normalise="valid"))
+    by_all = float(L.appearance_loss(a, bad, half, alpha=0.0, normalise="all"))
+    assert by_all == pytest.approx(by_valid / 2, rel=1e-5)  # SfMLearner's mean counts the invalid half as 0
+
+
+def test_second_order_smoothness_by_hand():
+    disp = torch.zeros(1, 1, 4, 5)
+    disp[..., 2, 2] = 1.0  # one spike
+    img = torch.zeros(1, 3, 4, 5)
+    # d²/dx²: [1, -2, 1] around the spike in row 2 -> |.| sums to 4 over 3 columns x 4 rows = 12 entries
+    dxx = (torch.tensor([1.0, 2.0, 1.0]).sum() / 12).item()
+    dyy = 3 / 10  # the spike is next to the last row: only [1, -2] fits, over 2 rows x 5 columns
+    # mixed terms: the spike's first differences differenced across the other axis
+    dxy = 4 / 12  # dx (4×4) differenced along y (3×4): four entries of magnitude 1
+    dyx = 4 / 12  # dy (3×5) differenced along x (3×4)
+    assert float(L.smoothness_loss(disp, img, "second_order")) == pytest.approx(dxx + dyy + dxy + dyx, rel=1e-6)
+    # on depth = 1/disp the same function sees the reciprocal map
+    d = torch.full((1, 1, 4, 5), 0.5)
+    assert float(L.smoothness_loss(d, img, "second_order", target="depth")) == pytest.approx(0.0, abs=1e-7)
+
+
+def test_loss_configurations_that_cannot_learn_are_named():
+    from savo.train.system import LossWeights, loss_warnings
+
+    assert loss_warnings(LossWeights()) == []
+    assert loss_warnings(LossWeights(smooth_kind="second_order", smooth=0.02)) == []
+    (flat,) = loss_warnings(LossWeights(smooth=0.1))
+    assert "0.133× the appearance weight" in flat and "w_smooth" in flat
+    (none,) = loss_warnings(LossWeights(appearance=0))
+    assert "appearance weight is 0" in none
