@@ -1,17 +1,20 @@
 """Benchmark `savo prep` against the bound set by the flow itself.
 
-The bound: the same frames through decode + resize + flow alone (no HDF5, no
-checksums), split over one process per core. `savo prep` is run end to end
-(``--split test``, so every frame is stored) with 1 worker and with all
-cores; the figures are frames per second of source frames.
+The bound: the same frames through decode + area resize + flow alone (each
+frame decoded as stored, a gray frame resized on its one channel; no HDF5,
+no checksums, no RGB copies), split over one process per core in a pool
+started before the clock. `savo prep` is timed two ways (``--split test``, so
+every frame is stored), with 1 worker and with all cores: in this process
+(``prep()``; its worker start-up included), and as a whole ``savo prep``
+command (interpreter start-up, imports, scanning, workers, manifest: the wall
+time a user sees). Figures are frames per second of source frames; each is the
+median of ``--trials`` runs.
 
 Data: the real KITTI odometry snippets of ../shared/data (1226x370 and
 1241x376 gray), linked ``--repeat`` times into a temporary odometry tree so
 there are enough frames to keep every core busy.
 
-    python bench/prep.py [--size 416x128] [--repeat 4] [--flows farneback,coarse2fine] [--trials 2]
-
-Each figure is the best of ``--trials`` runs.
+    python bench/prep.py [--size 416x128] [--repeat 4] [--flows farneback,coarse2fine] [--trials 3]
 """
 
 from __future__ import annotations
@@ -20,6 +23,9 @@ import argparse
 import multiprocessing as mp
 import os
 import shutil
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -44,7 +50,7 @@ def _flow_only(args) -> int:
     """Decode, resize, gray and flow over consecutive frames of one chunk; return the frame count."""
     import cv2
 
-    from savo.kitti import read_image
+    from savo.kitti import decode_image
     from savo.prep.flow import load_backend
     from savo.prep.frames import resize_frame, to_gray
 
@@ -53,7 +59,8 @@ def _flow_only(args) -> int:
     backend = load_backend(flow)
     last = None
     for p in paths:
-        gray = to_gray(resize_frame(read_image(p), size))
+        small = resize_frame(decode_image(p), size)
+        gray = small if small.ndim == 2 else to_gray(small)
         if last is not None:
             backend(last, gray)
         last = gray
@@ -65,6 +72,7 @@ def _warm(_: int) -> int:
 
     import savo.kitti  # noqa: F401
     import savo.prep.flow  # noqa: F401
+    import savo.prep.frames  # noqa: F401
     return 0
 
 
@@ -88,7 +96,7 @@ def bound_fps(root: Path, size, flow: str, processes: int) -> float:
 
 
 def prep_fps(root: Path, size, flow: str, workers: int, out: Path) -> float:
-    """Frames/s of `savo prep` end to end (test split, every frame stored)."""
+    """Frames/s of `savo prep` run in this process (test split, every frame stored)."""
     from savo.prep import PrepConfig, prep
 
     shutil.rmtree(out, ignore_errors=True)
@@ -98,30 +106,46 @@ def prep_fps(root: Path, size, flow: str, workers: int, out: Path) -> float:
     return summary.counts["frames"] / (time.perf_counter() - start)
 
 
+def command_fps(root: Path, size, flow: str, workers: int, out: Path, frames: int) -> float:
+    """Frames/s of a whole `savo prep` command (a new Python process), wall time."""
+    shutil.rmtree(out, ignore_errors=True)
+    cmd = [sys.executable, "-m", "savo.cli", "prep", "--data-root", str(root), "--layout", "odometry",
+           "--out", str(out), "--split", "test", "--size", f"{size[0]}x{size[1]}", "--flow", flow,
+           "--workers", str(workers)]
+    env = dict(os.environ, SAVO_CONFIG=os.devnull)
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    return frames / (time.perf_counter() - start)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", default="416x128")
     ap.add_argument("--repeat", type=int, default=4)
     ap.add_argument("--flows", default="farneback,coarse2fine")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
-    ap.add_argument("--trials", type=int, default=2, help="best of N runs of each figure (shared machines are noisy)")
+    ap.add_argument("--trials", type=int, default=3, help="median of N runs of each figure")
     args = ap.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     with tempfile.TemporaryDirectory() as tmp:
         root = build_tree(Path(tmp) / "odo", args.repeat)
         n = sum(1 for _ in root.rglob("*.png"))
         print(f"{n} frames (KITTI odometry snippets x{args.repeat}) -> {size[0]}x{size[1]}, "
-              f"{os.cpu_count()} cores, {args.workers} workers")
-        print(f"{'flow':12s} {'workers':>7s} {'bound f/s':>10s} {'prep f/s':>9s} {'prep/bound':>10s}")
+              f"{os.cpu_count()} cores, {args.workers} workers; medians of {args.trials} runs")
+        print(f"{'flow':12s} {'workers':>7s} {'bound f/s':>10s} {'prep() f/s':>10s} {'command f/s':>11s} "
+              f"{'bound/prep()':>12s} {'bound/command':>13s}")
         for flow in args.flows.split(","):
             rows = {}
             for w in sorted({1, args.workers}):
-                b = max(bound_fps(root, size, flow, w) for _ in range(args.trials))
-                p = max(prep_fps(root, size, flow, w, Path(tmp) / "out") for _ in range(args.trials))
-                rows[w] = p
-                print(f"{flow:12s} {w:7d} {b:10.1f} {p:9.1f} {p / b:10.1%}")
+                b = statistics.median(bound_fps(root, size, flow, w) for _ in range(args.trials))
+                p = statistics.median(prep_fps(root, size, flow, w, Path(tmp) / "out") for _ in range(args.trials))
+                c = statistics.median(command_fps(root, size, flow, w, Path(tmp) / "out", n)
+                                      for _ in range(args.trials))
+                rows[w] = c
+                print(f"{flow:12s} {w:7d} {b:10.1f} {p:10.1f} {c:11.1f} {b / p:11.2f}x {b / c:12.2f}x")
             if len(rows) > 1:
-                print(f"{flow:12s} speed-up 1 -> {args.workers} workers: {rows[args.workers] / rows[1]:.2f}x")
+                print(f"{flow:12s} speed-up 1 -> {args.workers} workers (command): "
+                      f"{rows[args.workers] / rows[1]:.2f}x")
 
 
 if __name__ == "__main__":

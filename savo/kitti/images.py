@@ -23,10 +23,11 @@ def _check_png_complete(path: Path, data: bytes) -> None:
                          fix="re-extract or re-download the image")
 
 
-def read_image(path: "os.PathLike[str] | str") -> np.ndarray:
-    """Read an image into uint8 H x W x 3 RGB (gray replicated); DataError if missing, unreadable or truncated.
+def decode_image(path: "os.PathLike[str] | str") -> np.ndarray:
+    """Read an image as stored: uint8 H x W (gray) or H x W x 3 RGB; DataError if missing, unreadable or truncated.
 
-    16-bit images are scaled to 8 bits (value >> 8).
+    16-bit images are scaled to 8 bits (value >> 8); alpha is dropped. Callers that
+    only resize or convert a gray frame save the work on three identical channels.
     """
     import cv2
 
@@ -42,13 +43,26 @@ def read_image(path: "os.PathLike[str] | str") -> np.ndarray:
         img = (img >> 8).astype(np.uint8)
     elif img.dtype != np.uint8:
         raise file_error(p, f"has pixel type {img.dtype}", fix="expected an 8- or 16-bit image")
-    if img.ndim == 2:
-        return np.repeat(img[:, :, None], 3, axis=2)
-    if img.shape[2] == 4:
+    if img.ndim == 3 and img.shape[2] == 1:
+        return img[:, :, 0]
+    if img.ndim == 3 and img.shape[2] == 4:
         return cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
-    if img.shape[2] == 1:
-        return np.repeat(img, 3, axis=2)
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    if img.ndim == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return img
+
+
+def as_rgb(image: np.ndarray) -> np.ndarray:
+    """uint8 H x W x 3 RGB of a decoded image (a gray H x W frame replicated to 3 channels)."""
+    return np.repeat(image[:, :, None], 3, axis=2) if image.ndim == 2 else image
+
+
+def read_image(path: "os.PathLike[str] | str") -> np.ndarray:
+    """Read an image into uint8 H x W x 3 RGB (gray replicated); DataError if missing, unreadable or truncated.
+
+    16-bit images are scaled to 8 bits (value >> 8).
+    """
+    return as_rgb(decode_image(path))
 
 
 def write_png(path: "os.PathLike[str] | str", image: np.ndarray) -> None:

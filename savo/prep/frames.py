@@ -13,7 +13,7 @@ import numpy as np
 
 
 def resize_frame(image: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
-    """Area-interpolation resize of a uint8 H×W×3 image to ``size`` = (W', H')."""
+    """Area-interpolation resize of a uint8 H×W×3 (or H×W gray) image to ``size`` = (W', H')."""
     import cv2
 
     if (image.shape[1], image.shape[0]) == tuple(size):
@@ -34,3 +34,17 @@ def to_gray(rgb: np.ndarray) -> np.ndarray:
     import cv2
 
     return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+
+
+def load_frame(path, size: Tuple[int, int]) -> Tuple[np.ndarray, np.ndarray]:
+    """(uint8 H'×W'×3 RGB, uint8 H'×W' gray) of an image file at ``size`` = (W', H').
+
+    A gray source is resized on its one channel and replicated afterwards: the
+    same bytes as resizing three identical channels (INTER_AREA treats channels
+    alike, and RGB→gray of equal channels returns the value), at a third of the
+    cost; it is what makes prep of KITTI's gray odometry frames cheap.
+    """
+    from savo.kitti import as_rgb, decode_image
+
+    small = resize_frame(decode_image(path), size)
+    return (as_rgb(small), small) if small.ndim == 2 else (small, to_gray(small))

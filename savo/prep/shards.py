@@ -4,9 +4,9 @@ A shard holds one contiguous run of kept frames of one stream:
 ``rgb`` uint8 (N, H, W, 3), ``flow`` float16 (N-1, H, W, 2), ``K`` float32
 (3, 3), ``frame_index`` int32 (N), ``timestamps`` float64 (N), and
 optionally ``poses`` float64 (N, 4, 4) T_w_c; frame-sized chunks. It is
-written frame by frame to a temporary name in the same folder and renamed
-when complete, so memory stays at one frame and a file under its final name
-is whole.
+written in blocks of frames to a temporary name in the same folder and
+renamed when complete, so memory stays at one block and a file under its
+final name is whole.
 """
 
 from __future__ import annotations
@@ -64,12 +64,16 @@ class ShardWriter:
     temporary file.
     """
 
+    BLOCK = 16  # frames buffered between HDF5 writes (416×128: about 6 MB)
+
     def __init__(self, final: Path, size, K: np.ndarray, attrs: Dict[str, Any], with_poses: bool) -> None:
         import h5py
 
         self.final = Path(final)
         self.tmp = temp_path(self.final)
         self.n = 0
+        self._written = 0
+        self._pending: list = []
         w, h = size
         self.file = h5py.File(self.tmp, "w", track_order=True)
         for key, value in attrs.items():
@@ -85,25 +89,42 @@ class ShardWriter:
 
     def append(self, rgb: np.ndarray, flow: Optional[np.ndarray], frame: int, time: float,
                pose: Optional[np.ndarray]) -> None:
-        """Add one frame; ``flow`` (from the previous frame to this one) is None for the first."""
+        """Add one frame; ``flow`` (from the previous frame to this one) is None for the first.
+
+        Frames are buffered and written ``BLOCK`` at a time (one HDF5 call per dataset
+        and block instead of one per frame); :meth:`commit` writes the rest.
+        """
         if (flow is None) != (self.n == 0):
             raise ValueError("flow is given for every frame but the first of a shard")
-        i = self.n
-        self.rgb.resize(i + 1, axis=0)
-        self.rgb[i] = rgb
-        if flow is not None:
-            self.flow.resize(i, axis=0)
-            self.flow[i - 1] = flow.astype(np.float16)
-        for ds, value in ((self.index, frame), (self.times, time)):
-            ds.resize(i + 1, axis=0)
-            ds[i] = value
-        if self.poses is not None:
-            self.poses.resize(i + 1, axis=0)
-            self.poses[i] = pose
+        self._pending.append((rgb, None if flow is None else flow.astype(np.float16), frame, time, pose))
         self.n += 1
+        if len(self._pending) >= self.BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        start, k = self._written, len(self._pending)
+        rgb, flow, frame, time, pose = zip(*self._pending)
+        end = start + k
+        self.rgb.resize(end, axis=0)
+        self.rgb[start:end] = np.stack(rgb)
+        flows = [f for f in flow if f is not None]
+        if flows:
+            self.flow.resize(end - 1, axis=0)
+            self.flow[end - 1 - len(flows):end - 1] = np.stack(flows)
+        self.index.resize(end, axis=0)
+        self.index[start:end] = np.asarray(frame, np.int32)
+        self.times.resize(end, axis=0)
+        self.times[start:end] = np.asarray(time, np.float64)
+        if self.poses is not None:
+            self.poses.resize(end, axis=0)
+            self.poses[start:end] = np.stack(pose)
+        self._written, self._pending = end, []
 
     def commit(self) -> Dict[str, Any]:
         """Close, rename to the final name, and return ``{"path", "frames", "sha256", "bytes"}``."""
+        self._flush()
         self.file.close()
         os.replace(self.tmp, self.final)
         return {"file": self.final.name, "frames": self.n, "sha256": sha256_file(self.final),

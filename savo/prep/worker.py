@@ -1,7 +1,7 @@
 """One prep task: a contiguous range of frames of one stream → zero or more shards.
 
 The worker decodes, resizes and computes flow frame by frame, writing each
-run of kept frames straight into its shard (memory: one frame), and returns
+run of kept frames straight into its shard (memory: one block of frames), and returns
 only the shard records and the counts. Static-frame rule (train/val splits):
 frame i is kept when the median flow magnitude from the last kept frame
 reaches ``min_flow`` pixels; a dropped frame ends the current run, and the
@@ -69,9 +69,8 @@ def run_task(task: Task, opts: WorkerOptions) -> Dict[str, Any]:
     Counts: ``frames`` (source frames seen), ``kept``, ``static``,
     ``short_run``, ``bad_frame`` (frames dropped by each rule).
     """
-    from savo import kitti
     from savo.prep.flow import load_backend
-    from savo.prep.frames import resize_frame, to_gray
+    from savo.prep.frames import load_frame
     from savo.prep.shards import ShardWriter, disk_full_error, is_disk_full
 
     if opts.single_thread:
@@ -106,7 +105,7 @@ def run_task(task: Task, opts: WorkerOptions) -> Dict[str, Any]:
         for i, path in enumerate(task.image_paths):
             counts["frames"] += 1
             try:
-                rgb = resize_frame(kitti.read_image(path), opts.size)
+                rgb, gray = load_frame(path, opts.size)
             except DataError:
                 if not opts.skip_bad_frames:
                     raise
@@ -114,7 +113,6 @@ def run_task(task: Task, opts: WorkerOptions) -> Dict[str, Any]:
                 close_run()
                 last_gray, gap = None, False
                 continue
-            gray = to_gray(rgb)
             flow = None
             if last_gray is not None:
                 flow = backend(last_gray, gray)
