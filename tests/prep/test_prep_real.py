@@ -66,3 +66,18 @@ def test_verify_passes_then_catches_a_corrupted_shard(real_out, tmp_path):
     victim.write_bytes(bytes(data))
     with pytest.raises(ShardError, match="s2_image_0_000000.h5.*checksum"):
         verify(copy)
+
+
+def test_gray_frames_resized_on_one_channel_give_the_same_bytes(odometry_snippet):
+    """load_frame resizes a gray source before replicating it: identical to resizing the RGB copy."""
+    from savo.kitti import decode_image, read_image
+    from savo.prep.frames import load_frame, resize_frame, to_gray
+
+    path = odometry_snippet / "sequences" / "s2" / "image_0" / "000007.png"
+    assert decode_image(path).ndim == 2  # the source is gray
+    for size in ((416, 128), (128, 64), (333, 101)):
+        rgb, gray = load_frame(path, size)
+        want = resize_frame(read_image(path), size)
+        assert rgb.shape == (size[1], size[0], 3) and rgb.dtype == np.uint8
+        np.testing.assert_array_equal(rgb, want)
+        np.testing.assert_array_equal(gray, to_gray(want))
