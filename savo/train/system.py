@@ -78,6 +78,7 @@ class ModelConfig:
     explainability: bool = True
     scales: int = 4
     input_norm: str = "none"            # none: images in [0, 1] | centered: (x − 0.5) / 0.5 (SfMLearner)
+    pose_disp_grad: bool = True         # sequential PoseNet: gradients flow into DispNet through its disp input
 
     def __post_init__(self) -> None:
         self.size = tuple(int(v) for v in self.size)  # type: ignore[assignment]
@@ -197,7 +198,8 @@ class SavoSystem(nn.Module):
                 ctx_dim = self.cfg.lstm_hidden
             self.context_dim = ctx_dim
             self.disp_net: nn.Module = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm)
-            self.pose_net: nn.Module = PoseNet(w, self.cfg.explainability, self.cfg.input_norm)
+            self.pose_net: nn.Module = PoseNet(w, self.cfg.explainability, self.cfg.input_norm,
+                                               self.cfg.pose_disp_grad)
         else:
             self.context_dim = 0
             self.disp_net = SfMDispNet(w, self.cfg.input_norm)

@@ -183,3 +183,30 @@ def test_model_config_and_preset_errors():
         LossWeights(ssim_window=4)
     with pytest.raises(ValueError):
         DispNet(0.25, code_dim=8)(torch.rand(1, 3, 32, 32))  # conditioned net needs its code
+
+
+@pytest.mark.parametrize("disp_grad", [True, False])
+def test_posenet_disparity_input_gradient_switch(disp_grad):
+    torch.manual_seed(0)
+    net = PoseNet(0.25, explainability=False, disp_grad=disp_grad)
+    prev, cur = torch.rand(2, 3, 32, 64), torch.rand(2, 3, 32, 64)
+    disp = (torch.rand(2, 1, 32, 64) + 0.5).requires_grad_(True)
+    pose, _ = net(prev, cur, disp, with_mask=False)
+    pose.sum().backward()
+    if disp_grad:
+        assert disp.grad is not None and float(disp.grad.abs().sum()) > 0
+    else:
+        assert disp.grad is None
+    assert net.net.pose_head.weight.grad is not None  # the pose net itself still learns
+
+
+def test_centered_input_normalisation_maps_to_minus_one_one():
+    from savo.train.models.common import normalise_input
+
+    x = torch.tensor([0.0, 0.5, 1.0])
+    torch.testing.assert_close(normalise_input(x, "centered"), torch.tensor([-1.0, 0.0, 1.0]))
+    assert normalise_input(x, "none") is x
+    a, b = SfMDispNet(0.25, "none"), SfMDispNet(0.25, "centered")
+    b.load_state_dict(a.state_dict())
+    img = torch.rand(1, 3, 32, 64)
+    torch.testing.assert_close(b(img)[0], a(img * 2 - 1)[0])

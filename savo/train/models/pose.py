@@ -71,16 +71,22 @@ class PoseNet(nn.Module):
     ``(pose B×6, masks)`` where the pose vector is ``T_src_tgt`` with src = prev,
     tgt = cur and masks are 4 maps B×1×h×w on the current (target) frame, or
     None. The disparity is divided by its per-image mean before it enters the
-    network, so the pose does not depend on the (arbitrary) depth scale.
+    network, so the pose does not depend on the (arbitrary) depth scale; with
+    ``disp_grad=False`` it is detached there, so DispNet learns only from the
+    warp and the smoothness, never from what helps PoseNet.
     """
 
-    def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none") -> None:
+    def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none",
+                 disp_grad: bool = True) -> None:
         super().__init__()
         self.input_norm = input_norm
+        self.disp_grad = disp_grad
         self.net = _PoseExpBackbone(7, 1, width_mult, explainability)
 
     def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
+        if not self.disp_grad:  # depth enters as an input only; no pose gradient reaches DispNet through it
+            disp = disp.detach()
         disp_n = disp / disp.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
         prev, cur = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
         pose, masks = self.net(torch.cat([prev, cur, disp_n], 1), with_mask)
