@@ -107,48 +107,6 @@ def plot_curves(budgets, rows, path: Path) -> None:
     plt.close(fig)
 
 
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman rank correlation of two 1-D arrays (ties broken by order; fine for float depths)."""
-    ra = np.argsort(np.argsort(a)).astype(np.float64)
-    rb = np.argsort(np.argsort(b)).astype(np.float64)
-    ra -= ra.mean()
-    rb -= rb.mean()
-    return float((ra * rb).sum() / np.sqrt((ra * ra).sum() * (rb * rb).sum()))
-
-
-def depth_rank_correlation(gts, preds, max_depth: float = 80.0) -> float:
-    """Mean over images of the per-image Spearman ρ of predicted and true depth (valid pixels, pred resized).
-
-    Scale-free: 0 for a constant map, +1 for any monotone function of the truth, negative when
-    near things are predicted far.
-    """
-    import cv2
-
-    rhos = []
-    for gt, pred in zip(gts, preds):
-        if pred.shape != gt.shape:
-            pred = cv2.resize(pred.astype(np.float32), (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
-        m = (gt > 1e-3) & (gt < max_depth)
-        if m.sum() > 10 and np.ptp(pred[m]) > 0:
-            rhos.append(spearman(gt[m], pred[m]))
-        else:
-            rhos.append(0.0)
-    return float(np.mean(rhos))
-
-
-def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -> float:
-    """Median angle (degrees) between predicted and true per-frame translation, over steps longer than min_step m."""
-    rel_g = np.linalg.inv(gt[:-1]) @ gt[1:]
-    rel_p = np.linalg.inv(pred[:-1]) @ pred[1:]
-    tg, tp = rel_g[:, :3, 3], rel_p[:, :3, 3]
-    keep = np.linalg.norm(tg, axis=1) > min_step
-    if not keep.any():
-        return float("nan")
-    tg, tp = tg[keep], tp[keep]
-    cos = (tg * tp).sum(1) / np.maximum(np.linalg.norm(tg, axis=1) * np.linalg.norm(tp, axis=1), 1e-12)
-    return float(np.degrees(np.median(np.arccos(np.clip(cos, -1, 1)))))
-
-
 class Scorer:
     """Scores methods on the held-out drives: 5-frame ATE, direction error, depth errors, depth rank correlation."""
 
@@ -165,8 +123,8 @@ class Scorer:
 
     def score(self, label: str, predict) -> dict:
         """``predict(stream) -> (T_w_c N×4×4, depths or None)``; returns the table row."""
-        from savo.eval.depth import evaluate_depth_maps
-        from savo.eval.pose import snippet_ate
+        from savo.eval.depth import evaluate_depth_maps, mean_rank_correlation
+        from savo.eval.pose import direction_error_deg, snippet_ate
 
         ates, dirs, gts_all, preds_all = [], [], [], []
         for name in self.names:
@@ -179,7 +137,7 @@ class Scorer:
         depth = None
         if preds_all:
             depth = evaluate_depth_maps(gts_all, preds_all, crop="none", max_depth=80.0)
-            depth["spearman"] = depth_rank_correlation(gts_all, preds_all)
+            depth["spearman"] = mean_rank_correlation(gts_all, preds_all, crop="none")
         return {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates],
                 "dir_err_deg": float(np.nanmean(dirs)), "depth": depth}
 

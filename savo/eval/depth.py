@@ -8,6 +8,7 @@ camera folder (``image_02`` left, ``image_03`` right).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Sequence
@@ -210,3 +211,49 @@ def depth_ground_truth(data_root: "Path | str", entry: SplitEntry) -> np.ndarray
     return velodyne_depth(read_velodyne(entry.velodyne_path(root)), date_dir, cam=int(entry.camera[-1]),
                           shape=(height, width), matlab_offset=True)
 
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 0..n−1 with ties given their mean rank."""
+    order = np.argsort(x, kind="mergesort")
+    ranks = np.empty(len(x), dtype=np.float64)
+    ranks[order] = np.arange(len(x), dtype=np.float64)
+    _, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
+    sums = np.bincount(inverse, weights=ranks)
+    return sums[inverse] / counts[inverse]
+
+
+def rank_correlation(gt: np.ndarray, pred: np.ndarray) -> float:
+    """Spearman's ρ of two 1-D arrays of matching valid pixels (0 when either is constant).
+
+    Scale-free and invariant to any monotone map of the prediction: +1 when the
+    predicted depth orders pixels as the truth does, 0 for a constant map,
+    negative when near things are predicted far.
+    """
+    gt, pred = np.asarray(gt, dtype=np.float64).ravel(), np.asarray(pred, dtype=np.float64).ravel()
+    if gt.shape != pred.shape or gt.size < 2:
+        raise DataError(f"rank_correlation needs two matching 1-D arrays of at least 2 values, got {gt.shape} "
+                        f"and {pred.shape}; pass the valid pixels of one image.")
+    a, b = _ranks(gt), _ranks(pred)
+    a -= a.mean()
+    b -= b.mean()
+    den = math.sqrt(float((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum() / den) if den > 0 else 0.0
+
+
+def mean_rank_correlation(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop: str = "none",
+                          min_depth: float = 1e-3, max_depth: float = 80.0) -> float:
+    """Mean over images of :func:`rank_correlation` on the pixels that :func:`evaluate_depth_maps` scores."""
+    import cv2
+
+    if len(gts) != len(preds) or len(gts) == 0:
+        raise DataError(f"Got {len(gts)} ground-truth and {len(preds)} predicted depth maps; pass one prediction "
+                        "per ground-truth map.")
+    rhos = []
+    for gt, pred in zip(gts, preds):
+        gt, pred = np.asarray(gt, dtype=np.float64), np.asarray(pred, dtype=np.float64)
+        if pred.shape != gt.shape:
+            pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
+        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(gt.shape, crop)
+        rhos.append(rank_correlation(gt[mask], pred[mask]) if mask.sum() >= 2 else 0.0)
+    return float(np.mean(rhos))

@@ -247,3 +247,23 @@ def rpe(gt: np.ndarray, pred: np.ndarray, delta: int = 1, align: str = "none") -
     rot = np.degrees(_rotation_angle(err[:, :3, :3]))
     return {"trans_rmse": float(np.sqrt(np.mean(trans ** 2))), "trans_mean": float(trans.mean()),
             "rot_rmse": float(np.sqrt(np.mean(rot ** 2))), "rot_mean": float(rot.mean())}
+
+
+def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -> float:
+    """Median angle (degrees) between the predicted and the true translation of each step.
+
+    A scale-free check of the direction of motion: the step t−1 → t is
+    ``inv(T_w_c[t−1]) @ T_w_c[t]`` in both trajectories; steps whose true
+    translation is shorter than ``min_step`` metres (stops) are skipped. 0° for
+    a perfect direction, 90° for no motion predicted, 180° for driving backwards.
+    NaN when every step is a stop.
+    """
+    gt, pred = check_pair(gt, pred)
+    tg = (np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, 3]
+    tp = (np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, 3]
+    keep = np.linalg.norm(tg, axis=1) > min_step
+    if not keep.any():
+        return float("nan")
+    tg, tp = tg[keep], tp[keep]
+    cos = (tg * tp).sum(1) / np.maximum(np.linalg.norm(tg, axis=1) * np.linalg.norm(tp, axis=1), 1e-12)
+    return float(np.degrees(np.median(np.arccos(np.clip(cos, -1.0, 1.0)))))

@@ -154,3 +154,19 @@ def test_depth_protocol_gt_as_prediction(tmp_path, raw_calib):
     assert result["scale_median"] == pytest.approx(1 / 3)
     saved = json.loads((tmp_path / "out" / "depth.json").read_text())
     assert set(D.DEPTH_KEYS) <= set(saved) and saved["images"] == 1
+
+
+def test_rank_correlation_matches_scipy_with_ties_and_is_scale_free():
+    from scipy.stats import spearmanr
+
+    from savo.eval.depth import mean_rank_correlation, rank_correlation
+
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(2, 60, 500)
+    pred = np.round(gt + rng.normal(0, 8, 500), 0)  # rounding makes ties
+    assert rank_correlation(gt, pred) == pytest.approx(spearmanr(gt, pred).statistic, abs=1e-12)
+    assert rank_correlation(gt, 3.0 / gt) == pytest.approx(-1.0)       # near predicted far
+    assert rank_correlation(gt, np.sqrt(gt) * 7) == pytest.approx(1.0)  # any monotone map
+    assert rank_correlation(gt, np.full(500, 4.0)) == 0.0                # a constant map
+    maps = [gt.reshape(20, 25), (1.0 / gt).reshape(20, 25)]
+    assert mean_rank_correlation(maps, [m * 2 for m in maps]) == pytest.approx(1.0)

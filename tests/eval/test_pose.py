@@ -201,3 +201,23 @@ def test_bad_input():
     # KITTI files' 3x4 rows are accepted, and rounding at 7 digits passes the tolerance
     rounded = np.round(P.check_trajectory(np.stack([se3(rot_y(0.3))] * 3)), 6)
     assert P.check_trajectory(rounded[:, :3]).shape == (3, 4, 4)
+
+
+def test_direction_error_by_hand():
+    from savo.eval.pose import direction_error_deg
+
+    def drive(step):
+        poses = [np.eye(4)]
+        for _ in range(6):
+            T = np.eye(4)
+            T[:3, 3] = step
+            poses.append(poses[-1] @ T)
+        return np.stack(poses)
+
+    gt = drive([0.0, 0.0, 1.0])
+    a = np.radians(10.0)
+    assert direction_error_deg(gt, drive([np.sin(a), 0.0, np.cos(a)]) * 1) == pytest.approx(10.0)
+    assert direction_error_deg(gt, drive([0.0, 0.0, 0.03])) == pytest.approx(0.0, abs=1e-9)  # scale-free
+    assert direction_error_deg(gt, drive([0.0, 0.0, -1.0])) == pytest.approx(180.0)
+    assert direction_error_deg(gt, drive([0.0, 0.0, 0.0])) == pytest.approx(90.0)
+    assert np.isnan(direction_error_deg(drive([0.0, 0.0, 0.01]), gt))  # every true step is a stop
