@@ -43,6 +43,7 @@ SSIM_C1, SSIM_C2 = 0.01 ** 2, 0.03 ** 2  # SSIM's stabilisers for images in [0, 
 SSIM_SIGMA = 1.5                        # width of the Gaussian window (px), as kornia and Wang et al.
 
 
+@full_precision
 def ssim_map(x: torch.Tensor, y: torch.Tensor, window: int = 3, kernel: str = "gaussian") -> torch.Tensor:
     """Per-pixel SSIM B×C×H×W of two images B×C×H×W in [0, 1], in one pass over the five local moments.
 
@@ -50,7 +51,9 @@ def ssim_map(x: torch.Tensor, y: torch.Tensor, window: int = 3, kernel: str = "g
     ``kornia.metrics.ssim(x, y, window)`` (reflect padding); ``"box"``: a uniform
     window (monodepth2's 3×3 average pooling). The moments of x, y, x², y², xy
     are filtered together (a separable depthwise convolution, or one average
-    pooling), which is cheaper than filtering each separately.
+    pooling), which is cheaper than filtering each separately. Always computed
+    in float32 or better (autocast off): the variances E[x²] − E[x]² cancel
+    catastrophically in half precision.
     """
     c = x.shape[1]
     p = window // 2

@@ -16,7 +16,7 @@ from savo.train import run_train_command
 from savo.train.checkpoint import load_system
 from savo.train.config import build_config
 from savo.train.presets import PRESETS
-from savo.train.system import compute_losses
+from savo.train.system import LossWeights, compute_losses
 from savo.train.trainer import NonFiniteLossError, train
 
 TINY = dict(batch_size=1, seq_len=3, width_mult=0.25, log_every=1)
@@ -34,17 +34,19 @@ def _rows(run):
 
 @pytest.mark.parametrize("preset", list(PRESETS))
 def test_every_preset_learns_on_a_fixed_batch(preset, one_window, tmp_path):
-    result = train(_config(one_window, tmp_path / "run", preset, 5, ["flip=0", "jitter=0"], lr=1e-3),
+    # 12 steps: the first few Adam steps at lr 1e-3 are a transient; the photometric terms need ~10 to bite
+    # (a 5-step drop came from the old smoothness weight flattening depth)
+    result = train(_config(one_window, tmp_path / "run", preset, 12, ["flip=0", "jitter=0"], lr=1e-3),
                    progress=False)
     rows = _rows(tmp_path / "run")
-    assert [int(r["step"]) for r in rows] == [1, 2, 3, 4, 5]
+    assert [int(r["step"]) for r in rows] == list(range(1, 13))
     total = [float(r["total"]) for r in rows]
     assert total[-1] < 0.98 * total[0], total
     expected_terms = {"photometric", "mask_reg", "smooth"}
     expected_terms |= {"trajectory"} if PRESETS[preset].trajectory else set()
     expected_terms |= {"gan", "critic"} if PRESETS[preset].gan else set()
     assert expected_terms <= set(rows[0])
-    assert result.steps == 5 and (tmp_path / "run" / "checkpoints" / "last.pt").is_file()
+    assert result.steps == 12 and (tmp_path / "run" / "checkpoints" / "last.pt").is_file()
 
 
 def test_resume_continues_the_uninterrupted_curve(shard_set, tmp_path):
@@ -70,7 +72,7 @@ def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
     saved = json.loads((run / "config.json").read_text())
     assert saved["preset"] == {"name": "flow-lstm-wgan", "flow_code": True, "lstm": True, "gan": "wgan",
                                "trajectory": False}
-    assert saved["config"]["size"] == [64, 32] and saved["loss_weights"]["smooth"] == 0.1
+    assert saved["config"]["size"] == [64, 32] and saved["loss_weights"]["smooth"] == LossWeights().smooth
     rows = _rows(run)
     assert "val_total" in rows[1] and rows[1]["val_total"] != "" and rows[0]["val_total"] == ""
     for name in ("loss_curves.png", "samples.png"):
