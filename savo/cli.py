@@ -3,14 +3,16 @@
 Each command parses its options, calls one library function and prints its
 summary. Library modules are imported inside the commands, so ``savo --help``
 starts instantly. Errors a user can cause are :class:`savo.errors.SavoError`;
-they are printed as one line and the process exits with status 2 (``--debug``
-shows the traceback instead).
+they are printed as one line and the process exits with status 2. Any other
+exception is a bug: one line names it (type, message, where in savo) and the
+process exits 1. ``--debug`` shows the traceback instead of either line.
 """
 
 from __future__ import annotations
 
 import importlib
 import sys
+import traceback
 from pathlib import Path
 from typing import Optional, Tuple
 
@@ -20,6 +22,7 @@ from savo import __version__
 from savo.errors import NotBuiltError, SavoError
 
 EXIT_USAGE = 2
+EXIT_BUG = 1
 
 
 def _library(module: str, function: str, feature: str):
@@ -277,8 +280,36 @@ def demo(out, minutes, device, fresh):
     click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh))
 
 
+def describe_bug(exc: BaseException) -> str:
+    """One line for an exception that is not a SavoError: its type, message and where in savo it arose.
+
+    >>> try:
+    ...     {}["key"]
+    ... except KeyError as exc:
+    ...     print(describe_bug(exc).split(" at ")[0])
+    savo: unexpected error KeyError: 'key'
+    """
+    message = " ".join(str(exc).split())
+    line = f"savo: unexpected error {type(exc).__name__}" + (f": {message}" if message else "")
+    package = Path(__file__).resolve().parent
+    frames = traceback.extract_tb(exc.__traceback__)
+    inside = [f for f in frames if Path(f.filename).resolve().is_relative_to(package)]
+    if inside or frames:
+        where = (inside or frames)[-1]
+        path = Path(where.filename).resolve()
+        shown = path.relative_to(package.parent) if path.is_relative_to(package.parent) else path
+        line += f" at {shown.as_posix()}:{where.lineno}"
+    return (line + "; this is a bug in savo or its installation, not in your input: re-run with "
+            "savo --debug ... to see the traceback, and report it.")
+
+
 def main(argv: Optional[list] = None) -> None:
-    """Console entry point: run the click group, turn SavoError into one line and exit 2."""
+    """Console entry point: run the click group and end every error in one line.
+
+    A SavoError (bad input) prints its sentence and exits 2; any other exception
+    is a bug and prints :func:`describe_bug`'s line and exits 1. ``--debug``
+    re-raises both, so the traceback shows.
+    """
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
         cli.main(args=argv, prog_name="savo", standalone_mode=False)
@@ -295,6 +326,11 @@ def main(argv: Optional[list] = None) -> None:
         sys.exit(exc.exit_code)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    except Exception as exc:  # not bad input: a bug, named in one line
+        if debug:
+            raise
+        click.echo(describe_bug(exc), err=True)
+        sys.exit(EXIT_BUG)
 
 
 if __name__ == "__main__":

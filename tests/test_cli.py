@@ -1,8 +1,9 @@
-"""The command line: help everywhere, version, one-line errors with exit 2."""
+"""The command line: help everywhere, version, one-line errors (exit 2 for bad input, exit 1 for a bug)."""
 
 import subprocess
 import sys
 
+import click
 import pytest
 from click.testing import CliRunner
 
@@ -49,3 +50,55 @@ def test_savo_error_is_one_line_and_exit_2(tmp_path, capsys):
 def test_help_is_fast_and_imports_no_torch():
     code = "import sys, savo.cli; assert 'torch' not in sys.modules and 'cv2' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _required_args(command, tmp_path):
+    """The options a command cannot run without, each given a path under tmp_path."""
+    args = []
+    for param in cli.commands[command].params:
+        if param.required and isinstance(param, click.Option):
+            args += [param.opts[0], str(tmp_path / param.name)]
+    return args
+
+
+def test_commands_list_is_the_groups():
+    assert sorted(COMMANDS) == sorted(cli.commands)
+
+
+@pytest.mark.parametrize("command", sorted(cli.commands))
+def test_a_bug_in_any_command_is_one_line_naming_it_and_exit_1(command, tmp_path, monkeypatch, capsys):
+    def broken(**kwargs):
+        raise RuntimeError(f"boom in\n{command}")
+
+    monkeypatch.setattr("savo.cli._library", lambda module, function, feature: broken)
+    with pytest.raises(SystemExit) as info:
+        main([command, *_required_args(command, tmp_path)])
+    assert info.value.code == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"savo: unexpected error RuntimeError: boom in {command} at ")
+    assert "bug" in err and "savo --debug" in err
+    # with --debug the exception itself propagates (the console shows its traceback)
+    with pytest.raises(RuntimeError, match="boom"):
+        main(["--debug", command, *_required_args(command, tmp_path)])
+
+
+def _run_savo_without(module, argv):
+    """Run the console entry point in a fresh interpreter in which ``module`` cannot be imported."""
+    code = ("import sys\n"
+            f"for name in {[module, module + '.spatial']!r}:\n"
+            "    sys.modules[name] = None\n"
+            "from savo.cli import main\n"
+            f"main({argv!r})\n")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+
+
+def test_a_missing_runtime_dependency_names_the_module_and_where_it_is_imported(tmp_path):
+    # The failure a fresh install without scipy showed: one line, the module, the savo line importing it.
+    done = _run_savo_without("scipy", ["synth", "--out", str(tmp_path / "s"), "--frames", "2", "--size", "64x32"])
+    assert done.returncode == 1
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert done.stderr.startswith("savo: unexpected error ModuleNotFoundError: ")
+    assert "scipy" in done.stderr and "at savo/synth/world.py:" in done.stderr and "savo --debug" in done.stderr
+    debug = _run_savo_without("scipy", ["--debug", "synth", "--out", str(tmp_path / "s")])
+    assert debug.returncode == 1 and "Traceback" in debug.stderr and "world.py" in debug.stderr
