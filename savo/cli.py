@@ -179,6 +179,9 @@ def prep(**opts):
 @click.option("--workers", type=int, default=None, help="DataLoader workers per process [default: 0].")
 @click.option("--skip-nonfinite", is_flag=True, default=None,
               help="Skip (and count) batches whose loss is NaN or infinite instead of stopping.")
+@click.option("--tensorboard", type=click.Choice(["auto", "on", "off"]), default=None,
+              help="TensorBoard logs in <out>/tb: auto writes them when tensorboard is installed (the tb extra), "
+                   "on requires it [default: auto].")
 def train(**opts):
     """Train depth and ego-motion networks on prep shards.
 

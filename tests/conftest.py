@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -41,3 +42,19 @@ def odometry_snippet(shared_data) -> Path:
 def raw_calib(shared_data) -> Path:
     """The real 2011_09_26 calibration folder, with one drive's OXTS packet and timestamps."""
     return shared_data / "kitti_raw_calib" / "2011_09_26"
+
+
+@pytest.fixture
+def hide_modules(monkeypatch):
+    """``hide_modules("tensorboard", ...)``: make those packages unimportable for one test, as if not installed.
+
+    Every cached module of theirs, and every cached module that imported them at
+    its top (named in ``also``), is dropped so that the next import runs again.
+    """
+    def hide(*names: str, also: tuple = ()) -> None:
+        for cached in list(sys.modules):
+            if any(cached == n or cached.startswith(n + ".") for n in names + tuple(also)):
+                monkeypatch.delitem(sys.modules, cached)
+        for name in names:
+            monkeypatch.setitem(sys.modules, name, None)
+    return hide

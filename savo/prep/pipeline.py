@@ -158,18 +158,14 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
-def _parallel(config: PrepConfig, tasks: List[Task], opts: WorkerOptions):
-    """Yield task results as they finish (joblib; loky processes or a dask cluster)."""
+def _parallel(config: PrepConfig, tasks: List[Task], opts: WorkerOptions, distributed=None):
+    """Yield task results as they finish (joblib; loky processes, or a dask cluster through ``distributed``)."""
     import joblib
 
     calls = (joblib.delayed(run_task)(t, opts) for t in tasks)
     if config.backend == "dask":
         try:
-            from distributed import Client
-        except ImportError:
-            raise SavoError("--backend dask needs dask.distributed; install savo[dask].") from None
-        try:
-            client = Client(config.scheduler, timeout=20)
+            client = distributed.Client(config.scheduler, timeout=20)
         except (OSError, TimeoutError) as exc:
             raise SavoError(f"cannot reach the dask scheduler at {config.scheduler} ({exc}); "
                             "check --scheduler.") from None
@@ -187,10 +183,13 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     """Turn the KITTI tree of ``config`` into shards under ``config.out``; see the module docstring."""
     from tqdm import tqdm
 
+    from savo.extras import import_extra
     from savo.prep.flow import load_backend
     from savo.prep.select import drive_name, select_streams
 
     start = time.perf_counter()
+    # before anything is written: the dask backend's optional dependency
+    distributed = import_extra("distributed", "dask", "--backend dask") if config.backend == "dask" else None
     backend = load_backend(config.flow, **config.flow_params)
     record = config.record(backend.params)
     chash = config_hash(record)
@@ -224,7 +223,7 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     with tqdm(total=sum(len(t.image_paths) for t in pending), unit="frame", desc="prep",
               disable=not progress) as bar:
         try:
-            for result in _parallel(config, pending, opts):
+            for result in _parallel(config, pending, opts, distributed):
                 _record(manifest, by_id[result["task_id"]], result, out)
                 write_manifest(out, manifest)
                 processed += result["counts"]["frames"]

@@ -24,6 +24,7 @@ from savo.errors import ConfigError, file_error
 CRITIC_OPTIMIZERS = ("auto", "adam", "rmsprop", "sgd")
 LR_SCHEDULES = ("constant", "step", "cosine")
 DEVICES = ("auto", "cpu", "cuda")
+TENSORBOARD = ("auto", "on", "off")
 
 
 @dataclass
@@ -73,6 +74,7 @@ class TrainConfig:
     seed: int = 0
     amp: bool = True                    # mixed precision (CUDA only)
     skip_nonfinite: bool = False        # skip (and count) batches with a non-finite loss
+    tensorboard: str = "auto"           # <out>/tb: auto (when tensorboard is installed) | on (required) | off
     resume: bool = False
 
     # ------------------------------------------------------------------ checks
@@ -112,6 +114,7 @@ class TrainConfig:
         need("critic_optimizer", self.critic_optimizer in CRITIC_OPTIMIZERS, f"one of {', '.join(CRITIC_OPTIMIZERS)}")
         need("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}")
         need("device", self.device in DEVICES, f"one of {', '.join(DEVICES)}")
+        need("tensorboard", self.tensorboard in TENSORBOARD, f"one of {', '.join(TENSORBOARD)}")
         need("size", self.size is None or (len(self.size) == 2 and all(isinstance(v, int) and v >= 16
                                                                         for v in self.size)),
              "null or [W, H] with sides of at least 16 px")

@@ -1,4 +1,4 @@
-"""Run-folder logs: metrics.csv, TensorBoard (when installed) and the end-of-run pictures.
+"""Run-folder logs: metrics.csv, TensorBoard (the `tb` extra) and the end-of-run pictures.
 
 ``metrics.csv`` has one row per logged step: ``step``, then a column per loss
 term (the mean over the steps since the previous row), then ``val_*`` columns
@@ -13,7 +13,7 @@ import csv
 import io
 import math
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -59,16 +59,33 @@ class MetricsLog:
         atomic_write_bytes(self.path, buf.getvalue().encode())
 
 
-class TensorBoardLog:
-    """SummaryWriter under ``<run>/tb`` when tensorboard is installed; otherwise does nothing."""
+def summary_writer_class(mode: str) -> Tuple[Optional[type], Optional[str]]:
+    """TensorBoard's SummaryWriter for ``TrainConfig.tensorboard``, or None and the sentence saying why not.
 
-    def __init__(self, folder: Path, purge_step: Optional[int] = None) -> None:
+    ``auto``: the writer when tensorboard is installed, else None and a note
+    naming the extra that brings it; ``on``: the writer, or MissingExtraError
+    (before training starts); ``off``: None and no note.
+    """
+    from savo.extras import MissingExtraError, import_extra
+
+    if mode == "off":
+        return None, None
+    try:
+        module = import_extra("torch.utils.tensorboard", "tb", "--tensorboard on" if mode == "on" else "writing them")
+    except MissingExtraError as exc:
+        if mode == "on":
+            raise
+        return None, f"No TensorBoard logs were written: {exc}"
+    return module.SummaryWriter, None
+
+
+class TensorBoardLog:
+    """A SummaryWriter under ``<run>/tb`` when ``writer_class`` is one; otherwise does nothing."""
+
+    def __init__(self, folder: Path, purge_step: Optional[int] = None, writer_class: Optional[type] = None) -> None:
         self.writer = None
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-        except ImportError:  # the `tb` extra is not installed
-            return
-        self.writer = SummaryWriter(log_dir=str(folder), purge_step=purge_step)
+        if writer_class is not None:
+            self.writer = writer_class(log_dir=str(folder), purge_step=purge_step)
 
     def log(self, step: int, values: Dict[str, float]) -> None:
         if self.writer is None:

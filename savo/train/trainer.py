@@ -7,7 +7,7 @@ writes the run folder::
     <out>/metrics.csv          step, one column per loss term, val_* columns, lr
     <out>/checkpoints/last.pt  every ckpt_every steps and at the end
     <out>/checkpoints/best.pt  lowest validation total (training total when there is no val split)
-    <out>/loss_curves.png, <out>/samples.png, <out>/tb/ (TensorBoard, when installed)
+    <out>/loss_curves.png, <out>/samples.png, <out>/tb/ (TensorBoard: see TrainConfig.tensorboard)
 
 One step: the generator (flow encoder, LSTM, DispNet, PoseNet) takes an Adam
 step on ``compute_losses(...).total``; then, for GAN presets, the critic takes
@@ -29,7 +29,7 @@ import random
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 import torch
@@ -42,7 +42,7 @@ from savo.train.data import Augment, ShardWindows, WindowSampler, available_spli
 from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_buffers,
                                     broadcast_module, broadcast_object, cleanup, mean_values, setup)
 from savo.atomic import atomic_write_bytes
-from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples
+from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
 
 
 class NonFiniteLossError(SavoError):
@@ -65,6 +65,7 @@ class TrainResult:
     steps_per_s: float
     system: Any = field(default=None, repr=False)
     rank: int = 0
+    notes: Tuple[str, ...] = ()          # sentences for the summary (e.g. no TensorBoard logs, and why)
 
     def __str__(self) -> str:
         if self.rank != 0:  # under torchrun only rank 0 reports
@@ -78,6 +79,7 @@ class TrainResult:
         if self.skipped:
             lines.append(f"Skipped {self.skipped} batches with non-finite losses.")
         lines.append(f"Checkpoint: {self.last_checkpoint}; metrics: {self.out / 'metrics.csv'}.")
+        lines.extend(self.notes)
         return "\n".join(lines)
 
 
@@ -244,8 +246,10 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
     out = Path(config.out)
     ckpt_dir = out / "checkpoints"
     problem: Optional[SavoError] = None
+    writer_class, tb_note = None, None
     if ctx.is_main:
         try:
+            writer_class, tb_note = summary_writer_class(config.tensorboard)
             check_writable(out)
             if not config.resume and (ckpt_dir / "last.pt").exists():
                 raise file_error(out, "already holds a training run",
@@ -327,7 +331,8 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
         atomic_write_bytes(out / "config.json", (json.dumps(description, indent=2) + "\n").encode())
         metrics = MetricsLog(out / "metrics.csv", resume_step=start_step if resume_rng is not None else None)
         metrics.flush()
-        tb = TensorBoardLog(out / "tb", purge_step=start_step + 1 if resume_rng is not None else None)
+        tb = TensorBoardLog(out / "tb", purge_step=start_step + 1 if resume_rng is not None else None,
+                            writer_class=writer_class)
     loader_gen = torch.Generator().manual_seed(config.seed)
     loader = torch.utils.data.DataLoader(train_set, batch_size=config.batch_size, sampler=sampler,
                                          drop_last=True, num_workers=config.workers,
@@ -474,7 +479,7 @@ def _train(config: TrainConfig, ctx: DistContext, progress: bool) -> TrainResult
                        best_val=loop.best if math.isfinite(loop.best) and val_set is not None else None,
                        last_checkpoint=last_path or (ckpt_dir / "last.pt"), best_checkpoint=best_path,
                        skipped=loop.skipped, seconds=seconds, steps_per_s=ran / seconds if seconds > 0 else 0.0,
-                       system=system, rank=ctx.rank)
+                       system=system, rank=ctx.rank, notes=(tb_note,) if tb_note else ())
 
 
 def _sample_picture(system, dataset, compute_losses, weights, device, path: Path, count: int = 4) -> None:

@@ -76,7 +76,7 @@ def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
     for name in ("loss_curves.png", "samples.png"):
         assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     pytest.importorskip("tensorboard")
-    assert list((run / "tb").glob("events.out.tfevents.*"))
+    assert list((run / "tb").glob("events.out.tfevents.*")) and "TensorBoard" not in str(result)
     ckpt = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
     assert ckpt["format"] == "savo-checkpoint" and ckpt["version"] == 1 and ckpt["step"] == 4
     assert {"generator", "critic"} <= set(ckpt["optimizers"]) and {"python", "numpy", "torch"} <= set(ckpt["rng"])
@@ -196,3 +196,33 @@ def test_time_budget_stops_with_a_checkpoint(one_window, tmp_path):
     assert result.steps == 1
     assert torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)["step"] == 1
     assert [r["step"] for r in _rows(tmp_path / "run")] == ["1"]
+
+
+TB_NOTE = ("No TensorBoard logs were written: writing them needs the tensorboard package, which is not installed; "
+           "install it with pip install -e '.[tb]' in the savo folder.")
+
+
+def test_without_tensorboard_auto_trains_and_says_why_there_are_no_logs(shard_set, tmp_path, hide_modules):
+    hide_modules("tensorboard", also=("torch.utils.tensorboard",))
+    result = train(_config(shard_set, tmp_path / "auto", "sfmlearner", 2), progress=False)
+    assert result.steps == 2 and not (tmp_path / "auto" / "tb").exists()
+    assert str(result).splitlines()[-1] == TB_NOTE
+
+
+def test_without_tensorboard_on_stops_before_writing_anything(shard_set, tmp_path, hide_modules, capsys):
+    hide_modules("tensorboard", also=("torch.utils.tensorboard",))
+    run = tmp_path / "on"
+    with pytest.raises(SystemExit) as info:
+        main(["train", "--data", str(shard_set), "--ablation", "sfmlearner", "--out", str(run), "--steps", "2",
+              "--seq-len", "3", "--width-mult", "0.25", "--tensorboard", "on"])
+    assert info.value.code == 2
+    assert capsys.readouterr().err == ("savo: error: --tensorboard on needs the tensorboard package, which is not "
+                                       "installed; install it with pip install -e '.[tb]' in the savo folder.\n")
+    assert not run.exists()
+
+
+def test_tensorboard_off_writes_no_logs_and_no_note(shard_set, tmp_path):
+    result = train(_config(shard_set, tmp_path / "off", "sfmlearner", 2, tensorboard="off"), progress=False)
+    assert not (tmp_path / "off" / "tb").exists() and TB_NOTE not in str(result)
+    with pytest.raises(ConfigError, match="tensorboard = 'sometimes' is invalid: it must be one of auto, on, off"):
+        _config(shard_set, tmp_path / "bad", "sfmlearner", 2, tensorboard="sometimes")
