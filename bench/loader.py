@@ -11,10 +11,11 @@ Three rates, in training windows (``--seq-len`` frames, default 9) per second:
 - model: the windows per second that training of ``--preset`` consumes
   (``batch × steps/s``, forward + backward + Adam step) at the same size.
 
-Data: the real KITTI odometry snippets of ../shared/data (gray, replicated to
-RGB), prepped to ``--size`` with ``--split test`` so every frame is kept.
+Data: by default the real KITTI odometry snippets in tests/data (gray,
+replicated to RGB), or any odometry tree given with ``--data``, prepped to
+``--size`` with ``--split test`` so every frame is kept.
 
-    python bench/loader.py [--size 416x128] [--seq-len 9] [--windows 200] [--preset full]
+    python bench/loader.py [--data DIR] [--size 416x128] [--seq-len 9] [--windows 200] [--preset full]
                            [--width-mult 1.0] [--batch 4] [--steps 3] [--workers 0] [--threads 1]
 
 With the defaults every path runs on one core (torch threads 1, cv2 threads 1).
@@ -29,7 +30,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-SNIPPET = Path(os.environ.get("SAVO_SHARED_DATA", REPO.parent / "shared" / "data")) / "kitti_odometry_snippet"
+SNIPPET = REPO / "tests" / "data" / "kitti_odometry_snippet"
 
 
 def shard_rate(cache: Path, seq_len: int, windows: int, workers: int) -> float:
@@ -53,7 +54,7 @@ def shard_rate(cache: Path, seq_len: int, windows: int, workers: int) -> float:
     return served / (time.perf_counter() - t0)
 
 
-def on_the_fly_rate(seq_len: int, size, windows: int) -> float:
+def on_the_fly_rate(seq_len: int, size, windows: int, data: Path = SNIPPET) -> float:
     import cv2
     import numpy as np
     import torch
@@ -64,7 +65,7 @@ def on_the_fly_rate(seq_len: int, size, windows: int) -> float:
 
     cv2.setNumThreads(1)
     backend = load_backend("farneback")
-    seqs = [sorted((d / "image_0").glob("*.png")) for d in sorted((SNIPPET / "sequences").iterdir())]
+    seqs = [sorted((d / "image_0").glob("*.png")) for d in sorted((data / "sequences").iterdir())]
     starts = [(s, i) for s, paths in enumerate(seqs) for i in range(len(paths) - seq_len + 1)]
     rng = np.random.default_rng(0)
     count = min(windows, 40)  # slow: a smaller sample gives the rate
@@ -101,6 +102,7 @@ def model_rate(cache: Path, preset: str, seq_len: int, width_mult: float, batch:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=SNIPPET, help="KITTI odometry tree (gray image_0 sequences)")
     ap.add_argument("--size", default="416x128")
     ap.add_argument("--seq-len", type=int, default=9)
     ap.add_argument("--windows", type=int, default=200)
@@ -121,10 +123,10 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         cache = Path(tmp) / "cache"
-        prep(PrepConfig(data_root=SNIPPET, layout="odometry", out=cache, split="test", size=size, workers=1),
+        prep(PrepConfig(data_root=args.data, layout="odometry", out=cache, split="test", size=size, workers=1),
              progress=False)
         shards = shard_rate(cache, args.seq_len, args.windows, args.workers)
-        fly = on_the_fly_rate(args.seq_len, size, args.windows)
+        fly = on_the_fly_rate(args.seq_len, size, args.windows, args.data)
         model = model_rate(cache, args.preset, args.seq_len, args.width_mult, args.batch, args.steps)
     print(f"windows of {args.seq_len} frames at {size[0]}x{size[1]}, torch threads {torch.get_num_threads()}, "
           f"{os.cpu_count()} cores")

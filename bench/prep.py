@@ -5,11 +5,12 @@ checksums), split over one process per core. `savo prep` is run end to end
 (``--split test``, so every frame is stored) with 1 worker and with all
 cores; the figures are frames per second of source frames.
 
-Data: the real KITTI odometry snippets of ../shared/data (1226x370 and
-1241x376 gray), linked ``--repeat`` times into a temporary odometry tree so
-there are enough frames to keep every core busy.
+Data: by default the real KITTI odometry snippets in tests/data (two runs of
+21 frames, 1226x370 and 1241x376 gray), or any odometry tree of gray
+``image_0`` sequences given with ``--data``, linked ``--repeat`` times into a
+temporary odometry tree so there are enough frames to keep every core busy.
 
-    python bench/prep.py [--size 416x128] [--repeat 4] [--flows farneback,coarse2fine] [--trials 2]
+    python bench/prep.py [--data DIR] [--size 416x128] [--repeat 7] [--flows farneback,coarse2fine] [--trials 2]
 
 Each figure is the best of ``--trials`` runs.
 """
@@ -25,12 +26,12 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-SNIPPET = Path(os.environ.get("SAVO_SHARED_DATA", REPO.parent / "shared" / "data")) / "kitti_odometry_snippet"
+SNIPPET = REPO / "tests" / "data" / "kitti_odometry_snippet"
 
 
-def build_tree(root: Path, repeat: int) -> Path:
-    """Odometry tree whose sequences link the snippet's frames (``repeat`` copies of each sequence)."""
-    for seq in sorted((SNIPPET / "sequences").iterdir()):
+def build_tree(root: Path, repeat: int, data: Path = SNIPPET) -> Path:
+    """Odometry tree whose sequences link the frames of ``data`` (``repeat`` copies of each sequence)."""
+    for seq in sorted((data / "sequences").iterdir()):
         for r in range(repeat):
             dst = root / "sequences" / f"{seq.name}r{r}"
             (dst / "image_0").mkdir(parents=True)
@@ -100,17 +101,18 @@ def prep_fps(root: Path, size, flow: str, workers: int, out: Path) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, default=SNIPPET, help="odometry tree of gray image_0 sequences")
     ap.add_argument("--size", default="416x128")
-    ap.add_argument("--repeat", type=int, default=4)
+    ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--flows", default="farneback,coarse2fine")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--trials", type=int, default=2, help="best of N runs of each figure (shared machines are noisy)")
     args = ap.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     with tempfile.TemporaryDirectory() as tmp:
-        root = build_tree(Path(tmp) / "odo", args.repeat)
+        root = build_tree(Path(tmp) / "odo", args.repeat, args.data)
         n = sum(1 for _ in root.rglob("*.png"))
-        print(f"{n} frames (KITTI odometry snippets x{args.repeat}) -> {size[0]}x{size[1]}, "
+        print(f"{n} frames ({args.data.name} x{args.repeat}) -> {size[0]}x{size[1]}, "
               f"{os.cpu_count()} cores, {args.workers} workers")
         print(f"{'flow':12s} {'workers':>7s} {'bound f/s':>10s} {'prep f/s':>9s} {'prep/bound':>10s}")
         for flow in args.flows.split(","):

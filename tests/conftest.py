@@ -1,15 +1,13 @@
-"""Shared fixtures: paths to the real KITTI extracts in ../shared/data."""
+"""Fixtures of the whole suite: the real KITTI extracts in tests/data, torch threads, hidden modules."""
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
-SHARED_DATA = Path(os.environ.get("SAVO_SHARED_DATA", REPO.parent / "shared" / "data"))
+KITTI_DATA = Path(__file__).resolve().parent / "data"  # see tests/data/README.md
 
 
 @pytest.fixture
@@ -24,24 +22,15 @@ def one_torch_thread():
 
 
 @pytest.fixture(scope="session")
-def shared_data() -> Path:
-    """Root of the real KITTI extracts (see ../shared/data/README.md)."""
-    if not SHARED_DATA.is_dir():
-        pytest.fail(f"{SHARED_DATA} is missing; the tests need ../shared/data beside the repository "
-                    "(or SAVO_SHARED_DATA pointing at it).")
-    return SHARED_DATA
+def odometry_snippet() -> Path:
+    """KITTI odometry layout: sequences/s1, sequences/s2 (21 frames of image_0, calib.txt), poses/s1.txt, s2.txt."""
+    return KITTI_DATA / "kitti_odometry_snippet"
 
 
 @pytest.fixture(scope="session")
-def odometry_snippet(shared_data) -> Path:
-    """KITTI odometry layout: sequences/s1, sequences/s2 (image_0, calib.txt), poses/s1.txt, s2.txt."""
-    return shared_data / "kitti_odometry_snippet"
-
-
-@pytest.fixture(scope="session")
-def raw_calib(shared_data) -> Path:
+def raw_calib() -> Path:
     """The real 2011_09_26 calibration folder, with one drive's OXTS packet and timestamps."""
-    return shared_data / "kitti_raw_calib" / "2011_09_26"
+    return KITTI_DATA / "kitti_raw_calib" / "2011_09_26"
 
 
 @pytest.fixture

@@ -24,8 +24,8 @@ def orb_runs(odometry_snippet, tmp_path_factory):
     for seq in ("s1", "s2"):
         stream = find_sequence(odometry_snippet, seq)
         out = tmp_path_factory.mktemp(f"eval_{seq}")
-        orb = evaluate_sequence(stream, orb_baseline, "orb", out / "orb", "sim3", (10, 20, 30, 40))
-        zero = evaluate_sequence(stream, zero_motion, "zero", out / "zero", "sim3", (10, 20, 30, 40))
+        orb = evaluate_sequence(stream, orb_baseline, "orb", out / "orb", "sim3", (5, 10, 15))
+        zero = evaluate_sequence(stream, zero_motion, "zero", out / "zero", "sim3", (5, 10, 15))
         runs[seq] = (orb, zero, out)
     return runs
 
@@ -33,7 +33,7 @@ def orb_runs(odometry_snippet, tmp_path_factory):
 @pytest.mark.parametrize("seq", ["s1", "s2"])
 def test_orb_far_better_than_zero_motion(orb_runs, odometry_snippet, seq):
     orb, zero, out = orb_runs[seq]
-    assert orb["frames"] == 51 and orb["camera"] == "image_0"
+    assert orb["frames"] == 21 and orb["camera"] == "image_0"
     assert orb["snippet_ate_mean"] < zero["snippet_ate_mean"] / 10
     assert orb["ate"] < zero["ate"] / 10
     assert orb["t_err"] < zero["t_err"] / 5
@@ -41,7 +41,7 @@ def test_orb_far_better_than_zero_motion(orb_runs, odometry_snippet, seq):
     # zero motion: every snippet's prediction is 0, so its error is |gt| / 5 per snippet (hand formula)
     gt = _gt(odometry_snippet, seq)
     rel = [np.linalg.norm((np.linalg.inv(P.check_trajectory(gt[i:i + 5])[0]) @ P.check_trajectory(gt[i:i + 5]))
-                          [:, :3, 3]) / 5 for i in range(47)]
+                          [:, :3, 3]) / 5 for i in range(17)]
     assert zero["snippet_ate_mean"] == pytest.approx(np.mean(rel), rel=1e-6)
     # outputs: JSON with the documented keys, a KITTI pose file, a plot
     data = json.loads((out / "orb" / f"{seq}.json").read_text())
@@ -51,10 +51,10 @@ def test_orb_far_better_than_zero_motion(orb_runs, odometry_snippet, seq):
     assert data["sequence"] == seq and data["method"] == "orb"
     assert data["fallback_frames"] == [] and data["median_inliers"] > 50
     written = np.loadtxt(out / "orb" / f"pred_{seq}.txt").reshape(-1, 3, 4)
-    assert written.shape == (51, 3, 4)
+    assert written.shape == (21, 3, 4)
     # unit step length, no scale from the ground truth
     steps = np.linalg.norm(np.diff(written[:, :, 3], axis=0), axis=1)
-    assert steps == pytest.approx(np.ones(50), abs=1e-6)
+    assert steps == pytest.approx(np.ones(20), abs=1e-6)
     assert (out / "orb" / f"trajectory_{seq}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list((out / "orb").glob(".*tmp"))
 
@@ -95,7 +95,7 @@ def test_orb_stands_still_at_repeated_frames(odometry_snippet, tmp_path):
 
 def test_compare_table(odometry_snippet):
     gt = _gt(odometry_snippet, "s2")
-    table = compare(gt, {"gt": gt, "zero": np.tile(np.eye(4), (51, 1, 1))}, segment_lengths=(10, 20))
+    table = compare(gt, {"gt": gt, "zero": np.tile(np.eye(4), (21, 1, 1))}, segment_lengths=(5, 10))
     lines = table.splitlines()
     assert lines[0].startswith("| method | ATE (m)") and len(lines) == 4
     assert lines[2].startswith("| gt | 0.0000 | 0.0000 |")
@@ -121,7 +121,7 @@ def test_cli_poses_file_gt_gives_zero(odometry_snippet, tmp_path, capsys):
     assert code == 0, text
     data = json.loads((out / "s2.json").read_text())
     assert data["ate"] == pytest.approx(0.0, abs=1e-6) and data["snippet_ate_mean"] == pytest.approx(0.0, abs=1e-6)
-    assert data["t_err"] is None and "shorter than the shortest segment" in data["kitti_note"]  # 52 m < 100 m
+    assert data["t_err"] is None and "shorter than the shortest segment" in data["kitti_note"]  # 20 m < 100 m
     assert "| poses:s2.txt | 0.0000 |" in text and "note:" in text
 
 
@@ -131,10 +131,10 @@ def test_cli_bad_input(odometry_snippet, tmp_path, capsys):
                           "--out", str(tmp_path)], capsys)
     assert code == 2 and "sequence '09' is missing (it has s1, s2)" in err
     short = tmp_path / "short.txt"
-    short.write_text("\n".join((odometry_snippet / "poses" / "s1.txt").read_text().splitlines()[:50]) + "\n")
+    short.write_text("\n".join((odometry_snippet / "poses" / "s1.txt").read_text().splitlines()[:20]) + "\n")
     code, _, err = _savo(["eval", "--data-root", root, "--seq", "s1", "--poses", str(short),
                           "--out", str(tmp_path)], capsys)
-    assert code == 2 and "short.txt: holds 50 poses but sequence s1 has 51 frames" in err
+    assert code == 2 and "short.txt: holds 20 poses but sequence s1 has 21 frames" in err
     rows = np.loadtxt(odometry_snippet / "poses" / "s1.txt")
     rows[7, :3] *= 1.1  # first row of R scaled: not orthonormal
     skew = tmp_path / "skew.txt"

@@ -1,4 +1,4 @@
-"""Readers on the real KITTI extracts in ../shared/data, checked against numbers read off the files by hand."""
+"""Readers on the real KITTI extracts in tests/data, checked against numbers read off the files by hand."""
 
 from __future__ import annotations
 
@@ -28,31 +28,31 @@ def test_odometry_calib_of_both_snippets(odometry_snippet):
 def test_poses_of_both_snippets(odometry_snippet):
     s1 = kitti.read_poses(odometry_snippet / "poses/s1.txt")  # no final newline
     s2 = kitti.read_poses(odometry_snippet / "poses/s2.txt")
-    assert s1.shape == s2.shape == (51, 4, 4)
-    np.testing.assert_array_equal(s1[:, 3], np.tile([0.0, 0.0, 0.0, 1.0], (51, 1)))
+    assert s1.shape == s2.shape == (21, 4, 4)
+    np.testing.assert_array_equal(s1[:, 3], np.tile([0.0, 0.0, 0.0, 1.0], (21, 1)))
     # second row: 12 numbers, translation at positions 4, 8, 12
     np.testing.assert_array_equal(s1[1, :3, 3], [-1.401751e-02, -2.820321e-02, 1.198998e+00])
     assert s1[1, 0, 1] == 7.196824e-04 and s1[1, 2, 0] == 6.869946e-04
     # last row of s1 (the one without a newline)
-    np.testing.assert_array_equal(s1[-1, :3, 3], [-9.814360e-01, -1.190278e+00, 5.983857e+01])
-    np.testing.assert_array_equal(s2[-1, :3, 3], [4.002403e+01, -8.564479e-01, 1.993253e+01])
-    assert s2[-1, 2, 2] == -1.375519e-01
+    np.testing.assert_array_equal(s1[-1, :3, 3], [-2.887908e-01, -5.527301e-01, 2.385296e+01])
+    np.testing.assert_array_equal(s2[-1, :3, 3], [8.824947e+00, -6.652783e-01, 1.672174e+01])
+    assert s2[-1, 2, 2] == 5.984773e-01
 
 
 def test_odometry_discovery_and_streams(odometry_snippet):
     streams = kitti.discover(odometry_snippet, "odometry")
-    assert [(s.sequence, s.camera, len(s.image_paths)) for s in streams] == [("s1", "image_0", 51),
-                                                                           ("s2", "image_0", 51)]
+    assert [(s.sequence, s.camera, len(s.image_paths)) for s in streams] == [("s1", "image_0", 21),
+                                                                           ("s2", "image_0", 21)]
     s1, s2 = streams
-    assert s1.frame_numbers == tuple(range(51)) and s1.image_paths[-1].name == "000050.png"
+    assert s1.frame_numbers == tuple(range(21)) and s1.image_paths[-1].name == "000020.png"
     assert kitti.default_odometry_camera(streams, "s2") is s2
     assert kitti.stream_image_size(s1) == (1226, 370)
     assert kitti.stream_image_size(s2) == (1241, 376)
     np.testing.assert_array_equal(kitti.stream_intrinsics(s2),
                                   [[718.856, 0, 607.1928], [0, 718.856, 185.2157], [0, 0, 1]])
-    assert np.isnan(kitti.stream_timestamps(s1)).all() and kitti.stream_timestamps(s1).shape == (51,)
+    assert np.isnan(kitti.stream_timestamps(s1)).all() and kitti.stream_timestamps(s1).shape == (21,)
     poses = kitti.stream_poses(s1)
-    assert poses.shape == (51, 4, 4) and poses[1, 2, 3] == 1.198998
+    assert poses.shape == (21, 4, 4) and poses[1, 2, 3] == 1.198998
 
 
 def test_read_image_gray_snippet(odometry_snippet):

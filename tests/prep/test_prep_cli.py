@@ -12,9 +12,9 @@ def test_cli_prep_verify_and_list(odometry_snippet, tmp_path, capsys):
     main(["prep", "--data-root", str(odometry_snippet), "--layout", "odometry", "--out", str(out),
           "--split", "test", "--seqs", "s1", "--size", "64x20", "--workers", "1"])
     text = capsys.readouterr().out
-    assert "51 seen, 51 kept" in text and "frames/s" in text
+    assert "21 seen, 21 kept" in text and "frames/s" in text
     main(["prep", "--verify", str(out)])
-    assert "1 shards, 51 frames" in capsys.readouterr().out
+    assert "1 shards, 21 frames" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("args, words", [

@@ -16,13 +16,13 @@ SIZE = (96, 32)
 def real_out(odometry_snippet, tmp_path_factory):
     out = tmp_path_factory.mktemp("real")
     summary = prep(PrepConfig(data_root=odometry_snippet, layout="odometry", out=out, split="test", size=SIZE,
-                              workers=2, shard_frames=30), progress=False)
+                              workers=2, shard_frames=12), progress=False)
     return out, summary
 
 
 def test_frames_k_flow_and_poses_match_an_independent_computation(real_out, odometry_snippet):
     out, summary = real_out
-    assert summary.counts["frames"] == summary.counts["kept"] == 102
+    assert summary.counts["frames"] == summary.counts["kept"] == 42
     # hand-computed K: s1 fx=707.0912 cx=601.8873 fy=707.0912 cy=183.1104 at 1226x370;
     # s2 fx=718.856 cx=607.1928 cy=185.2157 at 1241x376
     expected_K = {"s1": np.array([[707.0912 * 96 / 1226, 0, 601.8873 * 96 / 1226],
@@ -30,8 +30,9 @@ def test_frames_k_flow_and_poses_match_an_independent_computation(real_out, odom
                   "s2": np.array([[718.856 * 96 / 1241, 0, 607.1928 * 96 / 1241],
                                   [0, 718.856 * 32 / 376, 185.2157 * 32 / 376], [0, 0, 1]])}
     shards = sorted((out / "shards" / "test").glob("*.h5"))
-    assert [p.name for p in shards] == ["s1_image_0_000000.h5", "s1_image_0_000026.h5",
-                                        "s2_image_0_000000.h5", "s2_image_0_000026.h5"]
+    # 21 frames a run in two near-equal parts of at most 12: frames 0-9 and 10-20 (10.5 rounds to even)
+    assert [p.name for p in shards] == ["s1_image_0_000000.h5", "s1_image_0_000010.h5",
+                                        "s2_image_0_000000.h5", "s2_image_0_000010.h5"]
     for path in shards:
         sh = read_shard(path)
         seq = sh["attrs"]["sequence"]

@@ -51,7 +51,7 @@ def plugin_site(tmp_path_factory) -> Path:
 
 
 def _savo(site, *args, kill_after=None):
-    env = dict(os.environ, PYTHONPATH=str(site))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")])))
     env.pop("TESTFLOW_KILL_AFTER", None)
     if kill_after:
         env["TESTFLOW_KILL_AFTER"] = str(kill_after)
@@ -68,10 +68,10 @@ def test_plugin_backend_killed_run_resumes_to_identical_shards(plugin_site, odom
     listed = _savo(plugin_site, "--list-flows")
     assert listed.returncode == 0 and "testflow" in listed.stdout and "testflow_plugin:TestFlow" in listed.stdout
     args = ["--data-root", str(odometry_snippet), "--layout", "odometry", "--split", "test", "--size", "64x20",
-            "--workers", "1", "--shard-frames", "10", "--flow", "testflow", "--flow-param", "winsize=11"]
+            "--workers", "1", "--shard-frames", "4", "--flow", "testflow", "--flow-param", "winsize=11"]
     whole = _savo(plugin_site, *args, "--out", str(tmp_path / "whole"))
     assert whole.returncode == 0, whole.stderr
-    killed = _savo(plugin_site, *args, "--out", str(tmp_path / "resumed"), kill_after=37)
+    killed = _savo(plugin_site, *args, "--out", str(tmp_path / "resumed"), kill_after=13)
     assert killed.returncode == -9
     partial = json.loads((tmp_path / "resumed" / "manifest.json").read_text())
     assert not partial["complete"] and 0 < len(partial["shards"]) < 12
@@ -79,17 +79,17 @@ def test_plugin_backend_killed_run_resumes_to_identical_shards(plugin_site, odom
     assert finished.returncode == 0, finished.stderr
     assert f"{len(partial['shards'])} reused" in finished.stdout
     assert _digests(tmp_path / "resumed") == _digests(tmp_path / "whole")
-    assert len(_digests(tmp_path / "whole")) == 12            # 2 x 51 frames in 6 parts of <= 10
-    assert verify(tmp_path / "resumed").frames == 102
+    assert len(_digests(tmp_path / "whole")) == 12            # 2 x 21 frames in 6 parts of <= 4
+    assert verify(tmp_path / "resumed").frames == 42
     sh = read_shard(tmp_path / "whole" / "shards" / "test" / "s1_image_0_000000.h5")
     assert sh["attrs"]["flow_backend"] == "testflow" and json.loads(sh["attrs"]["flow_params"]) == {"winsize": 11}
-    fresh = cv2.calcOpticalFlowFarneback(sh["rgb"][3, ..., 0], sh["rgb"][4, ..., 0], None, 0.5, 2, 11, 2, 5, 1.1, 0)
-    np.testing.assert_allclose(sh["flow"][3].astype(np.float32), fresh, atol=2e-3 + 1e-3 * np.abs(fresh).max())
+    fresh = cv2.calcOpticalFlowFarneback(sh["rgb"][2, ..., 0], sh["rgb"][3, ..., 0], None, 0.5, 2, 11, 2, 5, 1.1, 0)
+    np.testing.assert_allclose(sh["flow"][2].astype(np.float32), fresh, atol=2e-3 + 1e-3 * np.abs(fresh).max())
 
 
 def test_dask_backend_on_a_local_cluster_gives_the_same_shards(odometry_snippet, tmp_path):
     distributed = pytest.importorskip("distributed")
-    cfg = dict(data_root=odometry_snippet, layout="odometry", split="test", size=(64, 20), shard_frames=26)
+    cfg = dict(data_root=odometry_snippet, layout="odometry", split="test", size=(64, 20), shard_frames=11)
     prep(PrepConfig(out=tmp_path / "loky", workers=2, **cfg), progress=False)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://", host="127.0.0.1",
                                   dashboard_address=None) as cluster:

@@ -75,7 +75,7 @@ def test_parse_seqs():
 def test_seqs_select_and_unknown_names_fail(odometry_snippet, tmp_path):
     s = prep(PrepConfig(data_root=odometry_snippet, layout="odometry", out=tmp_path / "o", split="test",
                         seqs=("s2",), size=(64, 20), workers=1), progress=False)
-    assert s.streams == 1 and s.counts["frames"] == 51
+    assert s.streams == 1 and s.counts["frames"] == 21
     with pytest.raises(ConfigError, match="s7"):
         prep(PrepConfig(data_root=odometry_snippet, layout="odometry", out=tmp_path / "p", seqs=("s7",)),
              progress=False)
