@@ -1,7 +1,8 @@
-"""Fixtures of the whole suite: the real KITTI extracts in tests/data, torch threads, hidden modules."""
+"""Fixtures of the whole suite: the real KITTI extracts in tests/data, torch threads, no user settings, hidden modules."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -47,3 +48,13 @@ def hide_modules(monkeypatch):
         for name in names:
             monkeypatch.setitem(sys.modules, name, None)
     return hide
+
+
+@pytest.fixture(autouse=True)
+def no_user_settings(monkeypatch):
+    """Every test runs without the developer's KITTI settings: no SAVO_KITTI_* and no settings file
+    (SAVO_CONFIG=/dev/null hides ./savo.toml and ~/.config/savo/config.toml). Tests of the settings
+    themselves undo this with monkeypatch.delenv("SAVO_CONFIG")."""
+    for var in ("SAVO_KITTI_RAW", "SAVO_KITTI_ODOMETRY"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("SAVO_CONFIG", os.devnull)

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from savo import __version__
 from savo.cli import cli, main, parse_size
 
-COMMANDS = ["synth", "prep", "train", "eval", "ablate", "demo"]
+COMMANDS = ["synth", "prep", "train", "eval", "predict", "ablate", "demo", "config"]
 
 
 def test_version():
@@ -70,7 +70,7 @@ def test_a_bug_in_any_command_is_one_line_naming_it_and_exit_1(command, tmp_path
     def broken(**kwargs):
         raise RuntimeError(f"boom in\n{command}")
 
-    monkeypatch.setattr("savo.cli._library", lambda module, function, feature: broken)
+    monkeypatch.setattr(cli.commands[command], "callback", broken)
     with pytest.raises(SystemExit) as info:
         main([command, *_required_args(command, tmp_path)])
     assert info.value.code == 1
@@ -102,3 +102,19 @@ def test_a_missing_runtime_dependency_names_the_module_and_where_it_is_imported(
     assert "scipy" in done.stderr and "at savo/synth/world.py:" in done.stderr and "savo --debug" in done.stderr
     debug = _run_savo_without("scipy", ["--debug", "synth", "--out", str(tmp_path / "s")])
     assert debug.returncode == 1 and "Traceback" in debug.stderr and "world.py" in debug.stderr
+
+
+def test_train_fields_named_by_their_options_are_options_of_savo_train():
+    # error messages name these TrainConfig fields by `--` + the field with dashes: those must exist
+    from savo.train.config import CLI_FIELDS, FIELD_TYPES
+
+    options = {opt for p in cli.commands["train"].params for opt in getattr(p, "opts", [])}
+    for key in CLI_FIELDS:
+        assert key in FIELD_TYPES and "--" + key.replace("_", "-") in options, key
+
+
+def test_a_subcommand_help_with_settings_imports_no_torch(tmp_path):
+    code = ("import sys; from savo.cli import main\n"
+            "try:\n    main(['train', '--help'])\nexcept SystemExit:\n    pass\n"
+            "assert 'torch' not in sys.modules and 'cv2' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path, capture_output=True)

@@ -71,6 +71,8 @@ def test_every_import_is_stdlib_savo_or_a_declared_dependency():
         if extra:
             problems[path, line] = f"{where}, a package of the {extra} extra: use savo.extras.import_extra"
             continue
+        if _normal(top) in declared:  # a distribution of the import's own name (tomli, on Python < 3.11)
+            continue
         dists = {_normal(d) for d in providers.get(top, ())}
         if not dists:
             problems[path, line] = f"{where}, which no installed distribution provides"

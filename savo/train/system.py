@@ -17,7 +17,7 @@ SfMLearner; any L ≥ 2 works): the target is the centre frame L // 2 and every
 other frame is a source; SfMPoseNet sees them stacked and predicts
 ``T_{s,c}`` for each source s (in frame order, centre skipped). DispNet runs
 on the target only with gradients (the other frames' disparities are filled
-in without gradients so ``preds["disp"]`` has every frame). The consecutive
+in without gradients only when ``compute_losses(..., all_disps=True)`` asks). The consecutive
 poses of ``preds["T_src_tgt"]`` are derived: ``T_{t−1,t} = T_{t−1,c} @ inv(T_{t,c})``.
 
 Deviations from docs/contracts.md / notes for users of this module
@@ -59,6 +59,7 @@ import torch.nn.functional as F
 from savo.errors import ConfigError
 from savo.geometry import compose, invert_se3, inverse_warp, pose_vec_to_mat, scale_intrinsics
 from savo.train import losses as L
+from savo.train.models.common import INPUT_NORMS
 from savo.train.models import (DispNet, FlowEncoder, PatchGAN, PoseNet, SequenceModel, SfMDispNet, SfMPoseNet,
                                WGANCritic)
 from savo.train.presets import Preset, get_preset
@@ -76,6 +77,7 @@ class ModelConfig:
     lstm_hidden: int = 128
     explainability: bool = True
     scales: int = 4
+    input_norm: str = "none"            # none: images in [0, 1] | centered: (x − 0.5) / 0.5 (SfMLearner)
 
     def __post_init__(self) -> None:
         self.size = tuple(int(v) for v in self.size)  # type: ignore[assignment]
@@ -89,6 +91,8 @@ class ModelConfig:
             raise ConfigError(f"scales must be 1..4, got {self.scales}.")
         if self.lstm_hidden < 1:
             raise ConfigError(f"lstm_hidden must be positive, got {self.lstm_hidden}.")
+        if self.input_norm not in INPUT_NORMS:
+            raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
 
 
 @dataclass
@@ -101,7 +105,7 @@ class LossWeights:
     """
 
     appearance: float = 0.75
-    smooth: float = 0.1
+    smooth: float = 1e-3                # monodepth2's scale for the edge-aware, mean-normalised term (0.1 flattens)
     trajectory: float = 0.14
     gan: float = 0.01
     ssim_alpha: float = 0.85
@@ -112,9 +116,23 @@ class LossWeights:
     wgan_clip: float = 0.01
     gradient_penalty: float = 0.0
     trajectory_detach: bool = True
+    ssim_valid: str = "window"          # window: SSIM only where its whole window is in view | pixel
+    ssim_kernel: str = "gaussian"       # gaussian (σ 1.5 px, kornia's values) | box (monodepth2)
+    photo_norm: str = "valid"           # valid: mean over counted pixels | all: mean over all (SfMLearner)
+    smooth_kind: str = "edge_aware"     # edge_aware (monodepth2) | second_order (SfMLearner)
+    smooth_target: str = "disp"         # disp | depth: the map the smoothness acts on
+    smooth_decay: float = 2.0           # per-scale divisor of the smoothness (SfmLearner-Pytorch: 2.3)
 
     def __post_init__(self) -> None:
         self.intervals = tuple(int(k) for k in self.intervals)
+        for name, allowed in (("ssim_valid", ("window", "pixel")), ("photo_norm", ("valid", "all")),
+                              ("ssim_kernel", ("gaussian", "box")),
+                              ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth"))):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
+                                  f"got {getattr(self, name)!r}.")
+        if not self.smooth_decay >= 1:
+            raise ConfigError(f"smooth_decay must be at least 1, got {self.smooth_decay}.")
         for name in ("appearance", "smooth", "trajectory", "gan", "mask_reg", "cycle", "wgan_clip",
                      "gradient_penalty"):
             if getattr(self, name) < 0:
@@ -125,6 +143,27 @@ class LossWeights:
             raise ConfigError(f"trajectory intervals must be at least 2, got {self.intervals}.")
         if self.ssim_window < 1 or self.ssim_window % 2 == 0:
             raise ConfigError(f"ssim_window must be a positive odd number, got {self.ssim_window}.")
+
+
+# Smoothness-to-photometric weight ratios above which depth is flattened (docs/learning.md): the
+# edge-aware term at 0.1 / 0.75 = 0.13 gave a constant depth map; its default is 1e-3 / 0.75.
+SMOOTH_RATIO_LIMIT = {"edge_aware": 0.02, "second_order": 1.0}
+
+
+def loss_warnings(weights: LossWeights) -> List[str]:
+    """Sentences describing loss settings under which depth and pose cannot learn (empty when sane)."""
+    found = []
+    if weights.appearance == 0:
+        found.append("the appearance weight is 0, so nothing photometric trains depth or pose; "
+                     "set w_appearance to e.g. 0.75.")
+        return found
+    ratio = weights.smooth / weights.appearance
+    limit = SMOOTH_RATIO_LIMIT[weights.smooth_kind]
+    if ratio > limit:
+        found.append(f"the {weights.smooth_kind} smoothness weight {weights.smooth:g} is {ratio:.3g}× the appearance "
+                     f"weight (sane up to {limit:g}×); depth will come out flat. Lower w_smooth (default "
+                     f"{LossWeights.smooth:g}).")
+    return found
 
 
 @dataclass
@@ -157,12 +196,12 @@ class SavoSystem(nn.Module):
                 self.sequence = SequenceModel(ctx_dim, self.cfg.lstm_hidden)
                 ctx_dim = self.cfg.lstm_hidden
             self.context_dim = ctx_dim
-            self.disp_net: nn.Module = DispNet(w, code_dim=ctx_dim)
-            self.pose_net: nn.Module = PoseNet(w, self.cfg.explainability)
+            self.disp_net: nn.Module = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm)
+            self.pose_net: nn.Module = PoseNet(w, self.cfg.explainability, self.cfg.input_norm)
         else:
             self.context_dim = 0
-            self.disp_net = SfMDispNet(w)
-            self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability)
+            self.disp_net = SfMDispNet(w, self.cfg.input_norm)
+            self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability, self.cfg.input_norm)
         self.discriminator: Optional[nn.Module] = None
         if self.preset.gan == "wgan":
             self.discriminator = WGANCritic(w)
@@ -298,7 +337,8 @@ def _multiscale_appearance(targets: torch.Tensor, sources: torch.Tensor, disps: 
         K_s = scale_intrinsics(K, size[1] / w, size[0] / h)
         warped, valid = inverse_warp(src_s, 1.0 / disps[s], T_src_tgt, K_s)
         mask = masks[s] if masks is not None else None
-        photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window)
+        photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
+                                          weights.ssim_valid, weights.photo_norm, weights.ssim_kernel)
         if mask is not None:
             reg = reg + L.mask_regulariser(mask)
         if s == 0:
@@ -306,10 +346,13 @@ def _multiscale_appearance(targets: torch.Tensor, sources: torch.Tensor, disps: 
     return photo / n_scales, reg / n_scales, scale0
 
 
-def _smoothness(disps: List[torch.Tensor], images: torch.Tensor, n_scales: int) -> torch.Tensor:
+def _smoothness(disps: List[torch.Tensor], images: torch.Tensor, n_scales: int, weights: LossWeights
+                ) -> torch.Tensor:
     total = images.new_zeros(())
     for s in range(n_scales):
-        total = total + L.smoothness_loss(disps[s], _resize(images, tuple(disps[s].shape[-2:]))) / 2 ** s
+        term = L.smoothness_loss(disps[s], _resize(images, tuple(disps[s].shape[-2:])), weights.smooth_kind,
+                                 weights.smooth_target)
+        total = total + term / weights.smooth_decay ** s
     return total / n_scales
 
 
@@ -338,15 +381,15 @@ def _run_sequential(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
     photo, reg, scale0 = _multiscale_appearance(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
     terms = {"photometric": photo, "mask_reg": reg,
-             "smooth": _smoothness(disps, rgb.flatten(0, 1), ns)}
+             "smooth": _smoothness(disps, rgb.flatten(0, 1), ns, weights)}
     T_bl = T.reshape(b, n - 1, 4, 4)
     if system.preset.trajectory:
         terms["trajectory"] = _trajectory(system, rgb, disps_bl[0], T_bl, weights)
     if weights.cycle > 0:
         back, _ = system.pose_net(cur, prev, disps_bl[0][:, :-1].flatten(0, 1), with_mask=False)
         terms["cycle"] = L.cycle_loss(T, pose_vec_to_mat(back))
-    preds = {"disp": disps_bl[0], "T_src_tgt": T_bl, "pose_vec": pose.reshape(b, n - 1, 6),
-             "target": rgb[:, 1:]}
+    preds = {"disp": disps_bl[0], "disp_frames": list(range(n)), "T_src_tgt": T_bl,
+             "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:]}
     preds.update({k: v.reshape(b, n - 1, *v.shape[1:]) for k, v in scale0.items()})
     return terms, preds
 
@@ -370,8 +413,8 @@ def _trajectory(system: SavoSystem, rgb: torch.Tensor, disp0: torch.Tensor, T_co
     return L.trajectory_loss(T_direct, torch.cat(composed, 1), weights.trajectory_detach)
 
 
-def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights: LossWeights
-                    ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
+def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights: LossWeights,
+                    all_disps: bool = False) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
     rgb, K = batch["rgb"], batch["K"]
     b, n, _, h, w = rgb.shape
     ns = system.cfg.scales
@@ -379,9 +422,12 @@ def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     src_idx = [i for i in range(n) if i != c]
     s = len(src_idx)
     disps = system.disp_net(rgb[:, c])
-    with torch.no_grad():
-        others = system.disp_net(rgb[:, src_idx].flatten(0, 1))[0].reshape(b, s, 1, h, w)
-    disp_all = torch.cat([others[:, :c], disps[0][:, None], others[:, c:]], 1)
+    if all_disps:  # the other frames' disparities, for pictures and tests only (no gradients)
+        with torch.no_grad():
+            others = system.disp_net(rgb[:, src_idx].flatten(0, 1))[0].reshape(b, s, 1, h, w)
+        disp_all = torch.cat([others[:, :c], disps[0][:, None], others[:, c:]], 1)
+    else:
+        disp_all = disps[0][:, None]
     T_cons, T_sc, masks = system._snippet_poses(rgb, with_mask=True)
     targets = rgb[:, c:c + 1].expand(b, s, 3, h, w)
     rep = [d[:, None].expand(b, s, *d.shape[1:]).flatten(0, 1) for d in disps]
@@ -389,27 +435,30 @@ def _run_sfmlearner(system: SavoSystem, batch: Dict[str, torch.Tensor], weights:
     K_rep = K[:, None].expand(b, s, 3, 3).flatten(0, 1)
     photo, reg, scale0 = _multiscale_appearance(targets.flatten(0, 1), rgb[:, src_idx].flatten(0, 1), rep,
                                                 T_sc.flatten(0, 1), K_rep, masks_flat, weights, ns)
-    terms = {"photometric": photo, "mask_reg": reg, "smooth": _smoothness(disps, rgb[:, c], ns)}
-    preds = {"disp": disp_all, "T_src_tgt": T_cons, "T_src_tgt_snippet": T_sc, "sources": src_idx,
-             "target": targets}
+    terms = {"photometric": photo, "mask_reg": reg, "smooth": _smoothness(disps, rgb[:, c], ns, weights)}
+    preds = {"disp": disp_all, "disp_frames": list(range(n)) if all_disps else [c], "T_src_tgt": T_cons,
+             "T_src_tgt_snippet": T_sc, "sources": src_idx, "target": targets}
     preds.update({k: v.reshape(b, s, *v.shape[1:]) for k, v in scale0.items()})
     return terms, preds
 
 
 def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],
-                   weights: Optional[LossWeights] = None) -> StepOutput:
+                   weights: Optional[LossWeights] = None, all_disps: bool = False) -> StepOutput:
     """Run the preset's networks on a batch and return the weighted total, every term and the predictions.
 
     batch: ``{"rgb": B×L×3×H×W [0,1], "flow": B×(L−1)×2×H×W px, "K": B×3×3}`` (flow unused by
     ``sfmlearner``). Terms: photometric, mask_reg, smooth, and trajectory / gan / cycle where the
     preset or weights turn them on; all detached, ``total`` carries the graph.
+    ``preds["disp"]`` is B×F×1×H×W for the frames ``preds["disp_frames"]``: every frame for the
+    sequential presets; for ``sfmlearner`` the target only (the loss uses no other), unless
+    ``all_disps`` asks for every frame (computed without gradients, for pictures and tests).
     """
     weights = weights or LossWeights()
     _check_batch(system, batch)
     if system.preset.sequential:
         terms, preds = _run_sequential(system, batch, weights)
     else:
-        terms, preds = _run_sfmlearner(system, batch, weights)
+        terms, preds = _run_sfmlearner(system, batch, weights, all_disps)
     if system.discriminator is not None:
         with _frozen(system.discriminator):
             scores = system.discriminator(_gan_fake(preds))

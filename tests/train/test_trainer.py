@@ -149,7 +149,7 @@ def test_bad_options_name_the_key(one_window, tmp_path):
         _config(one_window, tmp_path, "full", 1, ["lrr=1"])
     with pytest.raises(ConfigError, match="batch_size = 'two'"):
         _config(one_window, tmp_path, "full", 1, ["batch_size=two"])
-    with pytest.raises(ConfigError, match="Option lr = -1.0 is invalid"):
+    with pytest.raises(ConfigError, match="--lr -1.0 is invalid: it must be a positive number; pass another --lr"):
         _config(one_window, tmp_path, "full", 1, ["lr=-1"])
     with pytest.raises(ConfigError, match="unknown loss weight w_smoothness"):
         train(_config(one_window, tmp_path / "r", "full", 1, ["w_smoothness=1"]), progress=False)
@@ -224,5 +224,5 @@ def test_without_tensorboard_on_stops_before_writing_anything(shard_set, tmp_pat
 def test_tensorboard_off_writes_no_logs_and_no_note(shard_set, tmp_path):
     result = train(_config(shard_set, tmp_path / "off", "sfmlearner", 2, tensorboard="off"), progress=False)
     assert not (tmp_path / "off" / "tb").exists() and TB_NOTE not in str(result)
-    with pytest.raises(ConfigError, match="tensorboard = 'sometimes' is invalid: it must be one of auto, on, off"):
+    with pytest.raises(ConfigError, match="--tensorboard sometimes is invalid: it must be one of auto, on, off"):
         _config(shard_set, tmp_path / "bad", "sfmlearner", 2, tensorboard="sometimes")
