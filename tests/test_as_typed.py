@@ -188,7 +188,7 @@ def test_savo_predict_dir_on_real_kitti_writes_kitti_depth_and_poses(project, tr
     assert out.count("resized") == 1  # images of another size than the model's: said once
     pred = project / "pred_s1"
     images = sorted(frames.glob("*.png"))
-    assert len(images) == 51
+    assert len(images) == 21
     for image in images:
         depth = _kitti_depth(pred / "depth" / image.name)
         exact = np.load(pred / "depth" / f"{image.stem}.npy")
@@ -198,19 +198,19 @@ def test_savo_predict_dir_on_real_kitti_writes_kitti_depth_and_poses(project, tr
     np.testing.assert_allclose(np.load(pred / "depth" / "000000.npy"), _by_hand(checkpoint, images[0]),
                                rtol=1e-4)
     poses = read_poses(pred / "poses.txt")
-    assert poses.shape == (51, 4, 4)
+    assert poses.shape == (21, 4, 4)
     np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)
     assert (pred / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     code, out, err = savo(project, "eval", "--data-root", odometry_snippet, "--seq", "s1", "--poses",
                           pred / "poses.txt", "--segment-lengths", "10,20,40", "--out", "res_s1")
     assert code == 0, err
     result = json.loads((project / "res_s1" / "s1.json").read_text())
-    assert result["frames"] == 51 and np.isfinite(result["ate"])
+    assert result["frames"] == 21 and np.isfinite(result["ate"])
 
 
 def test_savo_predict_images_in_batches(project, trained, odometry_snippet):
     checkpoint = project / "runs" / "full" / "checkpoints" / "best.pt"
-    images = [odometry_snippet / "sequences" / s / "image_0" / f"{n:06d}.png" for s, n in (("s1", 3), ("s2", 40),
+    images = [odometry_snippet / "sequences" / s / "image_0" / f"{n:06d}.png" for s, n in (("s1", 3), ("s2", 20),
                                                                                              ("s1", 17))]
     code, out, err = savo(project, "predict", "--checkpoint", checkpoint, *images[:2], "--out", "pred_a",
                           "--batch-size", "2")

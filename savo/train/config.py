@@ -24,6 +24,7 @@ from savo.errors import ConfigError, file_error
 CRITIC_OPTIMIZERS = ("auto", "adam", "rmsprop", "sgd")
 LR_SCHEDULES = ("constant", "step", "cosine")
 DEVICES = ("auto", "cpu", "cuda")
+TENSORBOARD = ("auto", "on", "off")
 
 
 @dataclass
@@ -73,6 +74,7 @@ class TrainConfig:
     seed: int = 0
     amp: bool = True                    # mixed precision (CUDA only)
     skip_nonfinite: bool = False        # skip (and count) batches with a non-finite loss
+    tensorboard: str = "auto"           # <out>/tb: auto (when tensorboard is installed) | on (required) | off
     resume: bool = False
 
     # ------------------------------------------------------------------ checks
@@ -117,6 +119,7 @@ class TrainConfig:
         need("critic_optimizer", self.critic_optimizer in CRITIC_OPTIMIZERS, f"one of {', '.join(CRITIC_OPTIMIZERS)}")
         need("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}")
         need("device", self.device in DEVICES, f"one of {', '.join(DEVICES)}")
+        need("tensorboard", self.tensorboard in TENSORBOARD, f"one of {', '.join(TENSORBOARD)}")
         need("size", self.size is None or (len(self.size) == 2 and all(isinstance(v, int) and v >= 16
                                                                         for v in self.size)),
              "null or [W, H] with sides of at least 16 px")
@@ -144,7 +147,7 @@ FIELD_TYPES: Dict[str, str] = {f.name: str(f.type) for f in dataclasses.fields(T
 #: set with ``--set KEY=VALUE``. Error messages name a field by the option a user types.
 CLI_FIELDS = ("data", "out", "ablation", "steps", "epochs", "batch_size", "seq_len", "size", "width_mult", "device",
               "seed", "lr", "critic_steps", "grad_clip", "log_every", "val_every", "ckpt_every", "workers",
-              "skip_nonfinite", "resume")
+              "skip_nonfinite", "tensorboard", "resume")
 
 
 def option_name(key: str) -> str:
