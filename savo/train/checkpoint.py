@@ -4,7 +4,7 @@ A checkpoint is a dict saved with ``torch.save`` and read back with
 ``torch.load(..., weights_only=True)``, so it holds only tensors, numbers,
 strings, lists and dicts::
 
-    {"format": "savo-checkpoint", "version": 1,
+    {"format": "savo-checkpoint", "version": 2,
      "config": JSON string of the run's config.json,
      "preset": name, "size": [W, H], "step": int,
      "models": system.state_dict(),
@@ -30,7 +30,7 @@ from savo.atomic import atomic_path
 from savo.errors import CheckpointError, file_error
 
 FORMAT = "savo-checkpoint"
-VERSION = 1
+VERSION = 2  # 2: the networks take centred inputs (x − 0.5) / 0.5 unless model_config says otherwise
 
 
 def save_checkpoint(path: Path, payload: Dict[str, Any]) -> Path:

@@ -77,7 +77,7 @@ class ModelConfig:
     lstm_hidden: int = 128
     explainability: bool = True
     scales: int = 4
-    input_norm: str = "none"            # none: images in [0, 1] | centered: (x − 0.5) / 0.5 (SfMLearner)
+    input_norm: str = "centered"        # centered: (x − 0.5) / 0.5 as SfMLearner | none: images in [0, 1]
     pose_disp_grad: bool = True         # sequential PoseNet: gradients flow into DispNet through its disp input
 
     def __post_init__(self) -> None:

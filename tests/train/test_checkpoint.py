@@ -17,7 +17,7 @@ def test_save_is_atomic_and_loads_weights_only(tmp_path):
     save_checkpoint(path, {"step": 3, "models": {"w": torch.arange(4.0)}, "config": "{}"})
     assert sorted(p.name for p in path.parent.iterdir()) == ["last.pt"]
     data = torch.load(path, weights_only=True)
-    assert data["format"] == "savo-checkpoint" and data["version"] == 1 and data["step"] == 3
+    assert data["format"] == "savo-checkpoint" and data["version"] == 2 and data["step"] == 3
     assert torch.equal(load_checkpoint(path)["models"]["w"], torch.arange(4.0))
 
 
@@ -35,7 +35,7 @@ def test_foreign_files_and_other_versions_are_refused(tmp_path):
     with pytest.raises(CheckpointError, match="other.pt: is not a savo checkpoint"):
         load_checkpoint(tmp_path / "other.pt")
     torch.save({"format": "savo-checkpoint", "version": 7}, tmp_path / "v7.pt")
-    with pytest.raises(CheckpointError, match="version 7, this savo reads version 1"):
+    with pytest.raises(CheckpointError, match="version 7, this savo reads version 2"):
         load_system(tmp_path / "v7.pt")
     (tmp_path / "text.pt").write_text("hello")
     with pytest.raises(CheckpointError, match="not a readable savo checkpoint"):

@@ -80,7 +80,7 @@ def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
     pytest.importorskip("tensorboard")
     assert list((run / "tb").glob("events.out.tfevents.*")) and "TensorBoard" not in str(result)
     ckpt = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
-    assert ckpt["format"] == "savo-checkpoint" and ckpt["version"] == 1 and ckpt["step"] == 4
+    assert ckpt["format"] == "savo-checkpoint" and ckpt["version"] == 2 and ckpt["step"] == 4
     assert {"generator", "critic"} <= set(ckpt["optimizers"]) and {"python", "numpy", "torch"} <= set(ckpt["rng"])
     assert (run / "checkpoints" / "best.pt").is_file() and result.best_val is not None
     system, config = load_system(run / "checkpoints" / "last.pt", "cpu")
