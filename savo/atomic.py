@@ -20,7 +20,8 @@ def atomic_path(path: "os.PathLike[str] | str") -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds.
 
     For writers that want a file name (``torch.save``, ``savefig``, h5py). Creates
-    missing parent folders.
+    missing parent folders. The file gets the permissions of a newly created
+    file (0666 less the umask), not the private 0600 of a temporary file.
     """
     final = Path(path)
     final.parent.mkdir(parents=True, exist_ok=True)
@@ -28,10 +29,18 @@ def atomic_path(path: "os.PathLike[str] | str") -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        if os.path.exists(tmp):
+            os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, final)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_bytes(path: "os.PathLike[str] | str", data: bytes) -> Path:
