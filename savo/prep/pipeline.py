@@ -21,7 +21,8 @@ import numpy as np
 from savo import __version__
 from savo.errors import SavoError, ShardError, file_error
 from savo.prep.config import PrepConfig, config_hash
-from savo.prep.shards import FORMAT_VERSION, MANIFEST, TEMP_MARK, read_manifest, write_manifest
+from savo.prep.manifest import FORMAT_VERSION, MANIFEST, read_manifest, write_manifest
+from savo.prep.shards import TEMP_MARK
 from savo.prep.worker import Task, WorkerOptions, run_task
 
 COUNT_KEYS = ("frames", "kept", "static", "short_run", "bad_frame")

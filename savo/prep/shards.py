@@ -1,4 +1,4 @@
-"""The shard files and the manifest of a prep output (DESIGN.md "Shard format", version 1).
+"""The shard files of a prep output (docs/conventions.md "Shard format"; the manifest: :mod:`savo.prep.manifest`).
 
 A shard holds one contiguous run of kept frames of one stream:
 ``rgb`` uint8 (N, H, W, 3), ``flow`` float16 (N-1, H, W, 2), ``K`` float32
@@ -13,17 +13,14 @@ from __future__ import annotations
 
 import errno
 import hashlib
-import json
 import os
 from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
 
-from savo.errors import SavoError, ShardError, file_error
+from savo.errors import SavoError, file_error
 
-FORMAT_VERSION = 1
-MANIFEST = "manifest.json"
 TEMP_MARK = ".tmp-"
 
 
@@ -154,34 +151,3 @@ def write_shard(final: Path, rgb: np.ndarray, flow: np.ndarray, K: np.ndarray, f
             writer.append(rgb[i], flow[i - 1] if i else None, int(frame_index[i]), float(timestamps[i]),
                           None if poses is None else poses[i])
         return writer.commit()
-
-
-def read_manifest(out_dir: Path) -> Dict[str, Any]:
-    """The manifest of a prep output; ShardError when missing or not savo's."""
-    path = Path(out_dir) / MANIFEST
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise file_error(path, "is missing, so this is not a savo prep output",
-                         fix="run `savo prep --data-root ... --out` first", cls=ShardError) from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise file_error(path, f"cannot be read as JSON ({exc})", fix="re-run savo prep with --overwrite",
-                         cls=ShardError) from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_VERSION:
-        raise file_error(path, f"is not a savo prep manifest of format {FORMAT_VERSION}",
-                         fix="re-run savo prep with --overwrite", cls=ShardError)
-    return manifest
-
-
-def write_manifest(out_dir: Path, manifest: Dict[str, Any]) -> None:
-    """Write ``manifest.json`` atomically (temp name in the same folder, then rename)."""
-    path = Path(out_dir) / MANIFEST
-    tmp = temp_path(path)
-    try:
-        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        if is_disk_full(exc):
-            raise disk_full_error(path) from None
-        raise

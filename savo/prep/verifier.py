@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from savo.errors import ShardError, file_error
-from savo.prep.shards import FORMAT_VERSION, sha256_file, read_manifest
+from savo.prep.manifest import FORMAT_VERSION, read_manifest
+from savo.prep.shards import sha256_file
 
 ATTRS = ("format", "source", "sequence", "camera", "orig_size", "size", "flow_backend", "flow_params",
          "savo_version", "config_hash")
@@ -36,7 +37,7 @@ def _check(ok: bool, path: Path, problem: str) -> None:
 
 
 def check_shard(path: Path, entry: dict, config_hash: str) -> int:
-    """Check one shard's layout against DESIGN.md "Shard format"; return its frame count."""
+    """Check one shard's layout against docs/conventions.md "Shard format"; return its frame count."""
     import h5py
 
     try:

@@ -20,6 +20,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 
 from savo.errors import DataError
+from savo.prep.manifest import FORMAT_VERSION
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,7 @@ class WorkerOptions:
 
 
 def _shard_attrs(task: Task, opts: WorkerOptions, backend) -> Dict[str, Any]:
-    return {"format": 1, "source": task.source, "sequence": task.sequence, "camera": task.camera,
+    return {"format": FORMAT_VERSION, "source": task.source, "sequence": task.sequence, "camera": task.camera,
             "orig_size": list(task.orig_size), "size": list(opts.size), "flow_backend": backend.name,
             "flow_params": json.dumps(backend.params, sort_keys=True), "savo_version": opts.savo_version,
             "config_hash": opts.config_hash, "split": task.split}

@@ -1,7 +1,7 @@
 """Training windows served from prep shards.
 
 :class:`ShardWindows` is a torch ``Dataset`` over ``<data>/shards/<split>/*.h5``
-(the format of DESIGN.md "Shard format", listed by ``<data>/manifest.json``).
+(docs/conventions.md "Shard format", listed by ``<data>/manifest.json``).
 Item ``i`` is a window of ``seq_len`` consecutive frames of one shard (a
 window never crosses a shard boundary) with the ``seq_len - 1`` flows between
 them and the intrinsics::
@@ -19,14 +19,13 @@ augments differently, yet a batch's content depends only on (seed, epoch,
 position), which makes resumed runs and any number of workers reproducible.
 
 Conventions: pixel centres sit at integer coordinates 0..W-1; resizing W×H to
-W'×H' scales fx, cx by W'/W and fy, cy by H'/H (DESIGN.md); ``flow[i]`` moves
+W'×H' scales fx, cx by W'/W and fy, cy by H'/H (docs/conventions.md); ``flow[i]`` moves
 a pixel of frame i to its place in frame i+1, in pixels of the served size.
 """
 
 from __future__ import annotations
 
 import bisect
-import json
 import math
 import os
 from collections import OrderedDict
@@ -40,8 +39,8 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset, Sampler
 
 from savo.errors import ShardError, file_error
+from savo.prep.manifest import FORMAT_VERSION, read_manifest
 
-FORMAT_VERSION = 1
 MAX_OPEN_FILES = 32
 
 
@@ -67,28 +66,6 @@ class ShardInfo:
     path: Path
     frames: int
     first_window: int
-
-
-def read_manifest(data_dir: Path) -> dict:
-    """Read ``<data_dir>/manifest.json``; ShardError if the folder is not a version-1 savo shard set."""
-    data_dir = Path(data_dir)
-    manifest_path = data_dir / "manifest.json"
-    if not data_dir.is_dir() or not manifest_path.is_file():
-        raise file_error(data_dir, "is not a savo shard set (no manifest.json)",
-                         fix="point --data at the --out folder of `savo prep`", cls=ShardError)
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except (OSError, ValueError) as exc:
-        raise file_error(manifest_path, f"is not readable JSON ({exc})",
-                         fix="re-run `savo prep` to rewrite it", cls=ShardError) from exc
-    if not isinstance(manifest, dict) or "shards" not in manifest:
-        raise file_error(manifest_path, "is not a savo shard manifest (no 'shards' list)",
-                         fix="point --data at the --out folder of `savo prep`", cls=ShardError)
-    version = manifest.get("format")
-    if version != FORMAT_VERSION:
-        raise file_error(manifest_path, f"has shard format version {version!r}, this savo reads {FORMAT_VERSION}",
-                         fix="re-run `savo prep` with this version of savo", cls=ShardError)
-    return manifest
 
 
 def available_splits(data_dir: Path) -> List[str]:

@@ -23,6 +23,8 @@ from typing import Dict, Iterable, Optional
 import torch
 import torch.distributed as dist
 
+from savo.runtime import resolve_device
+
 
 @dataclass(frozen=True)
 class DistContext:
@@ -43,26 +45,12 @@ class DistContext:
         return self.world_size > 1
 
 
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    """``auto`` -> CUDA when available else CPU; ``cuda`` -> this rank's GPU."""
-    from savo.errors import ConfigError
-
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name == "cuda":
-        if not torch.cuda.is_available():
-            raise ConfigError("--device cuda was asked for but torch sees no CUDA GPU; "
-                              "pass --device cpu or install a CUDA build of torch.")
-        return torch.device("cuda", local_rank % torch.cuda.device_count())
-    return torch.device("cpu")
-
-
 def setup(device_name: str) -> DistContext:
     """Join the torchrun process group if WORLD_SIZE > 1; return this process's context."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    device = resolve_device(device_name, local_rank)
+    device = resolve_device(device_name, local_rank)  # cuda: this rank's GPU
     initialized = False
     if world > 1 and not dist.is_initialized():
         if device.type == "cuda":
@@ -137,11 +125,6 @@ def mean_values(values: Dict[str, float], ctx: DistContext) -> Dict[str, float]:
     dist.all_reduce(t)
     t /= ctx.world_size
     return {k: float(v) for k, v in zip(keys, t.tolist())}
-
-
-def barrier(ctx: DistContext) -> None:
-    if ctx.distributed:
-        dist.barrier()
 
 
 def broadcast_object(obj: Optional[object], ctx: DistContext) -> object:
