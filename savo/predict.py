@@ -194,7 +194,7 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
         plot_trajectories(summary.trajectory, None, {"prediction (network scale)": run.poses},
                           f"{Path(folder).name}: {len(paths)} frames, trajectory up to scale")
         return summary
-    if system.preset.sequential:
+    if system.history_frames:
         notes.append(f"{system.preset.name} is a sequence model: each image gets the depth of a first frame (no "
                      "motion code); give consecutive frames with --dir for depth from the sequence and the trajectory.")
     with tqdm(total=len(paths), desc="savo predict", **bar) as progress_bar:
@@ -203,7 +203,7 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
             originals = [read_image(p) for p in chunk]
             x = torch.cat([source.tensors(resize_frame(im, prep.shard_size), None)[0] for im in originals])
             with torch.no_grad():
-                disp, _, _ = system.predict_step(None, x, None, system.init_state())
+                disp = system.first_frame_disparity(x)
             for path, image, d in zip(chunk, originals, disp[:, 0].float().cpu().numpy()):
                 write_outputs(out, path, image, d)
             progress_bar.update(len(chunk))

@@ -9,29 +9,27 @@ than the shards', frames and flow are then resized as the training loader
 does (:func:`savo.train.data.resize_window`). Camera intrinsics are not needed:
 no network takes K.
 
-Conventions: ``T_src_tgt`` (src = t−1, tgt = t) maps points of camera t into
-camera t−1, so the trajectory composes as ``T_w_c[t] = T_w_c[t−1] @ T_src_tgt``
-with ``T_w_c[0] = I`` (DESIGN.md writes ``@ inv(T_src_tgt)``, which contradicts
-its own definition of ``T_src_tgt``). Depth is ``1 / disparity`` (up to scale).
+Conventions (docs/conventions.md): ``T_src_tgt`` (src = t−1, tgt = t) maps
+points of camera t into camera t−1, so the trajectory composes as
+``T_w_c[t] = T_w_c[t−1] @ T_src_tgt`` with ``T_w_c[0] = I``. Depth is
+``1 / disparity`` (up to scale).
 
-Sequential presets run :meth:`SavoSystem.predict_step` frame by frame, carrying
-the LSTM state. ``sfmlearner`` has no state: for each step t−1 → t the snippet
-PoseNet runs on the L-frame snippet centred on frame t (shifted inwards at the
-ends of the stream, which is padded by repeating its last frame when shorter
-than L) and ``T_{t−1,t}`` is read off that snippet, so away from the ends it is
-the network's direct prediction for the source t−1 of target t.
+A stream runs through :meth:`SavoSystem.predict_stream` of the checkpoint's
+system, whatever its kind: the sequential model goes frame by frame carrying
+the LSTM state, the snippet model (``sfmlearner``) reads each step off the
+snippet centred on its target (savo.train.snippet).
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from savo.errors import CheckpointError, DataError, file_error
+from savo.errors import CheckpointError, DataError, ShardError, file_error
+from savo.prep.manifest import prep_record, read_manifest
 
 
 @dataclass(frozen=True)
@@ -44,15 +42,6 @@ class FramePrep:
     flow_params: Dict[str, Any]
 
 
-def resolve_device(device: str = "auto") -> str:
-    """``auto`` → ``cuda`` when available, else ``cpu``; other names pass through."""
-    import torch
-
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return device
-
-
 def frame_prep(description: Dict[str, Any], checkpoint: "Path | str") -> FramePrep:
     """The FramePrep of a run description (config.json content).
 
@@ -63,21 +52,18 @@ def frame_prep(description: Dict[str, Any], checkpoint: "Path | str") -> FramePr
     cfg = description.get("config", {})
     train_size = tuple(int(v) for v in (cfg.get("size") or description["model_config"]["size"]))
     prep = description.get("prep") or {}
-    if prep.get("flow") and prep.get("size"):  # recorded in the checkpoint itself
-        return FramePrep(tuple(int(v) for v in prep["size"]), train_size, str(prep["flow"]),
-                         dict(prep.get("flow_params") or {}))
-    manifest_path = Path(str(cfg.get("data", ""))) / "manifest.json"
-    try:
-        prep = json.loads(manifest_path.read_text()).get("config", {})
-    except (OSError, ValueError) as exc:
-        raise file_error(checkpoint, f"was trained on {cfg.get('data')!r}, whose manifest.json (which names "
-                         f"the flow backend) cannot be read ({type(exc).__name__})",
-                         fix="run from the folder it was trained in or restore the shard set",
-                         cls=CheckpointError) from exc
-    if "flow" not in prep or "size" not in prep:
-        raise file_error(checkpoint, f"was trained on {cfg.get('data')!r}, whose manifest.json records no "
-                         "flow backend or size", fix="re-prep the data with `savo prep` and retrain",
-                         cls=CheckpointError)
+    if not (prep.get("flow") and prep.get("size")):  # not recorded in the checkpoint: its shard set's manifest
+        try:
+            prep = prep_record(read_manifest(Path(str(cfg.get("data", "")))))
+        except ShardError as exc:
+            raise file_error(checkpoint, f"was trained on {cfg.get('data')!r}, whose manifest.json (which names "
+                             "the flow backend) cannot be read",
+                             fix="run from the folder it was trained in or restore the shard set",
+                             cls=CheckpointError) from exc
+        if not prep["flow"] or not prep["size"]:
+            raise file_error(checkpoint, f"was trained on {cfg.get('data')!r}, whose manifest.json records no "
+                             "flow backend or size", fix="re-prep the data with `savo prep` and retrain",
+                             cls=CheckpointError)
     return FramePrep(tuple(int(v) for v in prep["size"]), train_size, str(prep["flow"]),
                      dict(prep.get("flow_params") or {}))
 
@@ -85,7 +71,7 @@ def frame_prep(description: Dict[str, Any], checkpoint: "Path | str") -> FramePr
 class FrameSource:
     """Turns image paths into network inputs (1×3×H×W in [0, 1] and 1×2×H×W flow, px of the training size)."""
 
-    def __init__(self, prep: FramePrep, device: str) -> None:
+    def __init__(self, prep: FramePrep, device: "torch.device | str") -> None:
         from savo.prep.flow import load_backend
 
         self.prep = prep
@@ -143,44 +129,20 @@ def compose(T_src_tgt: Sequence[np.ndarray]) -> np.ndarray:
 
 def run_system(system, source: FrameSource, paths: Sequence["Path | str"], want_depth: bool = False,
                progress: bool = True) -> StreamRun:
-    """Run ``system`` (eval mode) over the frames ``paths`` in order; see the module docstring."""
+    """Run ``system`` (eval mode) over the frames ``paths`` in order (its ``predict_stream``)."""
     import torch
 
     if len(paths) == 0:
         raise DataError("The stream holds no frames; give a sequence with images.")
     with torch.no_grad():
-        if not system.preset.sequential:
-            return _run_snippets(system, source, paths, want_depth, progress)
-        state, prev, rel, disps = system.init_state(), None, [], []
-        for rgb, flow in source.sequence(paths, "inference", progress):
-            disp, T, state = system.predict_step(prev, rgb, flow, state)
-            if prev is not None:
-                rel.append(T[0].double().cpu().numpy())
-            if want_depth:
-                disps.append(disp[0, 0].float().cpu().numpy())
-            prev = rgb
-    return StreamRun(compose(rel), np.stack(disps) if want_depth else None)
-
-
-def _run_snippets(system, source: FrameSource, paths, want_depth: bool, progress: bool) -> StreamRun:
-    """sfmlearner: per-frame DispNet and centred-snippet poses (module docstring)."""
-    import torch
-
-    frames = [rgb for rgb, _ in source.sequence(paths, "inference", progress)]
-    n, length = len(frames), system.cfg.seq_len
-    padded = frames + [frames[-1]] * max(0, length - n)
-    c = length // 2
-    rel = []
-    for t in range(1, n):
-        start = min(max(t - c, 0), len(padded) - length)
-        T_cons = system._snippet_poses(torch.cat(padded[start:start + length])[None])[0]
-        rel.append(T_cons[0, t - 1 - start].double().cpu().numpy())
-    disps = np.stack([system.disp_net(x)[0][0, 0].float().cpu().numpy() for x in frames]) if want_depth else None
-    return StreamRun(compose(rel), disps)
+        run = system.predict_stream(source.sequence(paths, "inference", progress), want_depth)
+    disps = run.disp[0].numpy() if want_depth else None
+    return StreamRun(compose(run.T_src_tgt[0].double().numpy()), disps)
 
 
 def load(checkpoint: "Path | str", device: str = "auto"):
     """(system in eval mode, FrameSource) of a checkpoint; CheckpointError for a foreign or other-version file."""
+    from savo.runtime import resolve_device
     from savo.train.checkpoint import load_system
 
     dev = resolve_device(device)
@@ -248,7 +210,7 @@ def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> Callable[
     from savo.kitti.images import png_size
 
     system, source = load(checkpoint, device)
-    history = system.cfg.seq_len - 1 if system.preset.sequential else 0
+    history = system.history_frames
 
     def predict(image_path: Path) -> np.ndarray:
         paths = previous_frames(image_path, history) + [Path(image_path)]
@@ -267,6 +229,11 @@ def _image_size(path: "Path | str") -> Tuple[int, int]:
 
 
 # --------------------------------------------------------------------------- dense ground truth
+#: Crop of the dense-depth protocol: ``none``, since the Garg crop is made for LiDAR coverage and dense
+#: (synthetic) depth covers the whole image.
+DENSE_CROP = "none"
+
+
 def read_depth_png(path: "Path | str") -> np.ndarray:
     """H×W depth in metres from a uint16 PNG of depth × 256 (0 = no depth → 0)."""
     import cv2
@@ -298,7 +265,7 @@ def dense_depth_dir(stream) -> Optional[Path]:
 
 
 def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path | str | None" = None,
-                             device: str = "auto", crop: str = "none", max_depth: float = 80.0,
+                             device: str = "auto", crop: str = DENSE_CROP, max_depth: float = 80.0,
                              progress: bool = True) -> Dict[str, Any]:
     """Depth errors of a checkpoint on every frame of ``stream`` against dense depth PNGs.
 
@@ -310,20 +277,27 @@ def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path 
     return score_depths_on_stream(stream, preds, gt_dir, crop=crop, max_depth=max_depth)
 
 
+def read_dense_depths(stream, depth_dir: "Path | str | None" = None) -> Tuple[Path, List[np.ndarray]]:
+    """(the folder, H×W depth in metres of every frame of ``stream``) from its dense depth PNGs.
+
+    ``depth_dir`` defaults to :func:`dense_depth_dir`; DataError naming the folder or file that is missing.
+    """
+    depth_dir = Path(_dense_dir_or_error(stream, depth_dir))
+    return depth_dir, [read_depth_png(p) for p in depth_gt_paths(stream, depth_dir)]
+
+
 def score_depths_on_stream(stream, preds: List[np.ndarray], depth_dir: "Path | str | None" = None,
-                           crop: str = "none", max_depth: float = 80.0) -> Dict[str, Any]:
+                           crop: str = DENSE_CROP, max_depth: float = 80.0) -> Dict[str, Any]:
     """Depth errors of predicted depths (one per frame of ``stream``) against its dense depth PNGs.
 
     ``depth_dir`` defaults to :func:`dense_depth_dir`. Uses
     :func:`savo.eval.depth.evaluate_depth_maps` (per-image median scaling, cap
-    1e-3..``max_depth`` m); ``crop`` defaults to ``none`` (the Garg crop is made
-    for LiDAR coverage, dense synthetic depth covers the whole image).
+    1e-3..``max_depth`` m) with ``crop`` (:data:`DENSE_CROP` by default).
     """
     from savo.eval.depth import evaluate_depth_maps
 
-    depth_dir = _dense_dir_or_error(stream, depth_dir)
-    gt_paths = depth_gt_paths(stream, depth_dir)
-    result = evaluate_depth_maps([read_depth_png(p) for p in gt_paths], preds, crop=crop, max_depth=max_depth)
+    depth_dir, gts = read_dense_depths(stream, depth_dir)
+    result = evaluate_depth_maps(gts, preds, crop=crop, max_depth=max_depth)
     result.update({"sequence": stream.sequence, "depth_dir": str(depth_dir), "crop": crop})
     return result
 

@@ -107,6 +107,11 @@ class _ForwardStub:
     def init_state(self):
         return {}
 
+    def predict_stream(self, frames, want_depth=False):
+        from savo.train.system import stream_by_steps
+
+        return stream_by_steps(self, frames, want_depth)
+
     def predict_step(self, prev, rgb, flow, state):
         import torch
 

@@ -1,0 +1,59 @@
+"""The view-synthesis terms over the disparity pyramid, shared by both kinds of model.
+
+Scale s uses the disparity (and explainability mask) of scale s, with images
+area-downsampled to that size and K scaled to it (fx, cx by w_s/W, fy, cy by
+h_s/H; docs/conventions.md). Pairs are flattened: N = number of target/source
+pairs of the batch.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List, Optional, Tuple
+
+import torch
+import torch.nn.functional as F
+
+from savo.geometry import inverse_warp, scale_intrinsics
+from savo.train import losses as L
+
+
+def resize_area(x: torch.Tensor, size: Tuple[int, int]) -> torch.Tensor:
+    """``x`` (N×C×H×W) area-resized to ``size`` = (h, w); unchanged when already that size."""
+    return x if tuple(x.shape[-2:]) == tuple(size) else F.interpolate(x, size=size, mode="area")
+
+
+def appearance_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: List[torch.Tensor],
+                           T_src_tgt: torch.Tensor, K: torch.Tensor, masks: Optional[List[torch.Tensor]],
+                           weights, n_scales: int) -> Tuple[torch.Tensor, torch.Tensor, Dict]:
+    """Photometric and mask-regulariser terms averaged over scales.
+
+    targets, sources N×3×H×W; disps: per-scale target disparities N×1×h×w; T_src_tgt N×4×4;
+    K N×3×3 at H×W; masks: per-scale N×1×h×w or None; weights: LossWeights.
+    Returns (photometric, mask_reg, scale-0 ``{"warped", "valid", "mask"}``).
+    """
+    h, w = targets.shape[-2:]
+    photo, reg, scale0 = targets.new_zeros(()), targets.new_zeros(()), {}
+    for s in range(n_scales):
+        size = tuple(disps[s].shape[-2:])
+        tgt_s, src_s = resize_area(targets, size), resize_area(sources, size)
+        K_s = scale_intrinsics(K, size[1] / w, size[0] / h)
+        warped, valid = inverse_warp(src_s, 1.0 / disps[s], T_src_tgt, K_s)
+        mask = masks[s] if masks is not None else None
+        photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
+                                          weights.ssim_valid, weights.photo_norm, weights.ssim_kernel)
+        if mask is not None:
+            reg = reg + L.mask_regulariser(mask)
+        if s == 0:
+            scale0 = {"warped": warped, "valid": valid, "mask": mask if mask is not None else torch.ones_like(valid)}
+    return photo / n_scales, reg / n_scales, scale0
+
+
+def smoothness_over_scales(disps: List[torch.Tensor], images: torch.Tensor, n_scales: int, weights
+                           ) -> torch.Tensor:
+    """Smoothness of each scale's disparity (N×1×h×w) guided by ``images`` (N×3×H×W), scale s weighted 1/decay^s."""
+    total = images.new_zeros(())
+    for s in range(n_scales):
+        term = L.smoothness_loss(disps[s], resize_area(images, tuple(disps[s].shape[-2:])), weights.smooth_kind,
+                                 weights.smooth_target)
+        total = total + term / weights.smooth_decay ** s
+    return total / n_scales

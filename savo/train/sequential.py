@@ -1,0 +1,141 @@
+"""The sequential model (every preset but ``sfmlearner``): flow code → LSTM → DispNet, pairwise PoseNet.
+
+Pairing of frames: a window of L frames and L−1 flows. Frame t's context is
+the LSTM state after the codes of flows 0..t−1 (flow t−1 goes from frame t−1
+to frame t); frame 0 gets the initial (zero) state. Without the LSTM
+(``flow-wgan``) frame t sees the code of flow t−1 itself, frame 0 a zero code.
+Every frame t ≥ 1 is a target, warped from its previous frame only:
+``PoseNet(frame t−1, frame t, disp t) → T_{t−1,t}`` (= ``T_src_tgt``), with the
+explainability mask on frame t. Backward warping under forward motion keeps
+nearly every target pixel inside the source.
+
+The trajectory-consistency term (presets with ``trajectory``) compares, for
+every interval k of ``LossWeights.intervals`` shorter than the window, the
+directly predicted ``PoseNet(t−k, t, disp t)`` with the composition of the k
+consecutive poses; by default the composed side is detached
+(``LossWeights.trajectory_detach``; docs/design-decisions.md).
+
+Streaming (:meth:`SequentialSystem.predict_step`) runs the same networks one
+frame at a time, the LSTM state carried in ``state["lstm"]``, so a stream gives
+what one batched pass over it gives.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Optional, Tuple
+
+import torch
+
+from savo.errors import ConfigError
+from savo.geometry import pose_vec_to_mat
+from savo.train import losses as L
+from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel
+from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
+from savo.train.system import LossWeights, SavoSystem
+
+
+class SequentialSystem(SavoSystem):
+    """Flow encoder, LSTM (presets with ``lstm``), code-conditioned DispNet, pairwise PoseNet, discriminator."""
+
+    required_inputs = ("rgb", "flow", "K")
+
+    def build_networks(self) -> None:
+        w = self.cfg.width_mult
+        self.flow_encoder = FlowEncoder(w)
+        ctx_dim = self.flow_encoder.code_dim
+        if self.preset.lstm:
+            self.sequence = SequenceModel(ctx_dim, self.cfg.lstm_hidden)
+            ctx_dim = self.cfg.lstm_hidden
+        self.context_dim = ctx_dim
+        self.disp_net = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm)
+        self.pose_net = PoseNet(w, self.cfg.explainability, self.cfg.input_norm, self.cfg.pose_disp_grad)
+
+    @property
+    def history_frames(self) -> int:
+        """A frame's depth depends on the motion of the window's earlier frames: ``seq_len − 1``."""
+        return self.cfg.seq_len - 1
+
+    def check_inputs(self, batch: Dict[str, torch.Tensor], b: int, n: int, h: int, w: int) -> None:
+        if tuple(batch["flow"].shape) != (b, n - 1, 2, h, w):
+            raise ConfigError(f"batch['flow'] must be B×(L−1)×2×H×W = {(b, n - 1, 2, h, w)}, "
+                              f"got {tuple(batch['flow'].shape)}.")
+
+    def contexts(self, flow: torch.Tensor) -> torch.Tensor:
+        """Per-frame context B×L×D from flows B×(L−1)×2×H×W (frame 0 gets zeros)."""
+        b, n = flow.shape[:2]
+        codes = self.flow_encoder(flow.flatten(0, 1)).reshape(b, n, -1)
+        if self.sequence is not None:
+            codes, _ = self.sequence(codes)
+        return torch.cat([codes.new_zeros(b, 1, codes.shape[-1]), codes], 1)
+
+    def terms_and_preds(self, batch: Dict[str, torch.Tensor], weights: LossWeights, all_disps: bool
+                        ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
+        rgb, flow, K = batch["rgb"], batch["flow"], batch["K"]
+        b, n, _, h, w = rgb.shape
+        ns = self.cfg.scales
+        ctx = self.contexts(flow)
+        disps = self.disp_net(rgb.flatten(0, 1), ctx.flatten(0, 1))  # per scale (B·L)×1×h×w
+        disps_bl = [d.reshape(b, n, *d.shape[1:]) for d in disps]
+        prev, cur = rgb[:, :-1].flatten(0, 1), rgb[:, 1:].flatten(0, 1)
+        disp_cur = [d[:, 1:].flatten(0, 1) for d in disps_bl]
+        pose, masks = self.pose_net(prev, cur, disp_cur[0])
+        T = pose_vec_to_mat(pose)  # (B·(L−1))×4×4
+        K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
+        photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
+        terms = {"photometric": photo, "mask_reg": reg,
+                 "smooth": smoothness_over_scales(disps, rgb.flatten(0, 1), ns, weights)}
+        T_bl = T.reshape(b, n - 1, 4, 4)
+        if self.preset.trajectory:
+            terms["trajectory"] = self._trajectory(rgb, disps_bl[0], T_bl, weights)
+        if weights.cycle > 0:
+            back, _ = self.pose_net(cur, prev, disps_bl[0][:, :-1].flatten(0, 1), with_mask=False)
+            terms["cycle"] = L.cycle_loss(T, pose_vec_to_mat(back))
+        preds = {"disp": disps_bl[0], "disp_frames": list(range(n)), "T_src_tgt": T_bl,
+                 "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:], "target_frames": list(range(1, n))}
+        preds.update({k: v.reshape(b, n - 1, *v.shape[1:]) for k, v in scale0.items()})
+        return terms, preds
+
+    def _trajectory(self, rgb: torch.Tensor, disp0: torch.Tensor, T_cons: torch.Tensor,
+                    weights: LossWeights) -> torch.Tensor:
+        """Trajectory consistency over every interval k < L: PoseNet(t−k, t, disp t) vs composed T_{t−k,t}."""
+        n = rgb.shape[1]
+        ks = [k for k in weights.intervals if k < n]
+        if not ks:
+            return rgb.new_zeros(())
+        src_i, tgt_i, composed = [], [], []
+        for k in ks:
+            starts = torch.arange(0, n - k, device=rgb.device)
+            src_i += list(range(0, n - k))
+            tgt_i += list(range(k, n))
+            composed.append(L.compose_chain(T_cons, starts, k))  # B×(L−k)×4×4
+        direct, _ = self.pose_net(rgb[:, src_i].flatten(0, 1), rgb[:, tgt_i].flatten(0, 1),
+                                  disp0[:, tgt_i].flatten(0, 1), with_mask=False)
+        T_direct = pose_vec_to_mat(direct).reshape(rgb.shape[0], len(src_i), 4, 4)
+        return L.trajectory_loss(T_direct, torch.cat(composed, 1), weights.trajectory_detach)
+
+    # --------------------------------------------------------------- streaming
+    def _code(self, flow: Optional[torch.Tensor], state: Dict[str, Any], like: torch.Tensor) -> torch.Tensor:
+        """This frame's context B×D: zeros for the first frame, else the (LSTM-carried) code of its flow."""
+        if flow is None:
+            return like.new_zeros(like.shape[0], self.context_dim)
+        ctx = self.flow_encoder(flow)
+        if self.sequence is not None:
+            out, state["lstm"] = self.sequence(ctx[:, None], state.get("lstm"))
+            ctx = out[:, 0]
+        return ctx
+
+    @torch.no_grad()
+    def predict_step(self, prev_rgb: Optional[torch.Tensor], rgb: torch.Tensor, flow: Optional[torch.Tensor],
+                     state: Dict[str, Any]) -> Tuple[torch.Tensor, torch.Tensor, Dict[str, Any]]:
+        state = dict(state)
+        ctx = self._code(flow if prev_rgb is not None else None, state, rgb)
+        disp = self.disp_net(rgb, ctx)[0]
+        if prev_rgb is None:
+            eye = torch.eye(4, dtype=rgb.dtype, device=rgb.device).expand(rgb.shape[0], 4, 4).clone()
+            return disp, eye, state
+        pose, _ = self.pose_net(prev_rgb, rgb, disp, with_mask=False)
+        return disp, pose_vec_to_mat(pose), state
+
+    @torch.no_grad()
+    def first_frame_disparity(self, rgb: torch.Tensor) -> torch.Tensor:
+        return self.disp_net(rgb, rgb.new_zeros(rgb.shape[0], self.context_dim))[0]

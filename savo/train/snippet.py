@@ -1,0 +1,126 @@
+"""SfMLearner's snippet model (preset ``sfmlearner``): single-image DispNet and the snippet PoseExpNet.
+
+Pairing of frames: the window is one SfMLearner snippet (L = 3 or 5 as in
+SfMLearner; any L ≥ 2 works, but the PoseNet is built for ``ModelConfig.seq_len``
+frames and a batch of another length is a ConfigError): the target is the
+centre frame c = L // 2 and every other frame is a source. The PoseNet sees
+them stacked and predicts ``T_{s,c}`` for each source s (frame order, centre
+skipped); ``preds["warped" / "valid" / "mask"]`` index those sources. DispNet
+runs on the target only with gradients (the other frames' disparities are
+filled in without gradients only when ``compute_losses(..., all_disps=True)``
+asks). The consecutive poses ``preds["T_src_tgt"]`` are derived:
+``T_{t−1,t} = T_{t−1,c} @ inv(T_{t,c})`` (:meth:`SnippetSystem.snippet_poses`).
+
+Streaming has no state to carry: :meth:`SnippetSystem.predict_stream` runs,
+for each step t−1 → t, the L-frame snippet centred on frame t (shifted inwards
+at the ends of the stream, which is padded by repeating its last frame when
+shorter than L) and reads ``T_{t−1,t}`` off it, so away from the ends it is the
+network's direct prediction for the source t−1 of target t.
+:meth:`SnippetSystem.predict_step` (one frame at a time, no future frames) runs
+the snippet ending at the new frame instead, its first frames padded with the
+stream's first frame.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Tuple
+
+import torch
+
+from savo.errors import ConfigError
+from savo.geometry import compose, invert_se3, pose_vec_to_mat
+from savo.train.models import SfMDispNet, SfMPoseNet
+from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
+from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction
+
+
+class SnippetSystem(SavoSystem):
+    """SfMDispNet (one image → disparity) and SfMPoseNet (centre target + L−1 sources → T_{s,c}), discriminator."""
+
+    def build_networks(self) -> None:
+        w = self.cfg.width_mult
+        self.disp_net = SfMDispNet(w, self.cfg.input_norm)
+        self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability, self.cfg.input_norm)
+
+    def check_inputs(self, batch: Dict[str, torch.Tensor], b: int, n: int, h: int, w: int) -> None:
+        if n != self.cfg.seq_len:
+            raise ConfigError(f"the sfmlearner PoseNet was built for snippets of {self.cfg.seq_len} frames, "
+                              f"got {n}; set seq_len to {n} or feed {self.cfg.seq_len}-frame windows.")
+
+    def snippet_poses(self, rgb: torch.Tensor, with_mask: bool = False
+                      ) -> Tuple[torch.Tensor, torch.Tensor, Optional[List[torch.Tensor]]]:
+        """(consecutive ``T_{t−1,t}`` B×(L−1)×4×4, ``T_{s,c}`` B×S×4×4, masks or None) of a snippet B×L×3×H×W."""
+        n = rgb.shape[1]
+        c = n // 2
+        src_idx = [i for i in range(n) if i != c]
+        pose, masks = self.pose_net(rgb[:, c], rgb[:, src_idx], with_mask=with_mask)
+        T_sc = pose_vec_to_mat(pose)  # B×S×4×4, T_{s,c}
+        eye = torch.eye(4, dtype=T_sc.dtype, device=T_sc.device).expand(rgb.shape[0], 1, 4, 4)
+        T_ic = torch.cat([T_sc[:, :c], eye, T_sc[:, c:]], 1)  # T_{i,c} for every frame i
+        T_cons = compose(T_ic[:, :-1], invert_se3(T_ic[:, 1:]))
+        return T_cons, T_sc, masks
+
+    def terms_and_preds(self, batch: Dict[str, torch.Tensor], weights: LossWeights, all_disps: bool
+                        ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
+        rgb, K = batch["rgb"], batch["K"]
+        b, n, _, h, w = rgb.shape
+        ns = self.cfg.scales
+        c = n // 2
+        src_idx = [i for i in range(n) if i != c]
+        s = len(src_idx)
+        disps = self.disp_net(rgb[:, c])
+        if all_disps:  # the other frames' disparities, for pictures and tests only (no gradients)
+            with torch.no_grad():
+                others = self.disp_net(rgb[:, src_idx].flatten(0, 1))[0].reshape(b, s, 1, h, w)
+            disp_all = torch.cat([others[:, :c], disps[0][:, None], others[:, c:]], 1)
+        else:
+            disp_all = disps[0][:, None]
+        T_cons, T_sc, masks = self.snippet_poses(rgb, with_mask=True)
+        targets = rgb[:, c:c + 1].expand(b, s, 3, h, w)
+        rep = [d[:, None].expand(b, s, *d.shape[1:]).flatten(0, 1) for d in disps]
+        masks_flat = [m.flatten(0, 1)[:, None] for m in masks] if masks is not None else None
+        K_rep = K[:, None].expand(b, s, 3, 3).flatten(0, 1)
+        photo, reg, scale0 = appearance_over_scales(targets.flatten(0, 1), rgb[:, src_idx].flatten(0, 1), rep,
+                                                    T_sc.flatten(0, 1), K_rep, masks_flat, weights, ns)
+        terms = {"photometric": photo, "mask_reg": reg, "smooth": smoothness_over_scales(disps, rgb[:, c], ns, weights)}
+        preds = {"disp": disp_all, "disp_frames": list(range(n)) if all_disps else [c], "T_src_tgt": T_cons,
+                 "T_src_tgt_snippet": T_sc, "sources": src_idx, "target": targets, "target_frames": [c] * s}
+        preds.update({k: v.reshape(b, s, *v.shape[1:]) for k, v in scale0.items()})
+        return terms, preds
+
+    # --------------------------------------------------------------- streaming
+    @torch.no_grad()
+    def predict_step(self, prev_rgb: Optional[torch.Tensor], rgb: torch.Tensor, flow: Optional[torch.Tensor],
+                     state: Dict[str, Any]) -> Tuple[torch.Tensor, torch.Tensor, Dict[str, Any]]:
+        """One frame: the snippet of the last L frames ending here (``state["frames"]``); see the module docstring."""
+        state = dict(state)
+        frames = ((state.get("frames") or []) + [rgb])[-self.cfg.seq_len:]
+        state["frames"] = frames
+        disp = self.disp_net(rgb)[0]
+        if len(frames) == 1:
+            return disp, torch.eye(4, dtype=rgb.dtype, device=rgb.device).expand(rgb.shape[0], 4, 4).clone(), state
+        padded = [frames[0]] * (self.cfg.seq_len - len(frames)) + frames
+        T_all = self.snippet_poses(torch.stack(padded, 1))[0]
+        return disp, T_all[:, -1], state
+
+    @torch.no_grad()
+    def predict_stream(self, frames: Frames, want_depth: bool = False) -> StreamPrediction:
+        """Centred snippets over the whole stream (module docstring); every frame's disparity on its own."""
+        images = [rgb for rgb, _ in frames]
+        n, length = len(images), self.cfg.seq_len
+        if n == 0:
+            raise ValueError("predict_stream needs at least one frame")
+        padded = images + [images[-1]] * max(0, length - n)
+        c = length // 2
+        steps = []
+        for t in range(1, n):
+            start = min(max(t - c, 0), len(padded) - length)
+            T_cons = self.snippet_poses(torch.stack(padded[start:start + length], 1))[0]
+            steps.append(T_cons[:, t - 1 - start].float().cpu())
+        T_all = torch.stack(steps, 1) if steps else torch.zeros(images[0].shape[0], 0, 4, 4)
+        disp = torch.stack([self.disp_net(x)[0][:, 0].float().cpu() for x in images], 1) if want_depth else None
+        return StreamPrediction(T_all, disp)
+
+    @torch.no_grad()
+    def first_frame_disparity(self, rgb: torch.Tensor) -> torch.Tensor:
+        return self.disp_net(rgb)[0]
