@@ -1,19 +1,25 @@
-"""Checkpoints of a training run, and rebuilding a system from one.
+"""Checkpoint files: the schema, atomic writing, version checks, RNG states, and rebuilding a system.
 
 A checkpoint is a dict saved with ``torch.save`` and read back with
 ``torch.load(..., weights_only=True)``, so it holds only tensors, numbers,
-strings, lists and dicts::
+strings, lists and dicts. Its keys are the constants of :class:`Keys`
+(docs/conventions.md "Checkpoints")::
 
     {"format": "savo-checkpoint", "version": 2,
-     "config": JSON string of the run's config.json,
-     "preset": name, "size": [W, H], "step": int,
+     "config": JSON string of the run description (config.json, savo.train.builders),
+     "preset": name, "size": [W, H], "step": int (generator steps done),
      "models": system.state_dict(),
-     "optimizers": {"generator": ..., "critic": ...}, "schedulers": {...}, "scaler": ...,
+     "optimizers": {"generator": ..., "critic": ...}, "schedulers": {"generator": ..., "critic": ...},
+     "scaler": GradScaler state,
      "rng": {"python": list, "numpy": list, "torch": uint8 tensor, "cuda": [uint8 tensors]},
-     "loop": {...}}          # trainer bookkeeping (best validation loss, log accumulators, ...)
+     "loop": {"sums", "count", "best", "skipped"}}   # the trainer's bookkeeping (savo.train.trainer.LoopState)
 
-Files are written to a temporary name in the same folder and renamed, so a
-checkpoint under its final name is always whole.
+``critic`` entries exist for GAN presets only, ``cuda`` where CUDA was used.
+The trainer fills and reads these (``Trainer.state_dict`` / ``load_state_dict``);
+:func:`load_system` needs only ``config`` and ``models``. A file of another
+``format`` or ``version`` is refused with a CheckpointError. Files are written
+to a temporary name in the same folder and renamed, so a checkpoint under its
+final name is always whole.
 """
 
 from __future__ import annotations
@@ -28,16 +34,37 @@ import torch
 
 from savo.atomic import atomic_path
 from savo.errors import CheckpointError, file_error
+from savo.train.builders import build_system
 
 FORMAT = "savo-checkpoint"
 VERSION = 2  # 2: the networks take centred inputs (x − 0.5) / 0.5 unless model_config says otherwise
+
+
+class Keys:
+    """The keys of a checkpoint dict (module docstring)."""
+
+    FORMAT = "format"
+    VERSION = "version"
+    CONFIG = "config"
+    PRESET = "preset"
+    SIZE = "size"
+    STEP = "step"
+    MODELS = "models"
+    OPTIMIZERS = "optimizers"
+    SCHEDULERS = "schedulers"
+    SCALER = "scaler"
+    RNG = "rng"
+    LOOP = "loop"
+    # inside OPTIMIZERS and SCHEDULERS
+    GENERATOR = "generator"
+    CRITIC = "critic"
 
 
 def save_checkpoint(path: Path, payload: Dict[str, Any]) -> Path:
     """Write ``payload`` (plus format and version) to ``path`` atomically; return the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = {"format": FORMAT, "version": VERSION, **payload}
+    data = {Keys.FORMAT: FORMAT, Keys.VERSION: VERSION, **payload}
     with atomic_path(path) as tmp:
         torch.save(data, tmp)
     return path
@@ -54,19 +81,24 @@ def load_checkpoint(path: Path, map_location: Any = "cpu") -> Dict[str, Any]:
     except Exception as exc:  # torch raises many types for a foreign or truncated file
         raise file_error(path, f"is not a readable savo checkpoint ({type(exc).__name__})",
                          fix="give a checkpoint written by `savo train`", cls=CheckpointError) from exc
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
+    if not isinstance(data, dict) or data.get(Keys.FORMAT) != FORMAT:
         raise file_error(path, "is not a savo checkpoint", fix="give a checkpoint written by `savo train`",
                          cls=CheckpointError)
-    if data.get("version") != VERSION:
-        raise file_error(path, f"is a savo checkpoint of version {data.get('version')!r}, "
+    if data.get(Keys.VERSION) != VERSION:
+        raise file_error(path, f"is a savo checkpoint of version {data.get(Keys.VERSION)!r}, "
                          f"this savo reads version {VERSION}",
                          fix="use the savo version that wrote it or retrain", cls=CheckpointError)
     return data
 
 
-def checkpoint_config(data: Dict[str, Any]) -> Dict[str, Any]:
-    """The run's config.json content stored in a loaded checkpoint."""
-    return json.loads(data["config"])
+def checkpoint_description(data: Dict[str, Any]) -> Dict[str, Any]:
+    """The run description (config.json content) stored in a loaded checkpoint."""
+    return json.loads(data[Keys.CONFIG])
+
+
+def checkpoint_step(path: Path) -> int:
+    """The number of generator steps a checkpoint file holds."""
+    return int(load_checkpoint(path)[Keys.STEP])
 
 
 # ---------------------------------------------------------------------- RNG states
@@ -99,18 +131,16 @@ def set_rng_state(state: Dict[str, Any]) -> None:
 def load_system(checkpoint_path: Path, device: Any = "cpu") -> Tuple[torch.nn.Module, Dict[str, Any]]:
     """Rebuild the trained system of a checkpoint, in eval mode on ``device``.
 
-    Returns (system, config) where config is the run's config.json content:
-    {"config": TrainConfig fields, "preset": ..., "model_config": ..., "loss_weights": ...}.
+    Returns (system, description) where description is the run's config.json content:
+    {"config": TrainConfig fields, "preset": ..., "model_config": ..., "loss_weights": ..., "prep": ...}.
     """
-    from savo.train.trainer import build_system
-
     data = load_checkpoint(checkpoint_path, map_location="cpu")
-    config = checkpoint_config(data)
-    system = build_system(config)
+    description = checkpoint_description(data)
+    system = build_system(description)
     try:
-        system.load_state_dict(data["models"])
+        system.load_state_dict(data[Keys.MODELS])
     except (RuntimeError, KeyError) as exc:
         raise file_error(checkpoint_path, f"does not fit the networks of its own configuration ({exc})",
                          fix="use the savo version that wrote it", cls=CheckpointError) from exc
     system.to(torch.device(device)).eval()
-    return system, config
+    return system, description

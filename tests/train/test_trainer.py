@@ -111,14 +111,14 @@ def test_nonfinite_loss_stops_naming_the_term_or_is_skipped(tmp_path, make_shard
 
 def test_gradient_clipping_shrinks_the_first_update(one_window, tmp_path):
     """Adam's first step moves each weight by about lr; gradients clipped far below Adam's eps barely move."""
-    from savo.train.trainer import _seed_everything, build_system
+    from savo.train.builders import build_system, seed_everything
 
     moved = {}
     for clip in (0.0, 1e-9):
         run = tmp_path / f"clip{clip}"
         result = train(_config(one_window, run, "flow-lstm", 1, ["flip=0", "jitter=0", f"grad_clip={clip}"],
                                lr=1e-3), progress=False)
-        _seed_everything(0)
+        seed_everything(0)
         init = build_system(json.loads((run / "config.json").read_text()))
         moved[clip] = max(float((p - q).detach().abs().max()) for p, q in zip(result.system.generator_parameters(),
                                                                       init.generator_parameters()))
