@@ -10,7 +10,6 @@ process exits 1. ``--debug`` shows the traceback instead of either line.
 
 from __future__ import annotations
 
-import importlib
 import sys
 import traceback
 from pathlib import Path
@@ -19,24 +18,10 @@ from typing import Optional, Tuple
 import click
 
 from savo import __version__
-from savo.errors import NotBuiltError, SavoError
+from savo.errors import SavoError
 
 EXIT_USAGE = 2
 EXIT_BUG = 1
-
-
-def _library(module: str, function: str, feature: str):
-    """Return ``module.function``, or say in one line that the feature is not built yet."""
-    not_built = NotBuiltError(f"`savo {feature}` is not built yet in savo {__version__}.")
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.startswith("savo"):
-            raise not_built from exc
-        raise
-    if not hasattr(mod, function):
-        raise not_built
-    return getattr(mod, function)
 
 
 def parse_size(value: Optional[str]) -> Optional[Tuple[int, int]]:
@@ -118,7 +103,8 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
       savo synth --out data/synth_odo --layout odometry --drives 1 --stereo
     """
     _settings()  # a broken savo.toml stops every command, not only those that read KITTI
-    synthesize = _library("savo.synth", "synthesize", "synth")
+    from savo.synth import synthesize
+
     summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
                          seed=seed, stereo=stereo, overwrite=overwrite, workers=workers)
     click.echo(str(summary))
@@ -175,8 +161,9 @@ def prep(**opts):
       savo prep --verify cache/kitti
       savo prep --list-flows
     """
-    command = _library("savo.prep", "run_prep_command", "prep")
-    click.echo(command(settings=_settings(), **opts))
+    from savo.prep import run_prep_command
+
+    click.echo(run_prep_command(settings=_settings(), **opts))
 
 
 # --------------------------------------------------------------------------- train
@@ -224,8 +211,9 @@ def train(**opts):
       torchrun --nproc_per_node 2 -m savo.cli train --data cache/kitti --ablation full --out runs/ddp
     """
     _settings()
-    command = _library("savo.train", "run_train_command", "train")
-    click.echo(command(**opts))
+    from savo.train import run_train_command
+
+    click.echo(run_train_command(**opts))
 
 
 # --------------------------------------------------------------------------- eval
@@ -264,8 +252,9 @@ def eval_(**opts):
       savo eval --depth --data-root ~/kitti/raw --split-file eigen_test_files.txt --checkpoint best.pt
       savo eval --depth --data-root data/synth_odo --seq 00   # dense depth maps, as savo synth writes
     """
-    command = _library("savo.eval", "run_eval_command", "eval")
-    click.echo(command(settings=_settings(), **opts))
+    from savo.eval import run_eval_command
+
+    click.echo(run_eval_command(settings=_settings(), **opts))
 
 
 # --------------------------------------------------------------------------- predict
@@ -295,8 +284,9 @@ def predict(**opts):
       savo predict --run sfmlearner --dir my_drive/ --device cuda
     """
     _settings()
-    command = _library("savo.predict", "run_predict_command", "predict")
-    click.echo(command(**opts))
+    from savo.predict import run_predict_command
+
+    click.echo(run_predict_command(**opts))
 
 
 # --------------------------------------------------------------------------- config
@@ -354,8 +344,9 @@ def ablate(**opts):
       savo ablate --data cache/synth --out runs/ab --steps 200 --test-root synth --seqs 01 --presets sfmlearner,full
     """
     _settings()
-    command = _library("savo.eval.ablate", "run_ablate_command", "ablate")
-    click.echo(command(**opts))
+    from savo.eval.ablate import run_ablate_command
+
+    click.echo(run_ablate_command(**opts))
 
 
 # --------------------------------------------------------------------------- demo
@@ -372,7 +363,8 @@ def demo(out, minutes, device, fresh):
       savo demo --out demo --minutes 10
     """
     _settings()
-    run_demo = _library("savo.demo", "run_demo", "demo")
+    from savo.demo import run_demo
+
     click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh))
 
 

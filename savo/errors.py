@@ -31,10 +31,6 @@ class CheckpointError(SavoError):
     """A checkpoint is not savo's, of another format, or does not fit the run."""
 
 
-class NotBuiltError(SavoError):
-    """A subcommand or feature that this version of savo does not provide yet."""
-
-
 def file_error(path: "os.PathLike[str] | str", problem: str, *, line: Optional[int] = None,
                fix: Optional[str] = None, cls: type = DataError) -> SavoError:
     """Build an error whose message names the file (and line) and the fix.
