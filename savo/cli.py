@@ -344,7 +344,7 @@ def ablate(**opts):
       savo ablate --data cache/synth --out runs/ab --steps 200 --test-root synth --seqs 01 --presets sfmlearner,full
     """
     _settings()
-    from savo.eval.ablate import run_ablate_command
+    from savo.ablate import run_ablate_command
 
     click.echo(run_ablate_command(**opts))
 

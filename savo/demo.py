@@ -34,6 +34,8 @@ import numpy as np
 
 from savo.atomic import atomic_write_text
 from savo.errors import ConfigError
+from savo.runtime import resolve_device
+from savo.tables import DEPTH_COLUMNS, POSE_COLUMNS, Row, markdown_table
 
 PRESETS = ("full", "sfmlearner")
 SFM_SNIPPET = 3  # SfMLearner's 3-frame snippet
@@ -78,12 +80,9 @@ def _tier(minutes: float) -> dict:
                 width_mult=0.25, batch_size=4, seq_len=5)
 
 
-def _resolve_device(device: str) -> str:
-    import torch
-
-    if device == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto.")
-    return "cuda" if device == "auto" and torch.cuda.is_available() else ("cpu" if device == "auto" else device)
+def _window(seq_len: int, preset: str) -> int:
+    """Frames per training window of ``preset``: SfMLearner's 3-frame snippet, else the plan's ``seq_len``."""
+    return SFM_SNIPPET if preset == "sfmlearner" else seq_len
 
 
 def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
@@ -93,7 +92,7 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
 
     W, H = tier["size"]
-    L = SFM_SNIPPET if preset == "sfmlearner" else tier["seq_len"]
+    L = _window(tier["seq_len"], preset)
     B = tier["batch_size"]
     gen = torch.Generator().manual_seed(0)
     system = SavoSystem(preset, ModelConfig(width_mult=tier["width_mult"], size=(W, H), seq_len=L)).to(device)
@@ -177,7 +176,7 @@ def _train(plan: DemoPlan, preset: str, cache: Path, run: Path, log):
 
     steps = plan.steps[preset]
     cli = dict(data=str(cache), out=str(run), ablation=preset, steps=steps, batch_size=plan.batch_size,
-               seq_len=SFM_SNIPPET if preset == "sfmlearner" else plan.seq_len, width_mult=plan.width_mult,
+               seq_len=_window(plan.seq_len, preset), width_mult=plan.width_mult,
                device=plan.device, seed=plan.seed, log_every=max(1, steps // 50), ckpt_every=max(1, steps // 4),
                val_every=max(1, steps // 4), val_batches=4, resume=(run / "config.json").is_file())
     overrides = [] if preset == "sfmlearner" else ["loss.intervals=[2,4]"]
@@ -209,6 +208,7 @@ def _depth_strip(path: Path, stream, depths: Dict[str, List[np.ndarray]], gt_dir
     matplotlib.use("Agg", force=False)
     from matplotlib.figure import Figure
 
+    from savo.eval.infer import read_depth_png
     from savo.kitti import read_image
 
     n = len(stream.image_paths)
@@ -218,9 +218,7 @@ def _depth_strip(path: Path, stream, depths: Dict[str, List[np.ndarray]], gt_dir
     for c, i in enumerate(picks):
         image = read_image(stream.image_paths[i])
         gt_file = gt_dir / stream.image_paths[i].name
-        import cv2
-
-        gt = cv2.imread(str(gt_file), cv2.IMREAD_UNCHANGED).astype(np.float32) / 256.0 if gt_file.is_file() else None
+        gt = read_depth_png(gt_file) if gt_file.is_file() else None
         panels = [image, gt] + [depths[k][i] for k in depths]
         for r, panel in enumerate(panels):
             ax = fig.add_subplot(len(rows), len(picks), r * len(picks) + c + 1)
@@ -237,29 +235,13 @@ def _depth_strip(path: Path, stream, depths: Dict[str, List[np.ndarray]], gt_dir
     fig.savefig(path, bbox_inches="tight")
 
 
-def _fmt(v) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    return f"{v:.4f}" if abs(v) < 100 else f"{v:.1f}"
-
-
 def _pose_table(results: Dict[str, dict]) -> str:
-    cols = [("ate", "ATE (m)"), ("snippet_ate_mean", "5-frame ATE"), ("snippet_ate_std", "± std"),
-            ("t_err", "t_err (%)"), ("r_err", "r_err (°/100 m)"), ("rpe_trans", "RPE t (m)"), ("rpe_rot", "RPE r (°)")]
-    lines = ["| method | " + " | ".join(c for _, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
-    for name, r in results.items():
-        lines.append(f"| {name} | " + " | ".join(_fmt(r.get(k)) for k, _ in cols) + " |")
-    return "\n".join(lines)
+    return markdown_table(POSE_COLUMNS, [Row(name, "savo", r) for name, r in results.items()], missing="–")
 
 
 def _depth_table(results: Dict[str, dict]) -> str:
-    cols = [("abs_diff", "Abs Diff"), ("abs_rel", "Abs Rel"), ("sq_rel", "Sq Rel"), ("rmse", "RMSE"),
-            ("rmse_log", "RMSE log"), ("a1", "δ<1.25"), ("a2", "δ<1.25²"), ("a3", "δ<1.25³")]
-    lines = ["| model | " + " | ".join(c for _, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
-    for name, r in results.items():
-        errors = r.get("errors", r)
-        lines.append(f"| {name} | " + " | ".join(_fmt(errors.get(k)) for k, _ in cols) + " |")
-    return "\n".join(lines)
+    return markdown_table(DEPTH_COLUMNS, [Row(name, "savo", r) for name, r in results.items()], first="model",
+                          missing="–")
 
 
 def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "auto", fresh: bool = False,
@@ -282,7 +264,7 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
         if progress:
             print(msg, flush=True)
 
-    device = _resolve_device(device)
+    device = resolve_device(device).type
     plan = _load_or_make_plan(out, minutes, device)
     log(f"savo demo plan: {plan.describe()}")
 

@@ -99,7 +99,7 @@ def _depth_split(tree, split_file, choice, out: Path, device: str) -> str:
     result = run_depth_eval(tree.value, split_file, depth_predictor(choice.path, device), out)
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of {split_file}, {result['crop']} crop, median scaling",
-                      "", format_depth_table(result), "", f"wrote {out / 'depth.json'}"])
+                      "", format_depth_table(result, choice.path.name), "", f"wrote {out / 'depth.json'}"])
 
 
 def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, device: str) -> str:
@@ -114,4 +114,4 @@ def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, d
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of sequence {stream.sequence} against the dense depth in "
                       f"{result['depth_dir']}, {result['crop']} crop, median scaling",
-                      "", format_depth_table(result), "", f"wrote {target}"])
+                      "", format_depth_table(result, choice.path.name), "", f"wrote {target}"])

@@ -27,10 +27,10 @@ from savo.atomic import atomic_write_bytes
 from savo.errors import ConfigError, DataError, file_error
 from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, check_pair, check_trajectory,
                             kitti_errors, rpe, snippet_ate)
+from savo.tables import POSE_COLUMNS, Row, markdown_table
 
 TrajectoryPredictor = Callable[[Any], Union[np.ndarray, Tuple[np.ndarray, Dict[str, Any]]]]
 DepthPredictor = Callable[[Path], np.ndarray]
-TABLE_KEYS = ("ate", "snippet_ate_mean", "snippet_ate_std", "t_err", "r_err", "rpe_trans", "rpe_rot")
 
 
 def _json_ready(value):
@@ -193,21 +193,10 @@ def score_trajectory(gt: np.ndarray, pred: np.ndarray, align: str = "sim3",
     }
 
 
-def _fmt(value) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "n/a"
-    return f"{value:.4f}" if abs(value) < 10 else f"{value:.2f}"
-
-
 def format_table(results: Mapping[str, Mapping[str, object]]) -> str:
-    """Markdown table: one row per method, the columns of :data:`TABLE_KEYS`."""
-    units = {"ate": "ATE (m)", "snippet_ate_mean": "5-frame ATE", "snippet_ate_std": "± std",
-             "t_err": "t_err (%)", "r_err": "r_err (°/100 m)", "rpe_trans": "RPE t (m)", "rpe_rot": "RPE r (°)"}
-    lines = ["| method | " + " | ".join(units[k] for k in TABLE_KEYS) + " |",
-             "|---|" + "---|" * len(TABLE_KEYS)]
-    for name, res in results.items():
-        lines.append(f"| {name} | " + " | ".join(_fmt(res.get(k)) for k in TABLE_KEYS) + " |")
-    return "\n".join(lines)
+    """Markdown table: one row per method (label: its name), the columns of :data:`savo.tables.POSE_COLUMNS`."""
+    return markdown_table(POSE_COLUMNS, [Row(name, "savo", dict(res)) for name, res in results.items()],
+                          missing="n/a")
 
 
 def compare(gt: np.ndarray, predictions: Mapping[str, np.ndarray], align: str = "sim3",
@@ -285,14 +274,12 @@ def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> DepthPred
     return from_checkpoint(Path(checkpoint), device=device)
 
 
-def format_depth_table(result: Mapping[str, object]) -> str:
-    """Markdown table of the depth errors of :func:`savo.eval.depth.evaluate_depth_maps`."""
+def format_depth_table(result: Mapping[str, object], label: str = "depth") -> str:
+    """Markdown table of the depth errors of :func:`savo.eval.depth.evaluate_depth_maps` (one row, ``label``)."""
     from savo.eval.depth import DEPTH_KEYS
 
-    return "\n".join(["| " + " | ".join(DEPTH_KEYS) + " | scale med | scale std |",
-                      "|" + "---|" * (len(DEPTH_KEYS) + 2),
-                      "| " + " | ".join(f"{result[k]:.4f}" for k in DEPTH_KEYS)
-                      + f" | {result.get('scale_median', float('nan')):.3f} | {result.get('scale_std', float('nan')):.3f} |"])
+    columns = [(k, k) for k in DEPTH_KEYS] + [("scale_median", "scale med"), ("scale_std", "scale std")]
+    return markdown_table(columns, [Row(label, "savo", dict(result))], first="model", missing="n/a")
 
 
 def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_depth: DepthPredictor,

@@ -89,12 +89,12 @@ def test_ablate_writes_both_tables(ablated, capsys):
 
 
 def test_markdown_best_marks_by_hand():
-    from savo.eval.ablate import Row, markdown_table
+    from savo.tables import Row, markdown_table
 
     rows = [Row("a", "savo", {"abs_rel": 0.3, "a1": 0.5}), Row("b", "savo", {"abs_rel": 0.2, "a1": 0.4}),
             Row("orb", "baseline", {"abs_rel": float("nan"), "a1": 0.45}),
             Row("published: x", "published", {"abs_rel": 0.1, "a1": 0.9})]
-    lines = markdown_table([("abs_rel", "Abs Rel"), ("a1", "δ<1.25")], rows).splitlines()
+    lines = markdown_table([("abs_rel", "Abs Rel"), ("a1", "δ<1.25")], rows, mark_best=True).splitlines()
     cells = {l.split("|")[1].strip(): [c.strip() for c in l.split("|")[2:4]] for l in lines[2:]}
     assert cells["a"] == ["0.3000", "**0.5000**"]        # δ: higher is better
     assert cells["b"] == ["**0.2000**", "0.4000"]        # errors: lower is better
@@ -103,7 +103,7 @@ def test_markdown_best_marks_by_hand():
 
 
 def test_unknown_preset_and_missing_sequence_fail_before_training(world, tmp_path):
-    from savo.eval.ablate import run_ablate_command
+    from savo.ablate import run_ablate_command
 
     with pytest.raises(ConfigError, match="unknown ablation preset 'nope'"):
         run_ablate_command(data=world / "cache", out=tmp_path / "x", test_root=world / "odo", seqs="01",

@@ -5,44 +5,37 @@ folder; a run already there is resumed, or reused when it has its steps) and
 its evaluation to ``<out>/<preset>/eval/`` (``<seq>.json``, ``pred_<seq>.txt``,
 ``trajectory_<seq>.png`` of :func:`savo.eval.run.evaluate_sequence`, and
 ``depth.json``). The ORB baseline goes to ``<out>/orb/``. The tables are written
-to ``<out>/tables.md`` and ``<out>/tables.csv``.
+to ``<out>/tables.md`` and ``<out>/tables.csv`` (:mod:`savo.tables`).
 
 Depth is scored with the Eigen protocol when ``split_file`` is given (frames
 under ``depth_root``, LiDAR ground truth), otherwise against the dense depth
-PNGs beside the test sequences (``savo synth`` writes them; no crop). Pose is
-scored on the odometry sequences ``seqs`` of ``test_root``. The best value of
-each column among savo's rows and the baseline is bold; the published numbers
-of DESIGN.md and the seed report's Tables I and II follow as reference rows
-(KITTI numbers, comparable only with a KITTI run).
+PNGs beside the test sequences (``savo synth`` writes them;
+:data:`savo.eval.infer.DENSE_CROP`). Pose is scored on the odometry sequences
+``seqs`` of ``test_root``. The best value of each column among savo's rows and
+the baseline is bold. Reference rows follow (KITTI numbers, comparable only
+with a KITTI run): published results of SfMLearner, SfmLearner-Pytorch, SAVO
+(Li et al. 2019), Monodepth2 and SC-Depth, and the ablation tables (Table I,
+depth; Table II, pose) of the *seed report*, the technical report on
+sequential adversarial VO that savo was started from (its pose ATE protocol is
+not stated there); they are printed as given, not recomputed.
+
+This module sits beside :mod:`savo.demo` rather than in :mod:`savo.eval`
+because, like the demo, it trains.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import math
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from savo.errors import ConfigError
+from savo.tables import DEPTH_COLUMNS as ALL_DEPTH_COLUMNS
+from savo.tables import Row, markdown_table, tables_csv
 
-DEPTH_COLUMNS = (("abs_diff", "Abs Diff"), ("abs_rel", "Abs Rel"), ("sq_rel", "Sq Rel"), ("rmse", "RMSE"),
-                 ("a1", "δ<1.25"), ("a2", "δ<1.25²"), ("a3", "δ<1.25³"))
-HIGHER_IS_BETTER = ("a1", "a2", "a3")
+#: The depth table's columns: those of the published tables and the seed report's Table I.
+DEPTH_COLUMNS = tuple(c for c in ALL_DEPTH_COLUMNS if c[0] != "rmse_log")
 POSE_METRICS = (("snippet_ate", "5-frame ATE"), ("ate", "ATE (m)"), ("t_err", "t_err (%)"),
                 ("r_err", "r_err (°/100 m)"))
-MEASURED = ("savo", "baseline")
-
-
-@dataclass
-class Row:
-    """One table row: label, kind (savo, baseline, published, seed report), values and ± std per column key."""
-
-    label: str
-    kind: str
-    values: Dict[str, float]
-    std: Dict[str, float] = field(default_factory=dict)
 
 
 def _published_depth() -> List[Row]:
@@ -85,38 +78,6 @@ def _published_pose() -> List[Row]:
 
 
 # --------------------------------------------------------------------------- tables
-def _finite(v: Optional[float]) -> bool:
-    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
-
-
-def best_values(rows: Sequence[Row], keys: Iterable[str]) -> Dict[str, float]:
-    """Per column key, the best value among the measured rows (max for δ thresholds, min otherwise)."""
-    best = {}
-    for key in keys:
-        vals = [r.values[key] for r in rows if r.kind in MEASURED and _finite(r.values.get(key))]
-        if vals:
-            best[key] = max(vals) if key.split("_")[0] in HIGHER_IS_BETTER else min(vals)
-    return best
-
-
-def _cell(row: Row, key: str, best: Dict[str, float]) -> str:
-    v = row.values.get(key)
-    if not _finite(v):
-        return ""
-    text = f"{v:.4f}" if abs(v) < 10 else f"{v:.2f}"
-    if _finite(row.std.get(key)):
-        text += f" ± {row.std[key]:.4f}"
-    return f"**{text}**" if row.kind in MEASURED and key in best and v == best[key] else text
-
-
-def markdown_table(columns: Sequence[Tuple[str, str]], rows: Sequence[Row]) -> str:
-    """A Markdown table of ``rows`` over ``columns`` = [(key, heading)], best measured value of each column bold."""
-    best = best_values(rows, [k for k, _ in columns])
-    lines = ["| method | " + " | ".join(h for _, h in columns) + " |", "|---|" + "---|" * len(columns)]
-    lines += [f"| {r.label} | " + " | ".join(_cell(r, k, best) for k, _ in columns) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def pose_columns(seqs: Sequence[str]) -> List[Tuple[str, str]]:
     """Column (key, heading) pairs of the pose table for the test sequences."""
     return [(f"{m}_{s}", f"{h} {s}") for s in seqs for m, h in POSE_METRICS]
@@ -131,29 +92,6 @@ def pose_row(label: str, kind: str, results: Dict[str, Dict[str, Any]]) -> Row:
         for key in ("ate", "t_err", "r_err"):
             values[f"{key}_{seq}"] = res.get(key)
     return Row(label, kind, values, std)
-
-
-def tables_csv(tables: Sequence[Tuple[str, Sequence[Tuple[str, str]], Sequence[Row]]]) -> str:
-    """One CSV of every table: table, kind, method, then each column key and ``<key>_std`` (blank where none)."""
-    keys: List[str] = []
-    for _, columns, _ in tables:
-        for k, _ in columns:
-            if k not in keys:
-                keys.append(k)
-    header = ["table", "kind", "method"]
-    for k in keys:
-        header += [k, f"{k}_std"]
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    for name, _, rows in tables:
-        for r in rows:
-            cells = [name, r.kind, r.label]
-            for k in keys:
-                cells += [repr(float(r.values[k])) if _finite(r.values.get(k)) else "",
-                          repr(float(r.std[k])) if _finite(r.std.get(k)) else ""]
-            writer.writerow(cells)
-    return buf.getvalue()
 
 
 # --------------------------------------------------------------------------- running
@@ -172,14 +110,14 @@ def parse_presets(text: Optional[str]) -> List[str]:
 def _train_preset(preset: str, run_dir: Path, train_options: Dict[str, Any], config_file, overrides,
                   progress: bool) -> Path:
     """Train (or resume, or reuse) one preset's run; return the checkpoint to evaluate (best, else last)."""
-    from savo.train.checkpoint import load_checkpoint
+    from savo.train.checkpoint import checkpoint_step
     from savo.train.config import build_config
     from savo.train.trainer import train
 
     config = build_config(cli={**train_options, "ablation": preset, "out": run_dir}, config_file=config_file,
                           overrides=overrides)
     last = run_dir / "checkpoints" / "last.pt"
-    done = last.is_file() and int(load_checkpoint(last)["step"]) >= config.steps and config.epochs is None
+    done = last.is_file() and checkpoint_step(last) >= config.steps and config.epochs is None
     if not done:
         train(config.replace(resume=last.is_file()), progress=progress)
     best = run_dir / "checkpoints" / "best.pt"
@@ -204,15 +142,15 @@ def _evaluate_preset(checkpoint: Path, preset: str, streams, eval_dir: Path, opt
                                                   options["align"], options["lengths"])
         if depth_dir is not None:
             size = stream_image_size(stream)
-            gts += [infer.read_depth_png(p) for p in infer.depth_gt_paths(stream, depth_dir)]
+            gts += infer.read_dense_depths(stream, depth_dir)[1]
             preds += [infer.disp_to_depth(d, size) for d in run.disps]
     depth = None
     if options["split_file"]:
         depth = run_depth_eval(options["depth_root"], options["split_file"],
                                infer.depth_predictor(checkpoint, options["device"]), eval_dir)
     elif gts:
-        depth = evaluate_depth_maps(gts, preds, crop="none")
-        depth.update({"ground_truth": "dense depth PNGs", "crop": "none"})
+        depth = evaluate_depth_maps(gts, preds, crop=infer.DENSE_CROP)
+        depth.update({"ground_truth": "dense depth PNGs", "crop": infer.DENSE_CROP})
         write_json(eval_dir / "depth.json", depth)
     return pose, depth
 
@@ -266,8 +204,10 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
 
     columns = pose_columns([s.sequence for s in streams])
     reference = _published_pose()
+    from savo.eval.infer import DENSE_CROP
+
     depth_note = ("Eigen split, LiDAR ground truth, Garg crop" if split_file else
-                  "dense ground-truth depth of the test sequences, no crop")
+                  f"dense ground-truth depth of the test sequences, {DENSE_CROP} crop")
     tables = [("depth", list(DEPTH_COLUMNS), depth_rows + _published_depth())]
     if {"09", "10"} & {s.sequence for s in streams}:
         tables.append(("pose", columns, pose_rows + reference))
@@ -280,7 +220,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
     text = [f"# savo ablate: {len(names)} presets, {steps if steps is not None else 'default'} steps, seed {seed}",
             "", "Bold: best of savo's rows and the baseline. Reference rows are published KITTI numbers.", ""]
     for name, cols, rows in tables:
-        text += [headings[name], "", markdown_table(cols, rows), ""]
+        text += [headings[name], "", markdown_table(cols, rows, mark_best=True), ""]
     if not depth_rows:
         text += ["No depth ground truth: pass --split-file for the Eigen protocol.", ""]
     markdown = "\n".join(text)
