@@ -44,7 +44,7 @@ class TrainConfig:
     jitter: float = 0.1                 # colour jitter amplitude
     max_scale: float = 1.0              # scale-and-crop upper bound (1 = off)
     # model
-    ablation: str = "full"              # preset name (DESIGN.md)
+    ablation: str = "full"              # preset name (savo.train.presets)
     width_mult: float = 1.0
     model: Dict[str, Any] = field(default_factory=dict)   # other ModelConfig fields
     # loss weights (fields of LossWeights; unset ones keep the preset's defaults)
@@ -313,11 +313,6 @@ def build_config(*, cli: Mapping[str, Any], config_file: Optional[Path] = None,
     config = apply_values(config, given, "command line")
     config = apply_values(config, parse_overrides(overrides), "--set")
     return config.validate()
-
-
-def config_from_dict(values: Mapping[str, Any]) -> TrainConfig:
-    """Rebuild a TrainConfig from :meth:`TrainConfig.to_dict` output (no validation of paths)."""
-    return apply_values(TrainConfig(), values, "checkpoint configuration")
 
 
 def dataclass_dict(obj: Any) -> Dict[str, Any]:

@@ -2,7 +2,7 @@
 
 ``metrics.csv`` has one row per logged step: ``step``, then a column per loss
 term (the mean over the steps since the previous row), then ``val_*`` columns
-on rows where validation ran (empty elsewhere), plus ``lr`` and ``steps_per_s``.
+on rows where validation ran (empty elsewhere), then ``lr``.
 The whole file is rewritten atomically on every flush, so it is never half
 written; on resume, rows after the checkpoint's step are dropped.
 """
@@ -45,10 +45,9 @@ class MetricsLog:
         for row in self.rows:
             for key in row:
                 seen.setdefault(key, None)
-        train = [k for k in seen if k != "step" and not k.startswith("val_") and k not in ("lr", "steps_per_s")]
+        train = [k for k in seen if k not in ("step", "lr") and not k.startswith("val_")]
         val = [k for k in seen if k.startswith("val_")]
-        extra = [k for k in ("lr", "steps_per_s") if k in seen]
-        return ["step", *train, *val, *extra]
+        return ["step", *train, *val, *(["lr"] if "lr" in seen else [])]
 
     def flush(self) -> None:
         buf = io.StringIO()
@@ -113,7 +112,7 @@ def plot_loss_curves(rows: Sequence[Dict[str, Any]], path: Path) -> Optional[Pat
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    keys = [k for k in rows[0] if k not in ("step", "lr", "steps_per_s")]
+    keys = [k for k in rows[0] if k not in ("step", "lr")]
     keys += [k for r in rows for k in r if k.startswith("val_") and k not in keys]
     keys = list(dict.fromkeys(keys))
     train_keys = [k for k in keys if not k.startswith("val_")]
