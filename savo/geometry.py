@@ -220,7 +220,7 @@ def scale_intrinsics(K: Array, sx: float, sy: float) -> Array:
     """Intrinsics for an image resized by (sx, sy): fx, cx (and skew) × sx; fy, cy × sy.
 
     Works on numpy arrays or torch tensors of shape ...×3×3 and returns a new
-    array of the same kind. This is the DESIGN.md rule (plain scaling of the
+    array of the same kind. This is savo's rule (docs/conventions.md: plain scaling of the
     principal point, as SfMLearner does), not the half-pixel-exact
     ``(c + 0.5) s − 0.5``.
     """

@@ -2,7 +2,7 @@
 
 Conventions: sizes are (W, H) pixels; K is 3×3 in pixels of the image it
 belongs to. Resizing W×H → W'×H' scales fx, cx by W'/W and fy, cy by H'/H
-(DESIGN.md), with no half-pixel shift.
+(docs/conventions.md), with no half-pixel shift.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Exact optical flow of a static scene from depth and camera poses.
 
-Conventions (DESIGN.md): ``flow`` (H, W, 2) float32, (du, dv) in pixels,
+Conventions (docs/conventions.md): ``flow`` (H, W, 2) float32, (du, dv) in pixels,
 moves pixel p of frame t to p + flow in frame t+1. Pixel (u, v) is the ray
 K^-1 (u, v, 1). Poses are ``T_w_c`` (camera-to-world). Pixels with depth 0
 (sky) are points at infinity: their flow is that of the rotation alone.

@@ -1,4 +1,4 @@
-"""The ablation presets of DESIGN.md (`savo train --ablation NAME`)."""
+"""The ablation presets of `savo train --ablation NAME` (the table: docs/train.md "Ablation presets")."""
 
 from __future__ import annotations
 
