@@ -64,6 +64,17 @@ def _check_align(align: str) -> None:
         raise DataError(f"Unknown alignment {align!r}; use one of {', '.join(ALIGNMENTS)}.")
 
 
+def least_squares_scale(gt_xyz: np.ndarray, pred_xyz: np.ndarray, empty: float = 1.0) -> float:
+    """The scale s ≥ 0 minimising ``Σ |gt − s · pred|²``: ``max(0, Σ gt·pred / Σ |pred|²)``; ``empty`` when pred is all 0.
+
+    A negative s would be a point reflection, under which a trajectory driven
+    backwards scores as a perfect one; savo does not allow it (SfMLearner's
+    ``compute_ate`` does; for a prediction that moves the right way the two agree).
+    """
+    denom = float(np.sum(pred_xyz * pred_xyz))
+    return max(0.0, float(np.sum(gt_xyz * pred_xyz)) / denom) if denom > 0 else empty
+
+
 def align_umeyama(gt_xyz: np.ndarray, pred_xyz: np.ndarray, align: str = "sim3") -> Tuple[float, np.ndarray, np.ndarray]:
     """Least-squares alignment of predicted positions onto ground-truth positions.
 
@@ -71,12 +82,14 @@ def align_umeyama(gt_xyz: np.ndarray, pred_xyz: np.ndarray, align: str = "sim3")
 
     - ``none``: s = 1, R = I, t = 0;
     - ``se3``: rotation and translation, s = 1 (Umeyama without scale);
-    - ``scale``: one scale only, R = I, t = 0, ``s = Σ gt·pred / Σ |pred|²`` (the
-      least-squares scale about the origin, as SfMLearner's per-snippet scale but
-      over the whole trajectory; useful when both start at the origin);
+    - ``scale``: one scale only, R = I, t = 0, ``s = max(0, Σ gt·pred / Σ |pred|²)``
+      (:func:`least_squares_scale`: the least-squares scale about the origin, as
+      SfMLearner's per-snippet scale but over the whole trajectory; useful when
+      both start at the origin);
     - ``sim3``: rotation, translation and scale (7-DoF Umeyama, evo's ``--correct_scale``).
 
-    A prediction with no spread (e.g. zero motion) keeps s = 1 in ``sim3``.
+    The scale is never negative (``sim3``: the singular values with the reflection
+    fix). A prediction with no spread (e.g. zero motion) keeps s = 1 in ``sim3`` and ``scale``.
     Inputs are (N, 3) arrays in the same order; units: metres for gt.
     """
     _check_align(align)
@@ -85,9 +98,7 @@ def align_umeyama(gt_xyz: np.ndarray, pred_xyz: np.ndarray, align: str = "sim3")
     if align == "none":
         return 1.0, np.eye(3), np.zeros(3)
     if align == "scale":
-        denom = float(np.sum(pred_xyz * pred_xyz))
-        s = float(np.sum(gt_xyz * pred_xyz)) / denom if denom > 0 else 1.0
-        return s, np.eye(3), np.zeros(3)
+        return least_squares_scale(gt_xyz, pred_xyz), np.eye(3), np.zeros(3)
     mu_g, mu_p = gt_xyz.mean(axis=0), pred_xyz.mean(axis=0)
     dg, dp = gt_xyz - mu_g, pred_xyz - mu_p
     cov = dg.T @ dp / len(gt_xyz)
@@ -145,9 +156,11 @@ def snippet_ate(gt: np.ndarray, pred: np.ndarray, length: int = 5) -> Tuple[floa
     ground truth and prediction are each expressed relative to the snippet's first
     frame; the predicted positions are scaled by ``Σ gt·pred / Σ |pred|²``; the
     snippet's error is ``sqrt(Σ |scaled pred − gt|²) / length``. No rotation
-    alignment. Differs only in taking the snippets from one whole trajectory
-    (SfMLearner takes them from the pose network's per-snippet outputs, which for a
-    composed trajectory is the same thing). std is the population std (numpy's).
+    alignment. Differs in two ways: the snippets are taken from one whole
+    trajectory (SfMLearner takes them from the pose network's per-snippet outputs,
+    which for a composed trajectory is the same thing), and the scale is clamped at
+    0 (:func:`least_squares_scale`), so a snippet driven backwards scores as
+    standing still instead of as perfect. std is the population std (numpy's).
     """
     gt, pred = check_pair(gt, pred)
     if not isinstance(length, (int, np.integer)) or length < 2:
@@ -159,9 +172,7 @@ def snippet_ate(gt: np.ndarray, pred: np.ndarray, length: int = 5) -> Tuple[floa
     for start in range(len(gt) - length + 1):
         g = _relative_to_first(gt[start:start + length])[:, :3, 3]
         p = _relative_to_first(pred[start:start + length])[:, :3, 3]
-        denom = float(np.sum(p * p))
-        scale = float(np.sum(g * p)) / denom if denom > 0 else 0.0
-        err = scale * p - g
+        err = least_squares_scale(g, p, empty=0.0) * p - g
         errors.append(math.sqrt(float(np.sum(err * err))) / length)
     arr = np.asarray(errors)
     return float(arr.mean()), float(arr.std())
