@@ -170,3 +170,21 @@ def test_rank_correlation_matches_scipy_with_ties_and_is_scale_free():
     assert rank_correlation(gt, np.full(500, 4.0)) == 0.0                # a constant map
     maps = [gt.reshape(20, 25), (1.0 / gt).reshape(20, 25)]
     assert mean_rank_correlation(maps, [m * 2 for m in maps]) == pytest.approx(1.0)
+
+
+def test_median_scaling_ignores_outliers_and_the_cap_applies_after_scaling():
+    # 100 pixels of 5..50 m; the prediction is half the truth, except the 10 farthest pixels, predicted at 60 m
+    # (below the 80 m cap before scaling, 120 m after it). Those 10 keep the order of the depths, so the median
+    # ratio is exactly 2 while the mean ratio is not.
+    gt = np.linspace(5.0, 50.0, 100).reshape(10, 10)
+    pred = gt / 2.0
+    far = gt >= np.sort(gt.ravel())[-10]
+    pred[far] = 60.0
+    assert np.median(gt) / np.median(pred) == pytest.approx(2.0)
+    assert abs(np.mean(gt) / np.mean(pred) - 2.0) > 0.2  # a mean-scaling implementation would differ
+    r = D.evaluate_depth_maps([gt], [pred], crop="none", max_depth=80.0)
+    assert r["scale_median"] == pytest.approx(2.0)
+    scaled = np.where(far, 80.0, gt)  # 60 m × 2 = 120 m, capped at 80 m; everything else exact
+    assert r["abs_rel"] == pytest.approx(np.mean(np.abs(gt - scaled) / gt), rel=1e-12)
+    assert r["rmse"] == pytest.approx(np.sqrt(np.mean((gt - scaled) ** 2)), rel=1e-12)
+    assert r["a1"] == pytest.approx(0.9)  # the capped pixels are more than 1.25× off (80 / 50 = 1.6)

@@ -77,3 +77,22 @@ def test_changed_configuration_is_refused_unless_overwrite(tmp_path):
         prep(_cfg(root, out, size=(64, 20)), progress=False)
     s = prep(_cfg(root, out, size=(64, 20), overwrite=True), progress=False)
     assert s.shards == 1 and read_shard(out / "shards" / "test" / "00_image_0_000000.h5")["rgb"].shape[1:3] == (20, 64)
+
+
+def test_a_truncated_or_deleted_finished_shard_is_redone_not_reused(tmp_path):
+    import hashlib
+
+    root = make_odometry_tree(tmp_path / "odo", {"00": positions([4] * 29)})
+    out = tmp_path / "o"
+    prep(_cfg(root, out, shard_frames=10), progress=False)
+    shards = sorted((out / "shards" / "test").glob("*.h5"))
+    assert [p.name for p in shards] == ["00_image_0_000000.h5", "00_image_0_000010.h5", "00_image_0_000020.h5"]
+    digests = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in shards}
+    kept_mtime = shards[0].stat().st_mtime_ns
+    shards[1].write_bytes(shards[1].read_bytes()[:4096])   # a truncated copy under the final name
+    shards[2].unlink()                                     # a deleted one
+    again = prep(_cfg(root, out, shard_frames=10), progress=False)
+    assert again.shards == 3 and again.shards_reused == 1 and again.frames_processed == 20
+    assert {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in shards} == digests
+    assert shards[0].stat().st_mtime_ns == kept_mtime       # the whole shard was left alone
+    assert verify(out).frames == 30

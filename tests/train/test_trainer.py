@@ -228,3 +228,28 @@ def test_tensorboard_off_writes_no_logs_and_no_note(shard_set, tmp_path):
     assert not (tmp_path / "off" / "tb").exists() and TB_NOTE not in str(result)
     with pytest.raises(ConfigError, match="--tensorboard sometimes is invalid: it must be one of auto, on, off"):
         _config(shard_set, tmp_path / "bad", "sfmlearner", 2, tensorboard="sometimes")
+
+
+def test_resume_runs_and_reports_only_the_remaining_steps(one_window, tmp_path, monkeypatch):
+    from savo.train.trainer import Trainer
+
+    ran = []
+    real_step = Trainer.train_step
+
+    def counted(self, batch):
+        ran.append(self.state.step + 1)
+        return real_step(self, batch)
+
+    monkeypatch.setattr(Trainer, "train_step", counted)
+    options = dict(data=one_window, ablation="flow-lstm", batch_size=1, seq_len=3, width_mult=0.25, log_every=1,
+                   ckpt_every=2, progress=False)
+    run_train_command(out=tmp_path / "run", steps=4, **options)
+    assert ran == [1, 2, 3, 4]
+    ran.clear()
+    summary = run_train_command(out=tmp_path / "run", resume=True, steps=7, progress=False)
+    assert ran == [5, 6, 7]  # a restart from step 0 would run 7 steps
+    assert "Trained flow-lstm for 3 more steps (resumed at step 4, now at 7)" in summary
+    config = build_config(cli=dict(data=one_window, out=tmp_path / "run", ablation="flow-lstm", steps=7, resume=True,
+                                   **{**TINY, "log_every": 1}))
+    result = train(config, progress=False)  # finished: nothing left to run
+    assert (result.first_step, result.steps, result.steps_run) == (7, 7, 0) and ran == [5, 6, 7]

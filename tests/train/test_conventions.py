@@ -1,0 +1,101 @@
+"""The training loss end to end with the truth: a rendered synthetic pair, its true depth and true relative pose.
+
+``T_src_tgt`` (src = t−1, tgt = t) is ``inv(T_w[t−1]) @ T_w[t]`` (docs/conventions.md).
+Fed through ``compute_losses`` in place of the networks' outputs, the true depth
+of frame t and that pose warp frame t−1 onto frame t down to the sensor noise
+wherever one depth per pixel can explain the view (the median pixel; occlusion
+boundaries stay), and any error in the pose, a 1° yaw, the pose taken in the
+world frame or inverted, makes the loss clearly larger. The noise floor is the
+same photometric error between two exposures (noise draws) of one view.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn as nn
+
+from savo.geometry import mat_to_pose_vec
+from savo.synth.drive import make_drive, render_frame
+from savo.train.losses import photometric_map
+from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+
+SIZE = (160, 80)   # W, H
+FRAME = 6          # the pair (5, 6) of drive 0 of seed 0: 0.72 m forward
+
+
+class TrueDisparity(nn.Module):
+    """Stands in for a DispNet: the true disparity of the frames it is asked for, at one scale."""
+
+    def __init__(self, disp: torch.Tensor) -> None:
+        super().__init__()
+        self.disp = disp
+
+    def forward(self, image: torch.Tensor, code=None):
+        return [self.disp[-image.shape[0]:]]  # sfmlearner asks for the target (the last frame) only
+
+
+class FixedPose(nn.Module):
+    """Stands in for a PoseNet: one given pose vector, no explainability mask."""
+
+    def __init__(self, vec: torch.Tensor, snippet: bool) -> None:
+        super().__init__()
+        self.vec = vec[:, None] if snippet else vec  # SfMPoseNet: B×S×6 for S sources
+
+    def forward(self, *inputs, with_mask: bool = True):
+        return self.vec, None
+
+
+def _image(rgb: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(rgb).permute(2, 0, 1).float() / 255.0
+
+
+def _disparity(depth: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(1.0 / np.where(depth > 0, depth, 1000.0)).float()[None]  # sky: 1 km
+
+
+@pytest.fixture(scope="module")
+def pair():
+    drive = make_drive(0, 0, FRAME + 1, SIZE)
+    T_w = drive.poses(2)
+    (rgb0, depth0), (rgb1, depth1) = (render_frame(drive, t, T_w[t], 2) for t in (FRAME - 1, FRAME))
+    again, _ = render_frame(drive, FRAME + 1000, T_w[FRAME], 2)  # the view of frame t, another noise draw
+    return {"rgb": torch.stack([_image(rgb0), _image(rgb1)])[None], "disp": torch.stack([_disparity(depth0),
+            _disparity(depth1)]), "K": torch.from_numpy(drive.K).float()[None], "T_w": T_w,
+            "again": _image(again)[None]}
+
+
+def _yaw(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+    return T
+
+
+def _loss(pair, preset: str, T_src_tgt: np.ndarray, weights: LossWeights):
+    """(photometric term, median per-pixel error of the warped source) of compute_losses with the given pose."""
+    system = SavoSystem(preset, ModelConfig(width_mult=0.25, size=SIZE, seq_len=2, scales=1, explainability=False))
+    system.disp_net = TrueDisparity(pair["disp"])
+    system.pose_net = FixedPose(mat_to_pose_vec(torch.from_numpy(T_src_tgt).float()[None]), preset == "sfmlearner")
+    batch = {"rgb": pair["rgb"], "flow": torch.zeros(1, 1, 2, SIZE[1], SIZE[0]), "K": pair["K"]}
+    with torch.no_grad():
+        out = compute_losses(system, batch, weights)
+    error = photometric_map(out.preds["target"][:, 0], out.preds["warped"][:, 0], weights.ssim_alpha,
+                            weights.ssim_window)
+    return float(out.terms["photometric"]), float(error[out.preds["valid"][:, 0] > 0].median())
+
+
+@pytest.mark.parametrize("preset", ["flow-lstm", "sfmlearner"])
+def test_true_depth_and_pose_reach_the_noise_floor_and_pose_errors_do_not(pair, preset):
+    weights = LossWeights()
+    T_w = pair["T_w"]
+    true = np.linalg.inv(T_w[FRAME - 1]) @ T_w[FRAME]
+    assert true[2, 3] > 0.5  # the camera drives forward: frame t sits ahead of frame t−1
+    floor = float(photometric_map(pair["rgb"][:, 1], pair["again"], weights.ssim_alpha, weights.ssim_window).median())
+    loss, median = _loss(pair, preset, true, weights)
+    assert median < 1.5 * floor, (median, floor)
+    for wrong in (true @ _yaw(1.0),                               # 1° of yaw
+                  T_w[FRAME] @ np.linalg.inv(T_w[FRAME - 1]),      # the relative pose in the world frame
+                  np.linalg.inv(true)):                            # T_tgt_src instead of T_src_tgt
+        assert _loss(pair, preset, wrong, weights)[0] > 2.0 * loss
