@@ -16,22 +16,12 @@ import pytest
 
 from savo.eval import pose as P
 
+from test_pose import rot_y, se3
+
 
 def rot_x(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def se3(R=np.eye(3), t=(0, 0, 0)) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = t
-    return T
 
 
 def turn(i: int) -> np.ndarray:
