@@ -24,7 +24,7 @@ maps target-camera points into the source camera, so a trajectory composes as
 Losses: all scales s < ``ModelConfig.scales`` use the disparity and mask of
 scale s with images area-downsampled to that size and K scaled accordingly
 (:mod:`savo.train.multiscale`); appearance terms are averaged over scales,
-smoothness terms are averaged with weight 1/2^s. ``compute_losses`` never puts
+smoothness terms with weight 1/smooth_decay^s (2 by default). ``compute_losses`` never puts
 gradients into the discriminator (its parameters are frozen while the
 generator term is built); ``critic_loss`` uses the detached predictions of the
 same :class:`StepOutput`. WGAN weight clipping is ``after_critic_step``, which

@@ -82,7 +82,7 @@ def _loss(pair, preset: str, T_src_tgt: np.ndarray, weights: LossWeights):
     with torch.no_grad():
         out = compute_losses(system, batch, weights)
     error = photometric_map(out.preds["target"][:, 0], out.preds["warped"][:, 0], weights.ssim_alpha,
-                            weights.ssim_window)
+                            weights.ssim_window, weights.ssim_kernel)
     return float(out.terms["photometric"]), float(error[out.preds["valid"][:, 0] > 0].median())
 
 
@@ -92,7 +92,8 @@ def test_true_depth_and_pose_reach_the_noise_floor_and_pose_errors_do_not(pair, 
     T_w = pair["T_w"]
     true = np.linalg.inv(T_w[FRAME - 1]) @ T_w[FRAME]
     assert true[2, 3] > 0.5  # the camera drives forward: frame t sits ahead of frame t−1
-    floor = float(photometric_map(pair["rgb"][:, 1], pair["again"], weights.ssim_alpha, weights.ssim_window).median())
+    floor = float(photometric_map(pair["rgb"][:, 1], pair["again"], weights.ssim_alpha, weights.ssim_window,
+                                  weights.ssim_kernel).median())
     loss, median = _loss(pair, preset, true, weights)
     assert median < 1.5 * floor, (median, floor)
     for wrong in (true @ _yaw(1.0),                               # 1° of yaw
