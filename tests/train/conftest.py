@@ -3,7 +3,7 @@
 The scene is a textured slanted plane seen by a camera that moves forward and
 sideways and yaws a little, rendered analytically, so depth, poses and flow
 are exact and warping one frame into another with them is meaningful. Shards
-are written with h5py directly, following DESIGN.md "Shard format" (version 1).
+are written with h5py directly, following docs/conventions.md "Shard format" (version 1).
 """
 
 from __future__ import annotations
