@@ -111,14 +111,14 @@ def test_nonfinite_loss_stops_naming_the_term_or_is_skipped(tmp_path, make_shard
 
 def test_gradient_clipping_shrinks_the_first_update(one_window, tmp_path):
     """Adam's first step moves each weight by about lr; gradients clipped far below Adam's eps barely move."""
-    from savo.train.trainer import _seed_everything, build_system
+    from savo.train.builders import build_system, seed_everything
 
     moved = {}
     for clip in (0.0, 1e-9):
         run = tmp_path / f"clip{clip}"
         result = train(_config(one_window, run, "flow-lstm", 1, ["flip=0", "jitter=0", f"grad_clip={clip}"],
                                lr=1e-3), progress=False)
-        _seed_everything(0)
+        seed_everything(0)
         init = build_system(json.loads((run / "config.json").read_text()))
         moved[clip] = max(float((p - q).detach().abs().max()) for p, q in zip(result.system.generator_parameters(),
                                                                       init.generator_parameters()))
@@ -228,3 +228,28 @@ def test_tensorboard_off_writes_no_logs_and_no_note(shard_set, tmp_path):
     assert not (tmp_path / "off" / "tb").exists() and TB_NOTE not in str(result)
     with pytest.raises(ConfigError, match="--tensorboard sometimes is invalid: it must be one of auto, on, off"):
         _config(shard_set, tmp_path / "bad", "sfmlearner", 2, tensorboard="sometimes")
+
+
+def test_resume_runs_and_reports_only_the_remaining_steps(one_window, tmp_path, monkeypatch):
+    from savo.train.trainer import Trainer
+
+    ran = []
+    real_step = Trainer.train_step
+
+    def counted(self, batch):
+        ran.append(self.state.step + 1)
+        return real_step(self, batch)
+
+    monkeypatch.setattr(Trainer, "train_step", counted)
+    options = dict(data=one_window, ablation="flow-lstm", batch_size=1, seq_len=3, width_mult=0.25, log_every=1,
+                   ckpt_every=2, progress=False)
+    run_train_command(out=tmp_path / "run", steps=4, **options)
+    assert ran == [1, 2, 3, 4]
+    ran.clear()
+    summary = run_train_command(out=tmp_path / "run", resume=True, steps=7, progress=False)
+    assert ran == [5, 6, 7]  # a restart from step 0 would run 7 steps
+    assert "Trained flow-lstm for 3 more steps (resumed at step 4, now at 7)" in summary
+    config = build_config(cli=dict(data=one_window, out=tmp_path / "run", ablation="flow-lstm", steps=7, resume=True,
+                                   **{**TINY, "log_every": 1}))
+    result = train(config, progress=False)  # finished: nothing left to run
+    assert (result.first_step, result.steps, result.steps_run) == (7, 7, 0) and ran == [5, 6, 7]
