@@ -163,8 +163,14 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
                        overrides: Sequence[str] = (), split_file: Optional[Path] = None,
                        depth_root: Optional[Path] = None, align: str = "sim3",
                        segment_lengths: Optional[str] = None, orb: bool = True, progress: bool = True,
-                       **_ignored: Any) -> str:
-    """Body of ``savo ablate``: train, evaluate, write and return the two tables (see the module docstring)."""
+                       threads: Optional[int] = None, **_ignored: Any) -> str:
+    """Body of ``savo ablate``: train, evaluate, write and return the two tables (see the module docstring).
+
+    ``threads``: torch's CPU threads for training and inference (None: all cores; savo.runtime.set_threads).
+    """
+    from savo.runtime import set_threads
+
+    set_threads(threads)
     from savo.eval.depth import check_split_frames, parse_split_file
     from savo.eval.run import evaluate_sequence, find_sequence, orb_baseline, parse_lengths, write_json
     from savo.prep.config import parse_seqs

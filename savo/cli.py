@@ -194,6 +194,10 @@ def prep(**opts):
 @click.option("--val-every", type=int, default=None, help="Steps between validations [default: 500].")
 @click.option("--ckpt-every", type=int, default=None, help="Steps between checkpoints [default: 500].")
 @click.option("--workers", type=int, default=None, help="DataLoader workers per process [default: 0].")
+@click.option("--threads", type=int, default=None,
+              help="CPU threads of torch per process [default: all cores, shared among torchrun's processes].")
+@click.option("--compile", "compile", is_flag=True, default=None,
+              help="torch.compile the networks (off by default; see docs/model.md for when it pays).")
 @click.option("--skip-nonfinite", is_flag=True, default=None,
               help="Skip (and count) batches whose loss is NaN or infinite instead of stopping.")
 @click.option("--tensorboard", type=click.Choice(["auto", "on", "off"]), default=None,
@@ -236,6 +240,9 @@ def train(**opts):
 @click.option("--segment-lengths", default=None,
               help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--threads", type=int, default=None, help="CPU threads of torch [default: all cores].")
+@click.option("--batch", type=int, default=16, show_default=True,
+              help="Frames per DispNet pass of a checkpoint's inference (results do not depend on it).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path),
               help="Results folder [default: results/<run> for a run's checkpoint, else results].")
 def eval_(**opts):
@@ -335,6 +342,8 @@ def config():
 @click.option("--segment-lengths", default=None,
               help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--orb/--no-orb", default=True, show_default=True, help="Add the ORB baseline row.")
+@click.option("--threads", type=int, default=None,
+              help="CPU threads of torch [default: all cores].")
 def ablate(**opts):
     """Train every preset with one budget and seed, and print the paper's two tables.
 
@@ -355,7 +364,9 @@ def ablate(**opts):
 @click.option("--minutes", type=float, default=10.0, show_default=True, help="Total time budget.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--fresh", is_flag=True, help="Start over instead of reusing what --out holds.")
-def demo(out, minutes, device, fresh):
+@click.option("--threads", type=int, default=None,
+              help="CPU threads of torch [default: all cores].")
+def demo(out, minutes, device, fresh, threads):
     """Render a synthetic KITTI, prep it, train, evaluate and report, on one machine.
 
     \b
@@ -365,7 +376,7 @@ def demo(out, minutes, device, fresh):
     _settings()
     from savo.demo import run_demo
 
-    click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh))
+    click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh, threads=threads))
 
 
 def describe_bug(exc: BaseException) -> str:

@@ -28,7 +28,7 @@ import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -245,8 +245,14 @@ def _depth_table(results: Dict[str, dict]) -> str:
 
 
 def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "auto", fresh: bool = False,
-             progress: bool = True) -> str:
-    """Run synth → prep → train (full, sfmlearner) → eval under ``out`` and return the report (Markdown)."""
+             progress: bool = True, threads: Optional[int] = None) -> str:
+    """Run synth → prep → train (full, sfmlearner) → eval under ``out`` and return the report (Markdown).
+
+    ``threads``: torch's CPU threads (None: all cores; savo.runtime.set_threads).
+    """
+    from savo.runtime import set_threads
+
+    set_threads(threads)
     from savo.eval.infer import predict_stream, score_depths_on_stream
     from savo.eval.pose import align_umeyama, apply_alignment
     from savo.eval.run import evaluate_sequence, find_sequence, ground_truth, orb_baseline, plot_trajectories, \

@@ -5,7 +5,9 @@ checkpoint's ``config`` entry)::
 
     {"savo_version", "config": every TrainConfig field (size filled in), "preset": Preset fields,
      "model_config": ModelConfig fields, "loss_weights": LossWeights fields,
-     "prep": {"size", "flow", "flow_params"} (how the shards were made)}
+     "prep": {"size", "flow", "flow_params"} (how the shards were made),
+     "runtime": {"threads", "interop_threads", "cores", "compile", "torch"} (how this process ran it;
+                 nothing is built from it)}
 
 :func:`build_system` needs nothing but a description, so loading a checkpoint
 (:func:`savo.train.checkpoint.load_system`) and inference import no training
@@ -68,9 +70,12 @@ def run_description(config: TrainConfig, size: Sequence[int], prep: Dict[str, An
     cfg = config.to_dict()
     cfg["size"] = list(size)
     cfg["resume"] = False  # an action of one invocation, not part of the run's configuration
+    from savo.runtime import thread_record
+
+    runtime = {**thread_record(), "compile": bool(config.compile), "torch": torch.__version__}
     return {"savo_version": __version__, "config": cfg, "preset": dataclass_dict(get_preset(config.ablation)),
             "model_config": dataclass_dict(make_model_config(config, size)),
-            "loss_weights": dataclass_dict(make_loss_weights(config)), "prep": dict(prep)}
+            "loss_weights": dataclass_dict(make_loss_weights(config)), "prep": dict(prep), "runtime": runtime}
 
 
 # ---------------------------------------------------------------------- from a description
@@ -122,3 +127,58 @@ def make_scheduler(config: TrainConfig, optimizer: torch.optim.Optimizer, total_
     gamma = config.lr_gamma if config.lr_schedule == "step" else 1.0
     return torch.optim.lr_scheduler.StepLR(optimizer, step_size=period, gamma=gamma)
 
+
+
+# ---------------------------------------------------------------------- --compile
+def _first_line(exc: BaseException, limit: int = 160) -> str:
+    text = " ".join(str(exc).strip().splitlines()[:1]) or type(exc).__name__
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def is_compile_error(exc: BaseException) -> bool:
+    """Whether ``exc`` comes from torch.compile's machinery (dynamo, inductor) rather than from savo's code."""
+    return type(exc).__module__.startswith(("torch._dynamo", "torch._inductor"))
+
+
+def compile_failure(exc: BaseException) -> ConfigError:
+    """The one-sentence error for a torch.compile that failed with ``exc``."""
+    return ConfigError(f"--compile failed: torch.compile could not compile the networks here "
+                       f"({type(exc).__name__}: {_first_line(exc)}); drop --compile, or install what it needs "
+                       "(a C compiler such as gcc for the CPU, Triton for CUDA).")
+
+
+def check_compile(device: "torch.device | str" = "cpu") -> None:
+    """Compile and run a two-operation function on ``device``: ConfigError naming --compile when torch.compile
+    is missing, unsupported on this Python, or cannot build code here (e.g. no C compiler)."""
+    import sys
+
+    if not hasattr(torch, "compile"):
+        raise ConfigError(f"--compile needs torch.compile, which torch {torch.__version__} lacks; drop --compile "
+                          "or install torch 2 or newer.")
+    try:
+        import torch._dynamo as dynamo
+
+        supported = dynamo.is_dynamo_supported()
+    except Exception:  # an import failure means the same
+        supported = False
+    if not supported:
+        raise ConfigError(f"--compile needs torch.compile, which torch {torch.__version__} does not support on "
+                          f"Python {sys.version_info.major}.{sys.version_info.minor}; drop --compile.")
+    try:
+        probe = torch.compile(lambda x: torch.relu(x * 2.0 + 1.0))
+        probe(torch.randn(8, device=device))
+    except Exception as exc:
+        raise compile_failure(exc) from exc
+
+
+def compile_system(system: SavoSystem, device: "torch.device | str" = "cpu") -> SavoSystem:
+    """torch.compile every network of ``system`` in place (``nn.Module.compile``), after :func:`check_compile`.
+
+    In-place compilation keeps the modules and their ``state_dict`` keys as they are (no
+    ``_orig_mod.`` prefixes), so checkpoints of compiled runs load into uncompiled systems.
+    """
+    check_compile(device)
+    for name, child in system.named_children():
+        if isinstance(child, torch.nn.Module) and any(True for _ in child.parameters()):
+            child.compile()
+    return system

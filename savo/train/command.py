@@ -23,7 +23,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional
 from savo.errors import ConfigError, file_error
 
 #: config.json fields that say how a run is executed, not what it is: not compared.
-_RUNTIME_FIELDS = ("resume", "device", "workers", "out")
+_RUNTIME_FIELDS = ("resume", "device", "workers", "out", "threads", "compile")
 #: What a run folder holds (trainer.py); ``--overwrite`` deletes these and nothing else.
 RUN_FILES = ("config.json", "metrics.csv", "loss_curves.png", "samples.png", "checkpoints", "tb")
 
@@ -83,6 +83,9 @@ def run_train_command(*, data: Optional[Path] = None, ablation: Optional[str] = 
     config = build_config(cli=cli, config_file=config_file, overrides=overrides, base=base)
     if not resume and config.resume:
         config = config.replace(resume=False)
+    from savo.runtime import set_threads
+
+    set_threads(config.threads)  # before the first torch operation; None: all cores
     note = (f"savo train: {config.ablation} on {config.data}{why.get('data', '')} into "
             f"{config.out}{why.get('out', '')}{action}.")
     summary = str(train(config, progress=progress))

@@ -75,6 +75,8 @@ class TrainConfig:
     amp: bool = True                    # mixed precision (CUDA only)
     skip_nonfinite: bool = False        # skip (and count) batches with a non-finite loss
     tensorboard: str = "auto"           # <out>/tb: auto (when tensorboard is installed) | on (required) | off
+    threads: Optional[int] = None       # torch CPU threads; None = all cores (savo.runtime.set_threads)
+    compile: bool = False               # torch.compile the networks (docs/model.md "Cost")
     resume: bool = False
 
     # ------------------------------------------------------------------ checks
@@ -123,7 +125,11 @@ class TrainConfig:
         need("size", self.size is None or (len(self.size) == 2 and all(isinstance(v, int) and v >= 16
                                                                         for v in self.size)),
              "null or [W, H] with sides of at least 16 px")
-        for key in ("amp", "skip_nonfinite", "resume"):
+        if self.threads is not None:
+            from savo.runtime import check_threads
+
+            check_threads(self.threads)  # its sentence names --threads and the cores there are
+        for key in ("amp", "skip_nonfinite", "resume", "compile"):
             need(key, isinstance(getattr(self, key), bool), "true or false")
         need("ablation", isinstance(self.ablation, str) and bool(self.ablation), "a preset name")
         return self
@@ -147,7 +153,7 @@ FIELD_TYPES: Dict[str, str] = {f.name: str(f.type) for f in dataclasses.fields(T
 #: set with ``--set KEY=VALUE``. Error messages name a field by the option a user types.
 CLI_FIELDS = ("data", "out", "ablation", "steps", "epochs", "batch_size", "seq_len", "size", "width_mult", "device",
               "seed", "lr", "critic_steps", "grad_clip", "log_every", "val_every", "ckpt_every", "workers",
-              "skip_nonfinite", "tensorboard", "resume")
+              "skip_nonfinite", "tensorboard", "threads", "compile", "resume")
 
 
 def option_name(key: str) -> str:

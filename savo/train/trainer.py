@@ -236,8 +236,11 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
 
     def _build_model(self) -> torch.nn.Module:
-        """The system of the run description, on this process's device."""
-        return builders.build_system(self.description).to(self.device)
+        """The system of the run description, on this process's device; compiled in place with ``compile``."""
+        system = builders.build_system(self.description).to(self.device)
+        if self.config.compile:
+            builders.compile_system(system, self.device)
+        return system
 
     def _autocast(self):
         return torch.autocast(device_type=self.device.type, dtype=self.amp_dtype, enabled=self.use_amp)
@@ -314,8 +317,13 @@ class Trainer:
         """
         self.state.step += 1
         batch = _to_device(batch, self.device)
-        with self._autocast():
-            res = compute_losses(self.system, batch, self.weights)
+        try:
+            with self._autocast():
+                res = compute_losses(self.system, batch, self.weights)
+        except Exception as exc:  # with --compile the networks are compiled on their first call
+            if self.config.compile and builders.is_compile_error(exc):
+                raise builders.compile_failure(exc) from exc
+            raise
         values = {**{k: v for k, v in res.terms.items() if k != "total"}, "total": res.total}
         bad = [k for k, v in values.items() if not torch.isfinite(v.detach()).all()]
         logged: Optional[Dict[str, float]] = None
@@ -497,8 +505,16 @@ class Trainer:
 
 
 def train(config: TrainConfig, progress: bool = True) -> TrainResult:
-    """Train the preset of ``config`` on its shard set; see the module docstring for the outputs."""
+    """Train the preset of ``config`` on its shard set; see the module docstring for the outputs.
+
+    ``config.threads`` (when set) is applied first (:func:`savo.runtime.set_threads`); ``savo train``
+    sets all cores when it is not.
+    """
     config.validate()
+    if config.threads is not None:
+        from savo.runtime import set_threads
+
+        set_threads(config.threads)
     ctx = setup(config.device)
     try:
         trainer = Trainer(config, ctx, progress)
