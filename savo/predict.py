@@ -183,7 +183,7 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     summary = PredictSummary(out, checkpoint_note or f"checkpoint {checkpoint}", len(paths), notes)
     bar = dict(unit="image", disable=not progress, dynamic_ncols=True)
     if folder is not None:
-        run = run_system(system, source, paths, want_depth=True, progress=progress)
+        run = run_system(system, source, paths, want_depth=True, progress=progress, batch=batch_size)
         for path, disp in tqdm(list(zip(paths, run.disps)), desc="savo predict: writing", **bar):
             write_outputs(out, path, read_image(path), disp)
         from savo.eval.run import plot_trajectories

@@ -30,10 +30,20 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
                      method: Optional[str] = None, depth: bool = False, split_file: Optional[Path] = None,
                      depth_dir: Optional[Path] = None, align: str = "sim3", device: str = "auto",
                      out: "Path | str | None" = None, segment_lengths: "str | Sequence[float] | None" = None,
-                     settings: Optional["Settings"] = None, **_ignored) -> str:
-    """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths)."""
+                     settings: Optional["Settings"] = None, threads: Optional[int] = None,
+                     batch: Optional[int] = None, **_ignored) -> str:
+    """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths).
+
+    ``threads``: torch's CPU threads (None: all cores), set before anything else;
+    ``batch``: frames per network pass of a checkpoint's inference (None: savo.eval.infer.DEFAULT_BATCH).
+    """
     from savo.defaults import choose_checkpoint, kitti_tree, results_folder
+    from savo.eval.infer import DEFAULT_BATCH, check_batch
+    from savo.runtime import set_threads
     from savo.settings import load_settings
+
+    set_threads(threads)
+    batch = check_batch(DEFAULT_BATCH if batch is None else batch)
 
     settings = settings if settings is not None else load_settings()
     if depth:
@@ -50,17 +60,29 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
                 raise ConfigError("--depth-dir goes with --depth --seq; the Eigen split (--split-file) is scored "
                                   "against LiDAR, so drop one of them.")
             return _depth_split(kitti_tree(settings, data_root, "raw", "savo eval --depth"), split_file, choice,
-                                out, device)
+                                out, device, batch)
         return _depth_dense(kitti_tree(settings, data_root, "odometry", "savo eval --depth"), seq, depth_dir,
-                            choice, out, device)
+                            choice, out, device, batch)
     if seq is None:
         raise ConfigError("savo eval needs --seq (the odometry sequence to score, e.g. 09); pass it.")
     if depth_dir is not None or split_file is not None:
         raise ConfigError("--split-file and --depth-dir go with --depth; add --depth or drop them.")
-    return _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths)
+    return _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
+                 batch)
 
 
-def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths) -> str:
+def _speed(result) -> list:
+    """The inference line of a result that holds the figures (a checkpoint's), else nothing."""
+    if not result.get("inference_frames"):
+        return []
+    threads = f", {result['threads']} threads" if result.get("threads") else ""
+    batch = f", batch {result['inference_batch']}" if result.get("inference_batch") else ""
+    return ["", f"inference: {result['inference_frames']} frames in {result['inference_s']:.1f} s "
+                f"({result['frames_per_s']:.1f} frames/s{batch}{threads})"]
+
+
+def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
+          batch) -> str:
     from savo.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.run import (evaluate_sequence, find_sequence, format_table, parse_lengths,
                                predictor_for)
@@ -73,7 +95,7 @@ def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, devic
     elif run is not None:
         raise ConfigError("--run picks a checkpoint to score; --poses and --method score something else, so pass "
                           "one of them.")
-    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device)
+    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device, batch=batch)
     tree = kitti_tree(settings, data_root, "odometry", "savo eval")
     stream = find_sequence(tree.value, seq)
     out = Path(out) if out is not None else results_folder(choice)
@@ -83,6 +105,7 @@ def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, devic
               f"{result['gt_length_m']:.1f} m), {align} alignment", "", format_table({name: result})]
     if result["kitti_note"]:
         lines += ["", f"note: {result['kitti_note']}."]
+    lines += _speed(result)
     lines += ["", f"wrote {out / (stream.sequence + '.json')}, {out / ('pred_' + stream.sequence + '.txt')}, "
                   f"{out / ('trajectory_' + stream.sequence + '.png')}"]
     return "\n".join(lines)
@@ -93,25 +116,26 @@ def _where(tree, choice) -> str:
     return f"{what}; {choice.note}." if choice is not None else f"{what}."
 
 
-def _depth_split(tree, split_file, choice, out: Path, device: str) -> str:
+def _depth_split(tree, split_file, choice, out: Path, device: str, batch: int) -> str:
     from savo.eval.run import depth_predictor, format_depth_table, run_depth_eval
 
-    result = run_depth_eval(tree.value, split_file, depth_predictor(choice.path, device), out)
+    result = run_depth_eval(tree.value, split_file, depth_predictor(choice.path, device, batch), out)
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of {split_file}, {result['crop']} crop, median scaling",
-                      "", format_depth_table(result, choice.path.name), "", f"wrote {out / 'depth.json'}"])
+                      "", format_depth_table(result, choice.path.name), *_speed({**result, "inference_batch": batch}),
+                      "", f"wrote {out / 'depth.json'}"])
 
 
-def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, device: str) -> str:
+def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, device: str, batch: int) -> str:
     from savo.eval.infer import evaluate_depth_on_stream
     from savo.eval.run import find_sequence, format_depth_table, write_json
 
     stream = find_sequence(tree.value, seq)
-    result = evaluate_depth_on_stream(choice.path, stream, depth_dir=depth_dir, device=device)
+    result = evaluate_depth_on_stream(choice.path, stream, depth_dir=depth_dir, device=device, batch=batch)
     result["checkpoint"] = str(choice.path)
     target = out / f"depth_{stream.sequence}.json"
     write_json(target, result)
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of sequence {stream.sequence} against the dense depth in "
                       f"{result['depth_dir']}, {result['crop']} crop, median scaling",
-                      "", format_depth_table(result, choice.path.name), "", f"wrote {target}"])
+                      "", format_depth_table(result, choice.path.name), *_speed(result), "", f"wrote {target}"])

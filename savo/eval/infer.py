@@ -17,11 +17,16 @@ points of camera t into camera t−1, so the trajectory composes as
 A stream runs through :meth:`SavoSystem.predict_stream` of the checkpoint's
 system, whatever its kind: the sequential model goes frame by frame carrying
 the LSTM state, the snippet model (``sfmlearner``) reads each step off the
-snippet centred on its target (savo.train.snippet).
+snippet centred on its target (savo.train.snippet). ``batch`` (default
+:data:`DEFAULT_BATCH`) frames go through DispNet (and PoseNet, and the flow
+encoder) per pass; the LSTM still steps frame by frame, and the results equal
+those of ``batch=1`` to float rounding (tested to 1e-5). The Eigen protocol's
+depth predictor batches test frames the same way (:func:`depth_predictor`).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
@@ -30,6 +35,9 @@ import numpy as np
 
 from savo.errors import CheckpointError, DataError, ShardError, file_error
 from savo.prep.manifest import prep_record, read_manifest
+
+#: Frames per network pass of checkpoint inference (``savo eval --batch``).
+DEFAULT_BATCH = 16
 
 
 @dataclass(frozen=True)
@@ -113,10 +121,25 @@ class FrameSource:
 
 @dataclass
 class StreamRun:
-    """What one pass over a stream gives: T_w_c (N, 4, 4) and, if asked, disparities (N, H, W) at training size."""
+    """What one pass over a stream gives: T_w_c (N, 4, 4) and, if asked, disparities (N, H, W) at training size;
+    ``seconds`` of the whole pass (reading frames, flow and networks) and the ``batch`` it ran with."""
 
     poses: np.ndarray
     disps: Optional[np.ndarray]
+    seconds: float = 0.0
+    batch: int = 1
+
+    @property
+    def frames_per_s(self) -> float:
+        return len(self.poses) / self.seconds if self.seconds > 0 else float("nan")
+
+    def info(self) -> Dict[str, Any]:
+        """The inference figures a results JSON records: frames, seconds, frames/s, batch, threads."""
+        import torch
+
+        return {"inference_frames": len(self.poses), "inference_s": self.seconds,
+                "frames_per_s": self.frames_per_s, "inference_batch": self.batch,
+                "threads": torch.get_num_threads()}
 
 
 def compose(T_src_tgt: Sequence[np.ndarray]) -> np.ndarray:
@@ -127,17 +150,30 @@ def compose(T_src_tgt: Sequence[np.ndarray]) -> np.ndarray:
     return np.stack(poses)
 
 
+def check_batch(batch: Any) -> int:
+    """``batch`` as a frame count; ConfigError naming --batch unless a positive integer."""
+    from savo.errors import ConfigError
+
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ConfigError(f"--batch {batch} is invalid: it is the number of frames per network pass, so pass a "
+                          f"positive whole number such as {DEFAULT_BATCH}.")
+    return batch
+
+
 def run_system(system, source: FrameSource, paths: Sequence["Path | str"], want_depth: bool = False,
-               progress: bool = True) -> StreamRun:
-    """Run ``system`` (eval mode) over the frames ``paths`` in order (its ``predict_stream``)."""
+               progress: bool = True, batch: int = DEFAULT_BATCH) -> StreamRun:
+    """Run ``system`` (eval mode) over the frames ``paths`` in order (its ``predict_stream``), ``batch`` frames
+    per network pass."""
     import torch
 
     if len(paths) == 0:
         raise DataError("The stream holds no frames; give a sequence with images.")
+    batch = check_batch(batch)
+    start = time.perf_counter()
     with torch.no_grad():
-        run = system.predict_stream(source.sequence(paths, "inference", progress), want_depth)
+        run = system.predict_stream(source.sequence(paths, "inference", progress), want_depth, batch=batch)
     disps = run.disp[0].numpy() if want_depth else None
-    return StreamRun(compose(run.T_src_tgt[0].double().numpy()), disps)
+    return StreamRun(compose(run.T_src_tgt[0].double().numpy()), disps, time.perf_counter() - start, batch)
 
 
 def load(checkpoint: "Path | str", device: str = "auto"):
@@ -151,10 +187,10 @@ def load(checkpoint: "Path | str", device: str = "auto"):
 
 
 def predict_trajectory(checkpoint: "Path | str", stream, device: str = "auto",
-                       progress: bool = True) -> np.ndarray:
+                       progress: bool = True, batch: int = DEFAULT_BATCH) -> np.ndarray:
     """(N, 4, 4) T_w_c of every frame of ``stream`` (first = I, in the network's scale)."""
     system, source = load(checkpoint, device)
-    return run_system(system, source, stream.image_paths, progress=progress).poses
+    return run_system(system, source, stream.image_paths, progress=progress, batch=batch).poses
 
 
 def disp_to_depth(disp: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
@@ -166,20 +202,20 @@ def disp_to_depth(disp: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
 
 
 def predict_stream(checkpoint: "Path | str", stream, device: str = "auto",
-                   progress: bool = True) -> Tuple[np.ndarray, List[np.ndarray]]:
+                   progress: bool = True, batch: int = DEFAULT_BATCH) -> Tuple[np.ndarray, List[np.ndarray]]:
     """One pass over ``stream``: (N, 4, 4) T_w_c and the depth of each frame at its original size."""
     from savo.kitti import stream_image_size
 
     system, source = load(checkpoint, device)
-    run = run_system(system, source, stream.image_paths, want_depth=True, progress=progress)
+    run = run_system(system, source, stream.image_paths, want_depth=True, progress=progress, batch=batch)
     size = stream_image_size(stream)
     return run.poses, [disp_to_depth(d, size) for d in run.disps]
 
 
 def predict_depth_sequence(checkpoint: "Path | str", stream, device: str = "auto",
-                           progress: bool = True) -> List[np.ndarray]:
+                           progress: bool = True, batch: int = DEFAULT_BATCH) -> List[np.ndarray]:
     """Depth (up to scale) of each frame of ``stream`` at its original image size, the LSTM state carried."""
-    return predict_stream(checkpoint, stream, device=device, progress=progress)[1]
+    return predict_stream(checkpoint, stream, device=device, progress=progress, batch=batch)[1]
 
 
 def previous_frames(image_path: "Path | str", count: int) -> List[Path]:
@@ -201,23 +237,51 @@ def previous_frames(image_path: "Path | str", count: int) -> List[Path]:
     return found[::-1]
 
 
-def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> Callable[[Path], np.ndarray]:
+def depth_predictor(checkpoint: "Path | str", device: str = "auto",
+                    batch: int = DEFAULT_BATCH) -> Callable[[Path], np.ndarray]:
     """``image_path -> H×W depth`` at the image's original size, for :func:`savo.eval.run.run_depth_eval`.
 
     Sequential presets first run the up to ``seq_len − 1`` frames before the test frame in
     its folder (where they exist) through the sequence model, from a fresh state.
+    The callable's ``many(paths)`` gives the depths of a list of test frames, ``batch`` at a
+    time: frames whose windows (history + frame) have the same length go through the
+    networks side by side (the batch dimension), each from its own fresh state, which gives
+    what one call per frame gives.
     """
     from savo.kitti.images import png_size
 
     system, source = load(checkpoint, device)
     history = system.history_frames
+    batch = check_batch(batch)
 
     def predict(image_path: Path) -> np.ndarray:
-        paths = previous_frames(image_path, history) + [Path(image_path)]
-        run = run_system(system, source, paths, want_depth=True, progress=False)
-        size = png_size(image_path) if Path(image_path).suffix.lower() == ".png" else _image_size(image_path)
-        return disp_to_depth(run.disps[-1], size)
+        return many([image_path])[0]
 
+    def many(image_paths: Sequence["Path | str"]) -> List[np.ndarray]:
+        import torch
+
+        windows = [previous_frames(p, history) + [Path(p)] for p in image_paths]
+        found: Dict[int, np.ndarray] = {}
+        by_length: Dict[int, List[int]] = {}
+        for i, window in enumerate(windows):
+            by_length.setdefault(len(window), []).append(i)
+        for members in by_length.values():
+            for group in range(0, len(members), batch):
+                idx = members[group:group + batch]
+                inputs = [list(source.sequence(windows[i], progress=False)) for i in idx]
+                frames = [(torch.cat([w[t][0] for w in inputs], 0),
+                           None if inputs[0][t][1] is None else torch.cat([w[t][1] for w in inputs], 0))
+                          for t in range(len(inputs[0]))]
+                with torch.no_grad():
+                    run = system.predict_stream(iter(frames), True, batch=len(frames))
+                for k, i in enumerate(idx):
+                    path = Path(image_paths[i])
+                    size = png_size(path) if path.suffix.lower() == ".png" else _image_size(path)
+                    found[i] = disp_to_depth(run.disp[k, -1].numpy(), size)
+        return [found[i] for i in range(len(windows))]
+
+    predict.many = many  # type: ignore[attr-defined]
+    predict.batch = batch  # type: ignore[attr-defined]
     return predict
 
 
@@ -266,15 +330,24 @@ def dense_depth_dir(stream) -> Optional[Path]:
 
 def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path | str | None" = None,
                              device: str = "auto", crop: str = DENSE_CROP, max_depth: float = 80.0,
-                             progress: bool = True) -> Dict[str, Any]:
+                             progress: bool = True, batch: int = DEFAULT_BATCH) -> Dict[str, Any]:
     """Depth errors of a checkpoint on every frame of ``stream`` against dense depth PNGs.
 
-    Runs :func:`predict_depth_sequence`, then :func:`score_depths_on_stream`.
+    Runs :func:`predict_depth_sequence`, then :func:`score_depths_on_stream`; the result also holds
+    ``inference_frames``, ``inference_s``, ``frames_per_s`` (the prediction pass) and ``inference_batch``.
     """
+    import torch
+
     gt_dir = _dense_dir_or_error(stream, depth_dir)
     depth_gt_paths(stream, gt_dir)  # missing ground truth fails before the prediction runs
-    preds = predict_depth_sequence(checkpoint, stream, device=device, progress=progress)
-    return score_depths_on_stream(stream, preds, gt_dir, crop=crop, max_depth=max_depth)
+    start = time.perf_counter()
+    preds = predict_depth_sequence(checkpoint, stream, device=device, progress=progress, batch=batch)
+    seconds = time.perf_counter() - start
+    result = score_depths_on_stream(stream, preds, gt_dir, crop=crop, max_depth=max_depth)
+    result.update({"inference_frames": len(preds), "inference_s": seconds,
+                   "frames_per_s": len(preds) / seconds if seconds > 0 else float("nan"),
+                   "inference_batch": batch, "threads": torch.get_num_threads()})
+    return result
 
 
 def read_dense_depths(stream, depth_dir: "Path | str | None" = None) -> Tuple[Path, List[np.ndarray]]:

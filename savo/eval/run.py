@@ -143,18 +143,23 @@ def poses_file(path: "Path | str") -> TrajectoryPredictor:
     return predict
 
 
-def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto") -> TrajectoryPredictor:
-    """A predictor running a savo checkpoint through :func:`savo.eval.infer.predict_trajectory`."""
-    def predict(stream) -> np.ndarray:
-        from savo.eval.infer import predict_trajectory
+def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto", batch: Optional[int] = None
+                         ) -> TrajectoryPredictor:
+    """A predictor running a savo checkpoint over the stream (:func:`savo.eval.infer.run_system`, ``batch``
+    frames per network pass); its info adds the inference figures (frames, seconds, frames/s, batch, threads)."""
+    def predict(stream) -> "tuple[np.ndarray, dict]":
+        from savo.eval.infer import DEFAULT_BATCH, load, run_system
 
-        return predict_trajectory(Path(checkpoint), stream, device=device)
+        system, source = load(Path(checkpoint), device)
+        run = run_system(system, source, stream.image_paths, batch=batch or DEFAULT_BATCH)
+        return run.poses, run.info()
 
     return predict
 
 
 def predictor_for(*, poses: Optional[Path] = None, method: Optional[str] = None,
-                  checkpoint: Optional[Path] = None, device: str = "auto") -> "tuple[str, TrajectoryPredictor]":
+                  checkpoint: Optional[Path] = None, device: str = "auto",
+                  batch: Optional[int] = None) -> "tuple[str, TrajectoryPredictor]":
     """(method name, predictor) for exactly one of ``--poses``, ``--method``, ``--checkpoint``."""
     given = [name for name, v in (("--poses", poses), ("--method", method), ("--checkpoint", checkpoint)) if v]
     if len(given) != 1:
@@ -168,7 +173,7 @@ def predictor_for(*, poses: Optional[Path] = None, method: Optional[str] = None,
         return "zero", zero_motion
     if method:
         raise ConfigError(f"Unknown --method {method!r}; use orb or zero.")
-    return f"checkpoint:{Path(checkpoint).name}", checkpoint_predictor(checkpoint, device)
+    return f"checkpoint:{Path(checkpoint).name}", checkpoint_predictor(checkpoint, device, batch)
 
 
 # --------------------------------------------------------------------------- scoring
@@ -267,11 +272,12 @@ def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: 
 
 
 # --------------------------------------------------------------------------- depth
-def depth_predictor(checkpoint: "Path | str", device: str = "auto") -> DepthPredictor:
-    """A depth predictor from a savo checkpoint, :func:`savo.eval.infer.depth_predictor`."""
-    from savo.eval.infer import depth_predictor as from_checkpoint
+def depth_predictor(checkpoint: "Path | str", device: str = "auto", batch: Optional[int] = None) -> DepthPredictor:
+    """A depth predictor from a savo checkpoint, :func:`savo.eval.infer.depth_predictor` (``batch`` test frames
+    per network pass)."""
+    from savo.eval.infer import DEFAULT_BATCH, depth_predictor as from_checkpoint
 
-    return from_checkpoint(Path(checkpoint), device=device)
+    return from_checkpoint(Path(checkpoint), device=device, batch=batch or DEFAULT_BATCH)
 
 
 def format_depth_table(result: Mapping[str, object], label: str = "depth") -> str:
@@ -284,18 +290,34 @@ def format_depth_table(result: Mapping[str, object], label: str = "depth") -> st
 
 def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_depth: DepthPredictor,
                    out: "Path | str", crop: str = "garg") -> Dict[str, object]:
-    """Eigen depth protocol over a split file with ``predict_depth``; writes ``<out>/depth.json``."""
+    """Eigen depth protocol over a split file with ``predict_depth``; writes ``<out>/depth.json``.
+
+    A predictor with a ``many(paths)`` method (savo's checkpoint predictor) is given the test
+    frames in groups of its ``batch``; any other is called once per frame. The result adds
+    ``inference_frames``, ``inference_s`` and ``frames_per_s`` of the predictions.
+    """
+    import time
+
     from tqdm import tqdm
 
     from savo.eval.depth import check_split_frames, depth_ground_truth, evaluate_depth_maps, parse_split_file
 
     entries = parse_split_file(split_file)
     check_split_frames(data_root, entries, split_file)
-    gts, preds = [], []
-    for entry in tqdm(entries, desc="depth", unit="frame"):
-        gts.append(depth_ground_truth(data_root, entry))
-        preds.append(np.asarray(predict_depth(entry.image_path(Path(data_root)))))
+    paths = [entry.image_path(Path(data_root)) for entry in entries]
+    many = getattr(predict_depth, "many", None)
+    group = int(getattr(predict_depth, "batch", 1)) if many is not None else 1
+    gts, preds, seconds = [], [], 0.0
+    with tqdm(total=len(entries), desc="depth", unit="frame") as bar:
+        for i in range(0, len(entries), group):
+            gts += [depth_ground_truth(data_root, entry) for entry in entries[i:i + group]]
+            start = time.perf_counter()
+            got = many(paths[i:i + group]) if many is not None else [predict_depth(paths[i])]
+            preds += [np.asarray(d) for d in got]
+            seconds += time.perf_counter() - start
+            bar.update(len(got))
     result = evaluate_depth_maps(gts, preds, crop=crop)
-    result.update({"split_file": str(split_file), "crop": crop})
+    result.update({"split_file": str(split_file), "crop": crop, "inference_frames": len(preds),
+                   "inference_s": seconds, "frames_per_s": len(preds) / seconds if seconds > 0 else float("nan")})
     write_json(Path(out) / "depth.json", result)
     return result

@@ -17,7 +17,10 @@ consecutive poses; by default the composed side is detached
 
 Streaming (:meth:`SequentialSystem.predict_step`) runs the same networks one
 frame at a time, the LSTM state carried in ``state["lstm"]``, so a stream gives
-what one batched pass over it gives.
+what one batched pass over it gives. :meth:`SequentialSystem.predict_stream`
+gives the same in chunks of ``batch`` frames: the flow encoder, DispNet and
+PoseNet take a chunk's frames in one pass, the LSTM steps through the chunk's
+codes in order, its state carried from chunk to chunk.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from savo.geometry import pose_vec_to_mat
 from savo.train import losses as L
 from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
-from savo.train.system import LossWeights, SavoSystem
+from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, chunks
 
 
 class SequentialSystem(SavoSystem):
@@ -135,6 +138,44 @@ class SequentialSystem(SavoSystem):
             return disp, eye, state
         pose, _ = self.pose_net(prev_rgb, rgb, disp, with_mask=False)
         return disp, pose_vec_to_mat(pose), state
+
+    @torch.no_grad()
+    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16) -> StreamPrediction:
+        """:meth:`predict_step` over a stream, ``batch`` frames per pass of the convolutional networks.
+
+        Within a chunk the flow codes come from one FlowEncoder pass, the LSTM runs over them
+        in order from the carried state, then DispNet sees the chunk's frames with their
+        contexts in one pass and PoseNet the chunk's (previous, current) pairs in another.
+        The first frame of the stream gets a zero context and no pose, as in predict_step.
+        """
+        state: Any = None
+        prev: Optional[torch.Tensor] = None  # the last frame of the previous chunk
+        steps, disps = [], []
+        for chunk in chunks(frames, batch):
+            rgb = torch.stack([x for x, _ in chunk], 1)  # B×n×3×H×W
+            b, n = rgb.shape[:2]
+            first = prev is None  # this chunk starts the stream: its first frame has no flow, context 0
+            flows = [f for _, f in chunk[1:]] if first else [f for _, f in chunk]
+            ctx = rgb.new_zeros(b, n, self.context_dim)
+            if flows:
+                codes = self.flow_encoder(torch.stack(flows, 1).flatten(0, 1)).reshape(b, len(flows), -1)
+                if self.sequence is not None:
+                    codes, state = self.sequence(codes, state)
+                ctx[:, n - len(flows):] = codes
+            disp = self.disp_net(rgb.flatten(0, 1), ctx.flatten(0, 1))[0].reshape(b, n, 1, *rgb.shape[-2:])
+            chain = rgb if first else torch.cat([prev[:, None], rgb], 1)  # frames with the one before each
+            cur_disp = disp[:, 1:] if first else disp
+            if chain.shape[1] > 1:
+                pose, _ = self.pose_net(chain[:, :-1].flatten(0, 1), chain[:, 1:].flatten(0, 1),
+                                        cur_disp.flatten(0, 1), with_mask=False)
+                steps.append(pose_vec_to_mat(pose).reshape(b, chain.shape[1] - 1, 4, 4).float().cpu())
+            if want_depth:
+                disps.append(disp[:, :, 0].float().cpu())
+            prev = rgb[:, -1]
+        if prev is None:
+            raise ValueError("predict_stream needs at least one frame")
+        T_all = torch.cat(steps, 1) if steps else torch.zeros(prev.shape[0], 0, 4, 4)
+        return StreamPrediction(T_all, torch.cat(disps, 1) if want_depth else None)
 
     @torch.no_grad()
     def first_frame_disparity(self, rgb: torch.Tensor) -> torch.Tensor:

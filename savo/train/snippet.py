@@ -31,7 +31,7 @@ from savo.errors import ConfigError
 from savo.geometry import compose, invert_se3, pose_vec_to_mat
 from savo.train.models import SfMDispNet, SfMPoseNet
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
-from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction
+from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, chunks
 
 
 class SnippetSystem(SavoSystem):
@@ -104,21 +104,34 @@ class SnippetSystem(SavoSystem):
         return disp, T_all[:, -1], state
 
     @torch.no_grad()
-    def predict_stream(self, frames: Frames, want_depth: bool = False) -> StreamPrediction:
-        """Centred snippets over the whole stream (module docstring); every frame's disparity on its own."""
+    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16) -> StreamPrediction:
+        """Centred snippets over the whole stream (module docstring); every frame's disparity on its own.
+
+        ``batch`` snippets go through PoseNet, and ``batch`` frames through DispNet, per pass.
+        """
         images = [rgb for rgb, _ in frames]
         n, length = len(images), self.cfg.seq_len
         if n == 0:
             raise ValueError("predict_stream needs at least one frame")
+        b = images[0].shape[0]
         padded = images + [images[-1]] * max(0, length - n)
         c = length // 2
         steps = []
-        for t in range(1, n):
-            start = min(max(t - c, 0), len(padded) - length)
-            T_cons = self.snippet_poses(torch.stack(padded[start:start + length], 1))[0]
-            steps.append(T_cons[:, t - 1 - start].float().cpu())
-        T_all = torch.stack(steps, 1) if steps else torch.zeros(images[0].shape[0], 0, 4, 4)
-        disp = torch.stack([self.disp_net(x)[0][:, 0].float().cpu() for x in images], 1) if want_depth else None
+        for group in chunks([(t, None) for t in range(1, n)], batch):
+            targets = [t for t, _ in group]
+            starts = [min(max(t - c, 0), len(padded) - length) for t in targets]
+            snippets = torch.cat([torch.stack(padded[s:s + length], 1) for s in starts], 0)  # (k·B)×L×3×H×W
+            T_cons = self.snippet_poses(snippets)[0].reshape(len(targets), b, length - 1, 4, 4)
+            picked = [T_cons[i, :, t - 1 - s] for i, (t, s) in enumerate(zip(targets, starts))]
+            steps.append(torch.stack(picked, 1).float().cpu())
+        T_all = torch.cat(steps, 1) if steps else torch.zeros(b, 0, 4, 4)
+        disp = None
+        if want_depth:
+            parts = []
+            for group in chunks([(x, None) for x in images], batch):
+                x = torch.stack([img for img, _ in group], 1)  # B×k×3×H×W
+                parts.append(self.disp_net(x.flatten(0, 1))[0].reshape(b, len(group), *x.shape[-2:]).float().cpu())
+            disp = torch.cat(parts, 1)
         return StreamPrediction(T_all, disp)
 
     @torch.no_grad()

@@ -264,10 +264,12 @@ class SavoSystem(nn.Module):
         return {}
 
     @torch.no_grad()
-    def predict_stream(self, frames: Frames, want_depth: bool = False) -> StreamPrediction:
+    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 1) -> StreamPrediction:
         """Run a whole stream of ``(rgb B×3×H×W, flow into it B×2×H×W or None)`` frames in order.
 
-        The default carries ``predict_step``'s state from frame to frame.
+        ``batch``: frames per network pass where the networks allow it (the result does not
+        depend on it beyond float rounding; both kinds override this). The default carries
+        ``predict_step``'s state from frame to frame.
         """
         return stream_by_steps(self, frames, want_depth)
 
@@ -318,6 +320,20 @@ class SavoSystem(nn.Module):
                 loss = loss + weights.gradient_penalty * L.gradient_penalty(disc, real, fake)
             return loss
         return L.lsgan_discriminator_loss(disc(real), disc(fake))
+
+
+def chunks(frames: Frames, size: int) -> Iterator[List[Tuple[torch.Tensor, Optional[torch.Tensor]]]]:
+    """Consecutive lists of ``size`` frames of a stream (the last one shorter); ValueError for size < 1."""
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+        raise ValueError(f"batch must be a positive integer, got {size!r}")
+    chunk: List[Tuple[torch.Tensor, Optional[torch.Tensor]]] = []
+    for frame in frames:
+        chunk.append(frame)
+        if len(chunk) == size:
+            yield chunk
+            chunk = []
+    if chunk:
+        yield chunk
 
 
 def stream_by_steps(system: Any, frames: Frames, want_depth: bool = False) -> StreamPrediction:

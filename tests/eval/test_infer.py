@@ -107,7 +107,7 @@ class _ForwardStub:
     def init_state(self):
         return {}
 
-    def predict_stream(self, frames, want_depth=False):
+    def predict_stream(self, frames, want_depth=False, batch=1):  # batch: the interface's, unused here
         from savo.train.system import stream_by_steps
 
         return stream_by_steps(self, frames, want_depth)
@@ -377,3 +377,79 @@ def test_eval_depth_split_end_to_end_on_raw_layout(trained, tmp_path, capsys):
     assert dense_depth_dir(stream) == raw / drive / "depth_02" / "data"
     dense = evaluate_depth_on_stream(trained["ckpt"], stream, device="cpu", progress=False)
     assert dense["images"] == 4 and 0 < dense["abs_rel"] < 10
+
+
+# --------------------------------------------------------------------------- batched inference
+def _frames(trained, stream, size=PREP_SIZE):
+    from savo.eval.infer import FramePrep, FrameSource
+
+    source = FrameSource(FramePrep(PREP_SIZE, size, "farneback", {}), "cpu")
+    return source, list(source.sequence(stream.image_paths, progress=False))
+
+
+@pytest.mark.parametrize("batch", [1, 3, 16])
+def test_batched_sequential_stream_equals_frame_by_frame(trained, stream01, batch):
+    # the frame-by-frame reference is predict_step with its state carried (stream_by_steps)
+    from savo.train.checkpoint import load_system
+    from savo.train.system import stream_by_steps
+
+    system, _ = load_system(trained["ckpt"], "cpu")
+    _, frames = _frames(trained, stream01)
+    ref = stream_by_steps(system, iter(frames), want_depth=True)
+    got = system.predict_stream(iter(frames), want_depth=True, batch=batch)
+    assert got.T_src_tgt.shape == (1, FRAMES - 1, 4, 4) and got.disp.shape == ref.disp.shape
+    np.testing.assert_allclose(got.T_src_tgt.numpy(), ref.T_src_tgt.numpy(), atol=1e-5)
+    np.testing.assert_allclose(got.disp.numpy(), ref.disp.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_batched_sfmlearner_stream_equals_unbatched(trained, stream01):
+    import torch
+
+    from savo.train.system import ModelConfig, SavoSystem
+
+    torch.manual_seed(1)
+    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
+    _, frames = _frames(trained, stream01)
+    one = system.predict_stream(iter(frames), want_depth=True, batch=1)
+    with torch.no_grad():  # DispNet on each frame alone
+        alone = torch.stack([system.disp_net(x)[0][:, 0] for x, _ in frames], 1)
+    for batch in (3, 16):
+        got = system.predict_stream(iter(frames), want_depth=True, batch=batch)
+        np.testing.assert_allclose(got.T_src_tgt.numpy(), one.T_src_tgt.numpy(), atol=1e-5)
+        np.testing.assert_allclose(got.disp.numpy(), alone.numpy(), rtol=1e-5, atol=1e-5)
+    assert np.abs(one.T_src_tgt[0, :, :3, 3].numpy()).max() > 1e-6
+
+
+def test_depth_predictor_many_equals_one_window_at_a_time(trained, stream01):
+    from savo.eval.infer import depth_predictor, predict_depth_sequence
+
+    paths = stream01.image_paths
+    chosen = [paths[6], paths[0], paths[5], paths[1], paths[7]]  # windows of 3, 1, 3, 2 and 3 frames
+    predict = depth_predictor(trained["ckpt"], device="cpu", batch=2)
+    got = predict.many(chosen)
+    for path, depth in zip(chosen, got):
+        i = paths.index(path)
+        window = dataclasses.replace(stream01, image_paths=paths[max(0, i - 2):i + 1],
+                                     frame_numbers=stream01.frame_numbers[max(0, i - 2):i + 1])
+        want = predict_depth_sequence(trained["ckpt"], window, device="cpu", progress=False, batch=1)[-1]
+        assert depth.shape == want.shape
+        np.testing.assert_allclose(depth, want, rtol=1e-5)
+
+
+def test_eval_reports_frames_per_second_and_rejects_a_bad_batch(trained, tmp_path, capsys):
+    out = tmp_path / "res"
+    code, cap = _run_main(["eval", "--data-root", trained["root"], "--seq", "01", "--checkpoint", trained["ckpt"],
+                           "--device", "cpu", "--out", out, "--segment-lengths", "1,2", "--batch", "4",
+                           "--threads", "1"], capsys)
+    assert code == 0, cap.err
+    result = json.loads((out / "01.json").read_text())
+    assert result["inference_frames"] == FRAMES and result["inference_batch"] == 4 and result["threads"] == 1
+    assert result["inference_s"] > 0
+    assert result["frames_per_s"] == pytest.approx(FRAMES / result["inference_s"])
+    assert "frames/s" in cap.out
+    for bad in ("0", "-2"):
+        code, cap = _run_main(["eval", "--data-root", trained["root"], "--seq", "01", "--checkpoint",
+                               trained["ckpt"], "--device", "cpu", "--out", out, "--batch", bad], capsys)
+        assert code == 2
+        lines = cap.err.strip().splitlines()
+        assert len(lines) == 1 and f"--batch {bad}" in lines[0] and "Traceback" not in cap.err
