@@ -1,21 +1,29 @@
-"""Forward+backward time per step and peak memory of every ablation preset.
+"""Seconds per training step and peak memory of the ablation presets, per image size and thread count.
 
-    python bench/model.py                       # 416×128, batch 4, seq len 9, CPU (+ CUDA when present)
-    python bench/model.py --reps 1 --warmup 0 --presets sfmlearner,full --device cpu
+    python bench/model.py                                   # sfmlearner and full, 128x64 and 416x128, 1 and 2 threads
+    python bench/model.py --presets all --sizes 416x128 --threads 2 --seq-len 9
+    python bench/model.py --sizes 128x64 --threads 1 --compile      # eager and torch.compile side by side
+    python bench/model.py --sizes 128x64 --profile                  # torch.profiler top costs of one step
 
 One step = ``compute_losses`` + backward of the total, plus the critic's loss
 and backward for GAN presets (no optimiser update). Inputs are random images
-and flows (the cost does not depend on the content). On CPU every preset runs
-in its own subprocess and the memory column is that process's peak resident
-set size (weights, activations and the Python/torch runtime together); on
-CUDA it is ``torch.cuda.max_memory_allocated``. ``sfmlearner`` runs one
-snippet of ``seq_len`` frames (its PoseNet takes seq_len − 1 sources).
+and flows (the cost does not depend on the content). Every measurement runs in
+a fresh subprocess whose torch threads are set (savo.runtime.set_threads)
+before its first torch operation; the memory column is that process's peak
+resident set size on CPU (weights, activations and the Python/torch runtime
+together), ``torch.cuda.max_memory_allocated`` on CUDA. ``sfmlearner`` runs
+one snippet of ``--sfm-seq-len`` frames (3 by default, as SfMLearner), the
+sequential presets windows of ``--seq-len`` frames (3 by default: the same
+frames per window, so the ratio to sfmlearner compares equal inputs). The
+machine's load average is printed before and after, since other work on a
+shared machine slows every row.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -32,15 +40,18 @@ def _batch(b: int, n: int, w: int, h: int, device: str):
 
 
 def measure(preset: str, device: str, size, batch: int, seq_len: int, width: float, reps: int,
-            warmup: int) -> Dict[str, float]:
-    """Seconds per step (mean over ``reps``) and peak memory (MiB) for one preset on one device."""
+            warmup: int, compiled: bool = False, profile: bool = False) -> Dict[str, object]:
+    """Seconds per step (mean over ``reps``), peak memory (MiB) and, with ``profile``, the top costs of one step."""
     import torch
 
+    from savo.train.builders import compile_system
     from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
 
     torch.manual_seed(0)
     w, h = size
     system = SavoSystem(preset, ModelConfig(width_mult=width, size=(w, h), seq_len=seq_len)).to(device)
+    if compiled:
+        compile_system(system, device)
     weights = LossWeights()
     data = _batch(batch, seq_len, w, h, device)
 
@@ -55,11 +66,13 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
         if device == "cuda":
             torch.cuda.synchronize()
 
+    t0 = time.perf_counter()
     for _ in range(warmup):
         step()
+    sync()
+    first = (time.perf_counter() - t0) / max(1, warmup)
     if device == "cuda":
         torch.cuda.reset_peak_memory_stats()
-    sync()
     t0 = time.perf_counter()
     for _ in range(reps):
         step()
@@ -70,62 +83,140 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
     else:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
     params = sum(p.numel() for p in system.parameters()) / 1e6
-    return {"preset": preset, "device": device, "s_per_step": seconds, "peak_mib": peak, "params_m": params}
+    row: Dict[str, object] = {"preset": preset, "device": device, "size": f"{w}x{h}", "seq_len": seq_len,
+                              "threads": torch.get_num_threads(), "compiled": compiled, "s_per_step": seconds,
+                              "first_step_s": first, "peak_mib": peak, "params_m": params}
+    if profile:
+        from torch.profiler import ProfilerActivity
+        from torch.profiler import profile as torch_profile
+
+        with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+            step()
+        total = sum(e.self_cpu_time_total for e in prof.key_averages())
+        top = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)[:8]
+        row["profile"] = [{"op": e.key, "self_s": e.self_cpu_time_total / 1e6, "share": e.self_cpu_time_total / total,
+                           "calls": e.count} for e in top]
+        row["modules"] = module_costs(system, step)
+    return row
 
 
-def _run_cpu_subprocess(preset: str, args: argparse.Namespace) -> Dict[str, float]:
-    cmd = [sys.executable, __file__, "--one", preset, "--device", "cpu", "--size", args.size,
-           "--batch", str(args.batch), "--seq-len", str(args.seq_len), "--width-mult", str(args.width_mult),
-           "--reps", str(args.reps), "--warmup", str(args.warmup)]
+def module_costs(system, step) -> Dict[str, float]:
+    """Forward seconds of each network of ``system`` in one step (forward hooks; backward not split)."""
+    spent: Dict[str, float] = {}
+    handles = []
+    for name, module in system.named_children():
+        def pre(_m, _inp, name=name):
+            spent.setdefault(name, 0.0)
+            spent[name + ".t0"] = time.perf_counter()
+
+        def post(_m, _inp, _out, name=name):
+            spent[name] += time.perf_counter() - spent.pop(name + ".t0")
+
+        handles += [module.register_forward_pre_hook(pre), module.register_forward_hook(post)]
+    try:
+        step()
+    finally:
+        for h in handles:
+            h.remove()
+    return spent
+
+
+def _run_subprocess(preset: str, args: argparse.Namespace, size: str, threads: int, compiled: bool,
+                    profile: bool) -> Dict[str, object]:
+    seq_len = args.sfm_seq_len if preset == "sfmlearner" else args.seq_len
+    cmd = [sys.executable, __file__, "--one", preset, "--device", "cpu", "--sizes", size, "--batch", str(args.batch),
+           "--seq-len", str(seq_len), "--width-mult", str(args.width_mult), "--reps", str(args.reps),
+           "--warmup", str(args.warmup), "--threads", str(threads)]
+    cmd += ["--compile"] if compiled else []
+    cmd += ["--profile"] if profile else []
     out = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def table(rows: List[Dict[str, float]]) -> str:
-    """Plain-text table of the measurements."""
-    lines = [f"{'preset':<20} {'device':<6} {'s/step':>8} {'peak MiB':>9} {'params M':>9}"]
+def table(rows: List[Dict[str, object]]) -> str:
+    """Plain-text table of the measurements, with each row's ratio to sfmlearner at the same size and threads."""
+    base = {(r["size"], r["threads"], r["compiled"]): r["s_per_step"] for r in rows if r["preset"] == "sfmlearner"}
+    lines = [f"{'preset':<20} {'size':>8} {'L':>2} {'thr':>3} {'compile':>7} {'s/step':>8} {'× sfm':>6} "
+             f"{'1st step s':>10} {'peak MiB':>9} {'params M':>9}"]
     for r in rows:
-        lines.append(f"{r['preset']:<20} {r['device']:<6} {r['s_per_step']:>8.3f} {r['peak_mib']:>9.0f} "
-                     f"{r['params_m']:>9.2f}")
+        ref = base.get((r["size"], r["threads"], r["compiled"]))
+        ratio = f"{r['s_per_step'] / ref:6.2f}" if ref else f"{'–':>6}"
+        lines.append(f"{r['preset']:<20} {r['size']:>8} {r['seq_len']:>2} {r['threads']:>3} "
+                     f"{'yes' if r['compiled'] else 'no':>7} {r['s_per_step']:>8.3f} {ratio} "
+                     f"{r['first_step_s']:>10.2f} {r['peak_mib']:>9.0f} {r['params_m']:>9.2f}")
+    return "\n".join(lines)
+
+
+def profile_text(rows: List[Dict[str, object]]) -> str:
+    """The profiled rows: top operators by self CPU time, and forward seconds per network."""
+    lines = []
+    for r in rows:
+        if "profile" not in r:
+            continue
+        lines.append(f"{r['preset']} at {r['size']}, L {r['seq_len']}, {r['threads']} thread(s), "
+                     f"{r['s_per_step']:.3f} s/step:")
+        for p in r["profile"]:
+            lines.append(f"  {p['op']:<40} {p['self_s']:7.3f} s  {100 * p['share']:5.1f} %  {p['calls']:>5} calls")
+        lines.append("  forward per network: " + ", ".join(f"{k} {v:.3f} s" for k, v in r["modules"].items()))
     return "\n".join(lines)
 
 
 def main(argv: List[str] | None = None) -> None:
-    from savo.train.presets import PRESETS
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--size", default="416x128", help="WxH")
+    p.add_argument("--sizes", default="128x64,416x128", help="comma-separated WxH")
+    p.add_argument("--threads", default="1,2", help="comma-separated thread counts")
     p.add_argument("--batch", type=int, default=4)
-    p.add_argument("--seq-len", type=int, default=9)
+    p.add_argument("--seq-len", type=int, default=3, help="window of the sequential presets")
+    p.add_argument("--sfm-seq-len", type=int, default=3, help="snippet length of sfmlearner")
     p.add_argument("--width-mult", type=float, default=1.0)
-    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--reps", type=int, default=2)
     p.add_argument("--warmup", type=int, default=1)
-    p.add_argument("--presets", default=",".join(PRESETS))
-    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
+    p.add_argument("--presets", default="sfmlearner,full", help="comma-separated, or all")
+    p.add_argument("--compile", action="store_true", help="also measure torch.compile'd networks")
+    p.add_argument("--profile", action="store_true", help="torch.profiler top costs of one step (first size, 1 thread)")
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--one", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    size = tuple(int(v) for v in args.size.lower().split("x"))
+    sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes.split(",")]
     if args.one:
-        r = measure(args.one, args.device, size, args.batch, args.seq_len, args.width_mult, args.reps, args.warmup)
-        print(json.dumps(r))
-        return
-    import torch
-    from tqdm import tqdm
+        from savo.runtime import set_threads
 
-    devices = ["cpu"] if args.device in ("auto", "cpu") else []
-    if args.device == "cuda" or (args.device == "auto" and torch.cuda.is_available()):
-        devices.append("cuda")
-    jobs = [(d, n) for d in devices for n in args.presets.split(",")]
+        set_threads(int(args.threads))  # before the first torch operation of this process
+        print(json.dumps(measure(args.one, args.device, sizes[0], args.batch, args.seq_len, args.width_mult,
+                                 args.reps, args.warmup, args.compile, args.profile)))
+        return
+    from savo.train.presets import PRESETS
+
+    presets = list(PRESETS) if args.presets == "all" else args.presets.split(",")
+    threads = [int(t) for t in args.threads.split(",")]
+    load_before = os.getloadavg()
     rows = []
-    for device, name in tqdm(jobs, desc="bench", unit="preset"):
-        if device == "cpu":
-            rows.append(_run_cpu_subprocess(name, args))
-        else:
-            rows.append(measure(name, device, size, args.batch, args.seq_len, args.width_mult, args.reps,
-                                args.warmup))
-    print(f"size {args.size}, batch {args.batch}, seq len {args.seq_len}, width {args.width_mult}, "
-          f"reps {args.reps}, torch {torch.__version__}, {torch.get_num_threads()} CPU threads")
+    if args.device == "cuda":
+        for name in presets:
+            seq_len = args.sfm_seq_len if name == "sfmlearner" else args.seq_len
+            for size in sizes:
+                rows.append(measure(name, "cuda", size, args.batch, seq_len, args.width_mult, args.reps, args.warmup))
+    else:
+        for size in args.sizes.split(","):
+            for n in threads:
+                for name in presets:
+                    for compiled in ([False, True] if args.compile else [False]):
+                        profile = args.profile and n == 1 and size == args.sizes.split(",")[0] and not compiled
+                        rows.append(_run_subprocess(name, args, size, n, compiled, profile))
+                        print(f"  {name} {size} {n} thread(s){' compiled' if compiled else ''}: "
+                              f"{rows[-1]['s_per_step']:.3f} s/step", file=sys.stderr, flush=True)
+    import torch
+
+    print(f"batch {args.batch}, width {args.width_mult}, reps {args.reps} after {args.warmup} warm-up, "
+          f"torch {torch.__version__}, {os.cpu_count()} CPUs; load average before "
+          f"{', '.join(f'{v:.2f}' for v in load_before)}, after {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print(table(rows))
+    if args.profile:
+        print(profile_text(rows))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "load_before": load_before, "load_after": os.getloadavg()}, f, indent=1)
 
 
 if __name__ == "__main__":
