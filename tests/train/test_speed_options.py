@@ -61,26 +61,6 @@ def test_compiled_run_saves_the_uncompiled_state_dict(one_window, tmp_path, monk
         assert torch.equal(system.state_dict()[name], value), name
 
 
-@pytest.mark.skipif(not hasattr(torch, "compile"), reason="torch.compile is missing")
-def test_a_real_compiled_step_gives_the_eager_loss(one_window, tmp_path):
-    try:
-        builders.check_compile("cpu")
-    except ConfigError as exc:
-        pytest.skip(f"torch.compile cannot compile here: {exc}")
-    from savo.train.system import compute_losses
-
-    trainer = _trainer(one_window, tmp_path / "run", ablation="sfmlearner", compile=True)
-    batch = next(iter(torch.utils.data.DataLoader(trainer.train_set, batch_size=1,
-                                                  collate_fn=collate_windows)))
-    builders.seed_everything(0)
-    eager = builders.build_system(trainer.description)
-    eager.load_state_dict(trainer.system.state_dict())
-    want = compute_losses(eager, batch, trainer.weights).terms
-    got = compute_losses(trainer.system, batch, trainer.weights).terms
-    for k in want:
-        assert float(got[k]) == pytest.approx(float(want[k]), rel=1e-4, abs=1e-6), k
-
-
 class _Failed(Exception):
     """Stands in for torch's BackendCompilerFailed (its module is set to dynamo's below)."""
 

@@ -1,0 +1,104 @@
+"""The same batch gives the same losses whatever the speed options: thread count, batched inference,
+torch.compile, and the code before and after the speed work of issue 13.
+
+The reference values were computed with savo at d964c58 (before issue 13's remaining speed changes),
+torch 2.13 on x86-64, one thread: a change to the networks or losses that moves them is a change to what
+savo learns, and must be made on purpose (update them with the reason in the commit).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from savo.runtime import available_cores
+from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+
+BEFORE = {  # compute_losses(...).terms of _system(preset, n) on _batch(n)
+    "sfmlearner": {"photometric": 0.030856922268867493, "mask_reg": 0.6930994987487793,
+                   "smooth": 0.14075332880020142, "total": 0.1272483766078949},
+    "full": {"photometric": 0.02960546500980854, "mask_reg": 0.6930241584777832, "smooth": 0.15047763288021088,
+             "trajectory": 3.0992578103905544e-06, "gan": 1.6665116548538208, "total": 0.14297375082969666},
+    "flow-lstm-wgan-tc": {"photometric": 0.026923857629299164, "mask_reg": 0.6930224299430847,
+                          "smooth": 0.15059542655944824, "trajectory": 5.3826975090487394e-06,
+                          "gan": -4.185458692518296e-06, "total": 0.12429757416248322},
+}
+WINDOW = {"sfmlearner": 3, "full": 3, "flow-lstm-wgan-tc": 5}
+
+
+def _batch(n, plane):
+    seqs = [plane(n, (64, 32), seed) for seed in (11, 12)]
+    rgb = torch.from_numpy(np.stack([s["rgb"] for s in seqs])).permute(0, 1, 4, 2, 3).float() / 255
+    flow = torch.from_numpy(np.stack([s["flow"] for s in seqs])).permute(0, 1, 4, 2, 3).float()
+    return {"rgb": rgb, "flow": flow, "K": torch.from_numpy(np.stack([s["K"] for s in seqs])).float()}
+
+
+def _system(preset, n):
+    torch.manual_seed(0)
+    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n)).train()
+
+
+def _terms(system, batch):
+    return {k: float(v) for k, v in compute_losses(system, batch, LossWeights()).terms.items()}
+
+
+def _same(got, want):
+    assert set(got) == set(want)
+    for k in want:
+        assert got[k] == pytest.approx(want[k], rel=1e-4, abs=1e-7), (k, got[k], want[k])
+
+
+@pytest.mark.parametrize("preset", list(BEFORE))
+def test_losses_are_those_before_the_speed_work(preset, plane):
+    n = WINDOW[preset]
+    _same(_terms(_system(preset, n), _batch(n, plane)), BEFORE[preset])
+
+
+@pytest.mark.skipif(available_cores() < 2, reason="one core")
+def test_thread_count_does_not_change_losses_or_gradients(plane):
+    preset, n = "full", WINDOW["full"]  # every kind of network: flow encoder, LSTM, DispNet, PoseNet, PatchGAN
+    batch = {k: v[:1] for k, v in _batch(n, plane).items()}
+    results = []
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        system = _system(preset, n)
+        out = compute_losses(system, batch, LossWeights())
+        out.total.backward()
+        grad = torch.cat([p.grad.flatten() for p in system.generator_parameters() if p.grad is not None])
+        results.append(({k: float(v) for k, v in out.terms.items()}, grad))
+    torch.set_num_threads(1)
+    _same(results[1][0], results[0][0])
+    torch.testing.assert_close(results[1][1], results[0][1], rtol=1e-4, atol=1e-7)
+
+
+@pytest.mark.parametrize("preset", ["sfmlearner", "full"])
+def test_batched_inference_gives_the_unbatched_stream(preset, plane):
+    # a stream of 7 frames in chunks of 1, 2, 3 and 16: the chunk boundaries fall everywhere
+    n = WINDOW[preset]
+    system = _system(preset, n).eval()
+    seq = _batch(7, plane)
+    frames = [(seq["rgb"][:1, t], None if t == 0 else seq["flow"][:1, t - 1]) for t in range(7)]
+    ref = system.predict_stream(iter(frames), want_depth=True, batch=1)
+    for batch in (2, 3, 16):
+        got = system.predict_stream(iter(frames), want_depth=True, batch=batch)
+        torch.testing.assert_close(got.T_src_tgt, ref.T_src_tgt, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(got.disp, ref.disp, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.skipif(os.environ.get("SAVO_TEST_COMPILE") != "1",
+                    reason="compiling the networks takes minutes on a CPU: set SAVO_TEST_COMPILE=1")
+@pytest.mark.parametrize("preset", ["sfmlearner"])
+def test_compiled_networks_give_the_eager_losses(preset, plane):
+    from savo.errors import ConfigError
+    from savo.train.builders import check_compile, compile_system
+
+    try:
+        check_compile("cpu")
+    except ConfigError as exc:
+        pytest.skip(str(exc))
+    n = WINDOW[preset]
+    system = compile_system(_system(preset, n))
+    _same(_terms(system, _batch(n, plane)), BEFORE[preset])
