@@ -44,13 +44,14 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
     """Seconds per step (mean over ``reps``), peak memory (MiB) and, with ``profile``, the top costs of one step."""
     import torch
 
-    from savo.train.builders import compile_system
     from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
 
     torch.manual_seed(0)
     w, h = size
     system = SavoSystem(preset, ModelConfig(width_mult=width, size=(w, h), seq_len=seq_len)).to(device)
     if compiled:
+        from savo.train.builders import compile_system
+
         compile_system(system, device)
     weights = LossWeights()
     data = _batch(batch, seq_len, w, h, device)
@@ -122,26 +123,32 @@ def module_costs(system, step) -> Dict[str, float]:
 
 
 def _run_subprocess(preset: str, args: argparse.Namespace, size: str, threads: int, compiled: bool,
-                    profile: bool) -> Dict[str, object]:
+                    profile: bool, tree: "str | None" = None) -> Dict[str, object]:
     seq_len = args.sfm_seq_len if preset == "sfmlearner" else args.seq_len
     cmd = [sys.executable, __file__, "--one", preset, "--device", "cpu", "--sizes", size, "--batch", str(args.batch),
            "--seq-len", str(seq_len), "--width-mult", str(args.width_mult), "--reps", str(args.reps),
            "--warmup", str(args.warmup), "--threads", str(threads)]
     cmd += ["--compile"] if compiled else []
     cmd += ["--profile"] if profile else []
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    env = dict(os.environ, PYTHONPATH=tree) if tree else None
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    row["code"] = "before" if tree else "this"
+    return row
 
 
 def table(rows: List[Dict[str, object]]) -> str:
     """Plain-text table of the measurements, with each row's ratio to sfmlearner at the same size and threads."""
-    base = {(r["size"], r["threads"], r["compiled"]): r["s_per_step"] for r in rows if r["preset"] == "sfmlearner"}
-    lines = [f"{'preset':<20} {'size':>8} {'L':>2} {'thr':>3} {'compile':>7} {'s/step':>8} {'× sfm':>6} "
+    def key(r):
+        return r["size"], r["threads"], r["compiled"], r.get("code", "this")
+
+    base = {key(r): r["s_per_step"] for r in rows if r["preset"] == "sfmlearner"}
+    lines = [f"{'preset':<20} {'code':>6} {'size':>8} {'L':>2} {'thr':>3} {'compile':>7} {'s/step':>8} {'× sfm':>6} "
              f"{'1st step s':>10} {'peak MiB':>9} {'params M':>9}"]
     for r in rows:
-        ref = base.get((r["size"], r["threads"], r["compiled"]))
+        ref = base.get(key(r))
         ratio = f"{r['s_per_step'] / ref:6.2f}" if ref else f"{'–':>6}"
-        lines.append(f"{r['preset']:<20} {r['size']:>8} {r['seq_len']:>2} {r['threads']:>3} "
+        lines.append(f"{r['preset']:<20} {r.get('code', 'this'):>6} {r['size']:>8} {r['seq_len']:>2} {r['threads']:>3} "
                      f"{'yes' if r['compiled'] else 'no':>7} {r['s_per_step']:>8.3f} {ratio} "
                      f"{r['first_step_s']:>10.2f} {r['peak_mib']:>9.0f} {r['params_m']:>9.2f}")
     return "\n".join(lines)
@@ -175,12 +182,21 @@ def main(argv: List[str] | None = None) -> None:
     p.add_argument("--compile", action="store_true", help="also measure torch.compile'd networks")
     p.add_argument("--profile", action="store_true", help="torch.profiler top costs of one step (first size, 1 thread)")
     p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    p.add_argument("--before", help="also measure the savo package of this source tree (e.g. an older commit's "
+                   "`git archive`), row by row beside this one")
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--one", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes.split(",")]
     if args.one:
-        from savo.runtime import set_threads
+        try:
+            from savo.runtime import set_threads
+        except ImportError:  # a savo from before --threads (--before): set torch's threads directly
+            def set_threads(n):
+                import torch
+
+                torch.set_num_threads(n)
+                torch.set_num_interop_threads(n)
 
         set_threads(int(args.threads))  # before the first torch operation of this process
         print(json.dumps(measure(args.one, args.device, sizes[0], args.batch, args.seq_len, args.width_mult,
@@ -201,6 +217,10 @@ def main(argv: List[str] | None = None) -> None:
         for size in args.sizes.split(","):
             for n in threads:
                 for name in presets:
+                    if args.before:
+                        rows.append(_run_subprocess(name, args, size, n, False, False, args.before))
+                        print(f"  {name} {size} {n} thread(s) before: {rows[-1]['s_per_step']:.3f} s/step",
+                              file=sys.stderr, flush=True)
                     for compiled in ([False, True] if args.compile else [False]):
                         profile = args.profile and n == 1 and size == args.sizes.split(",")[0] and not compiled
                         rows.append(_run_subprocess(name, args, size, n, compiled, profile))
