@@ -4,6 +4,7 @@
     python bench/model.py --presets all --sizes 416x128 --threads 2 --seq-len 9
     python bench/model.py --sizes 128x64 --threads 1 --compile      # eager and torch.compile side by side
     python bench/model.py --sizes 128x64 --profile                  # torch.profiler top costs of one step
+    git archive OLD savo | tar -x -C /tmp/old && python bench/model.py --before /tmp/old   # before / after rows
 
 One step = ``compute_losses`` + backward of the total, plus the critic's loss
 and backward for GAN presets (no optimiser update). Inputs are random images
