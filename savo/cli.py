@@ -83,7 +83,10 @@ def cli(ctx: click.Context, debug: bool) -> None:
 @click.option("--overwrite", is_flag=True, help="Replace the contents of a non-empty --out.")
 @click.option("--workers", type=int, default=1, show_default=True,
               help="Processes rendering frames (the output bytes do not depend on it).")
-def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
+@click.option("--masks", is_flag=True,
+              help="Also write a mask of the independently moving cars beside each depth map "
+                   "(moving_02/ or moving_2/, 255 = moving).")
+def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, masks):
     """Render a synthetic street world in a real KITTI layout, with exact ground truth.
 
     \b
@@ -93,7 +96,7 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
     """
     synthesize = _library("savo.synth", "synthesize", "synth")
     summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
-                         seed=seed, stereo=stereo, overwrite=overwrite, workers=workers)
+                         seed=seed, stereo=stereo, overwrite=overwrite, workers=workers, masks=masks)
     click.echo(str(summary))
 
 

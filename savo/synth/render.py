@@ -1,253 +1,214 @@
-"""Ray casting of the street world, one image column at a time (numpy).
+"""Ray casting of the street world (numpy): exact depth, then shading (:mod:`savo.synth.shade`).
 
-Conventions: the camera is level (its y axis points straight down, world
-z up), so every ray of image column u shares one horizontal direction and
-differs only in slope. Each column is cast once in 2-D against the box
-footprints (slab test), then every pixel of the column resolves the nearest
-box whose height interval its ray crosses, or the road plane z = 0. Pixel
-(u, v) is the ray through the integer image coordinates (u, v), i.e.
-direction K^-1 (u, v, 1). Depth is metres along the camera z axis; sky
-(nothing within ``MAX_RANGE``) has depth 0. Shading is Lambertian under a
-fixed sun, identical in every frame; textures are functions of the world
-point (see :mod:`savo.synth.noise`), plus mild seeded sensor noise.
+Conventions: pixel (u, v) is the ray through the integer image coordinates
+(u, v), direction ``R K^-1 (u, v, 1)`` in the world. A ray is described by
+its unit horizontal direction (dx, dy) and its ``slope`` (dz per horizontal
+metre), so a point on it at horizontal distance t is ``C + t (dx, dy,
+slope)`` and its depth along the camera z axis is ``t / L`` with L the
+horizontal length of ``R K^-1 (u, v, 1)``. Depth is metres along z; sky
+(nothing within ``MAX_RANGE`` horizontal metres) has depth 0.
+
+Casting: the terrain first (:func:`savo.synth.terrain.ground_hit`). Boxes:
+each image column's rays span a narrow wedge of horizontal directions (all
+of them when the camera is level); a box is a candidate of a column when
+its angular extent overlaps the wedge, candidates are taken nearest first,
+and a column stops collecting behind a box that both edges of its wedge
+enter and whose top is above every ray of the column there (all boxes
+farther than that are hidden). Each candidate is then intersected exactly,
+pixel by pixel: a 2-D slab test against the footprint, then the ray against
+the box's bottom and top planes.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from savo.synth import noise as nz
-from savo.synth.world import (BUILDING, CANOPY, CAR, CRATE, LANE, PAVEMENT, POLE, ROAD, ROAD_HALF,
-                              TRUNK, World)
+from savo.synth.terrain import ground_hit
+from savo.synth.world import BUILDING, Boxes, World
 
 MAX_RANGE = 150.0       # horizontal range of the rays, m; beyond is sky
-SUN = np.array([0.35, 0.5, 0.79]) / np.linalg.norm([0.35, 0.5, 0.79])
 NOISE_SIGMA = 1.0       # sensor noise, grey levels (of 255)
+GROUND = -1             # ``box`` of a pixel that sees the ground
+SKY = -2
+# face ids: 0 / 1 side faces with normal along a1 / a2, 2 top plane, 4 bottom plane, 3 ground
+FACE_TOP, FACE_GROUND, FACE_BOTTOM = 2, 3, 4
 
 
-def _column_hits(world: World, C: np.ndarray, Dn: np.ndarray, s_top: np.ndarray):
-    """2-D slab test of every column ray against the boxes near the camera, sorted by entry distance.
+@dataclass
+class Rays:
+    """Per-pixel ray geometry of one view (H, W arrays) and the camera centre."""
+    C: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    slope: np.ndarray
+    L: np.ndarray
 
-    Returns box indices (W, K), entry/exit distances (W, K) (inf where none),
-    and the entry axis (W, K) (0: face across the heading, 1: face along it).
-    """
-    rel = world.box_c - C[:2]
-    radius = np.hypot(world.box_h[:, 0], world.box_h[:, 1])
-    dist = np.hypot(rel[:, 0], rel[:, 1])
-    fwd = Dn.mean(0)
-    near = (dist - radius < MAX_RANGE) & (rel @ fwd > -radius - 1.0)
-    idx = np.nonzero(near)[0]
-    cs = world.box_cs[idx]
-    a1, a2 = cs, np.stack([-cs[:, 1], cs[:, 0]], 1)
-    o = C[:2] - world.box_c[idx]
-    o1 = (o * a1).sum(1)
-    o2 = (o * a2).sum(1)
-    d1 = Dn @ a1.T                                    # (W, N)
-    d2 = Dn @ a2.T
-    h1, h2 = world.box_h[idx, 0], world.box_h[idx, 1]
+
+def camera_rays(T_w_c: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> Rays:
+    W, H = size
+    R = np.asarray(T_w_c, np.float64)[:3, :3]
+    xu = (np.arange(W) - K[0, 2]) / K[0, 0]
+    yv = (np.arange(H) - K[1, 2]) / K[1, 1]
+    D = R[:, 0] * xu[None, :, None] + R[:, 1] * yv[:, None, None] + R[:, 2]
+    L = np.hypot(D[..., 0], D[..., 1])
+    return Rays(np.asarray(T_w_c, np.float64)[:3, 3].copy(), D[..., 0] / L, D[..., 1] / L, D[..., 2] / L, L)
+
+
+def _slab2d(o1, o2, d1, d2, h1, h2):
+    """Entry/exit horizontal distance of rays o + t d through |l1| <= h1, |l2| <= h2, and the entry axis."""
     with np.errstate(divide="ignore", invalid="ignore"):
         r1 = 1.0 / np.where(np.abs(d1) < 1e-12, 1e-12, d1)
         r2 = 1.0 / np.where(np.abs(d2) < 1e-12, 1e-12, d2)
         ta, tb = (-h1 - o1) * r1, (h1 - o1) * r1
         tc, td = (-h2 - o2) * r2, (h2 - o2) * r2
-    in1, out1 = np.minimum(ta, tb), np.maximum(ta, tb)
-    in2, out2 = np.minimum(tc, td), np.maximum(tc, td)
-    tin = np.maximum(in1, in2)
-    tout = np.minimum(out1, out2)
-    axis = (in2 > in1).astype(np.int8)
-    hit = (tin < tout) & (tin > 0.05) & (tin < MAX_RANGE)
-    tin = np.where(hit, tin, np.inf)
-    order = np.argsort(tin, axis=1, kind="stable")
-    kmax = max(1, int(hit.sum(1).max()) if hit.size else 1)
-    order = order[:, :kmax]
-    tin = np.take_along_axis(tin, order, 1)
-    tout = np.take_along_axis(tout, order, 1)
-    axis = np.take_along_axis(axis, order, 1)
-    boxes = idx[order] if idx.size else np.zeros_like(order)
-    # a box standing on the ground and taller than the highest ray of the column at its entry hides all behind it
-    z = world.box_z[boxes]
-    block = np.isfinite(tin) & (z[..., 0] <= 0) & (z[..., 1] >= C[2] + s_top[:, None] * tin)
-    first = np.where(block.any(1), block.argmax(1), kmax - 1)
-    keep = np.arange(kmax)[None] <= first[:, None]
-    tin = np.where(keep, tin, np.inf)
-    k = max(1, int((np.isfinite(tin)).sum(1).max()))
-    return boxes[:, :k], tin[:, :k], tout[:, :k], axis[:, :k]
+    in1, in2 = np.minimum(ta, tb), np.minimum(tc, td)
+    t_in = np.maximum(in1, in2)
+    t_out = np.minimum(np.maximum(ta, tb), np.maximum(tc, td))
+    return t_in, t_out, in2 > in1
 
 
-def cast(world: World, T_w_c: np.ndarray, K: np.ndarray, size: tuple[int, int]):
-    """Geometry of one view: (t, box, face, slope, Dn, L) per pixel; t = horizontal distance (inf = sky).
+def _candidates(boxes: Boxes, rays: Rays):
+    """Candidate (column, box) pairs, nearest box first within a column, and each box's distance bounds.
 
-    face: 0/1 side face across/along the box heading, 2 top or bottom, 3 road plane.
+    Returns (uu, bb, dmin, dmax): column and box index of every pair, and the smallest and largest
+    horizontal distance from the camera to each box's footprint.
     """
-    W, H = size
-    R, C = T_w_c[:3, :3], T_w_c[:3, 3]
-    if abs(R[2, 1] + 1.0) > 1e-9:
-        raise ValueError("the synthetic renderer needs a level camera (camera y = world -z)")
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    xu = (np.arange(W) - cx) / fx
-    yv = (np.arange(H) - cy) / fy
-    Dh = xu[:, None] * R[:2, 0][None] + R[:2, 2][None]      # (W, 2) horizontal direction per column
-    L = np.hypot(Dh[:, 0], Dh[:, 1])
-    Dn = Dh / L[:, None]
-    slope = -yv[:, None] / L[None, :]                        # (H, W) dz per horizontal metre
-    boxes, tin, tout, axis = _column_hits(world, C, Dn, slope[0])
-    best = np.full((H, W), np.inf, np.float32)
-    box = np.full((H, W), -1, np.int64)
-    face = np.full((H, W), 3, np.int8)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv_s = (1.0 / slope).astype(np.float32)          # +-inf on a row exactly at the horizon
-        up = (slope > 0)[:, :1]                           # (H, 1): the sign of the slope is per row
-        level = (slope == 0)[:, :1]
-        tin32, tout32 = tin.astype(np.float32), tout.astype(np.float32)
-        for k in range(tin.shape[1]):
-            z = world.box_z[boxes[:, k]] - C[2]
-            live = np.isfinite(tin[:, k])
-            if not live.any():
-                continue
-            # rows whose rays can cross the box: slopes through the corners of its (t, z) rectangle
-            tk, to = tin[live, k], np.minimum(tout[live, k], 1e9)
-            corner = np.stack([z[live, 0] / tk, z[live, 0] / to, z[live, 1] / tk, z[live, 1] / to])
-            span = L[live] * fy
-            r0 = max(int(np.floor((cy - corner.max(0) * span).min())) - 1, 0)
-            r1 = min(int(np.ceil((cy - corner.min(0) * span).max())) + 2, H)
-            if r0 >= r1:
-                continue
-            rows = slice(r0, r1)
-            A, B = z[:, 0].astype(np.float32)[None], z[:, 1].astype(np.float32)[None]
-            # z-slab entry/exit distances: rising rays meet z0 first, falling rays z1
-            inv = inv_s[rows]
-            lo = np.where(up[rows], A * inv, B * inv)
-            hi = np.where(up[rows], B * inv, A * inv)
-            if level[rows].any():
-                inside = (A <= 0) & (B >= 0)
-                lo = np.where(level[rows], np.where(inside, -np.inf, np.inf), lo)
-                hi = np.where(level[rows], np.inf, hi)
-            t_in = tin32[:, k][None]
-            th = np.maximum(t_in, lo)
-            ok = (th <= np.minimum(tout32[:, k][None], hi)) & (th < best[rows])
-            best[rows] = np.where(ok, th, best[rows])
-            box[rows] = np.where(ok, boxes[:, k][None], box[rows])
-            face[rows] = np.where(ok, np.where(lo > t_in, 2, axis[:, k][None]), face[rows])
-        best = best.astype(np.float64)
-        tg = np.where(slope < 0, -C[2] / slope, np.inf)
-    ground = (tg < best) & (tg < MAX_RANGE)
-    best = np.where(ground, tg, best)
-    box = np.where(ground, -1, box)
-    face = np.where(ground, 3, face)
-    return best, box, face, slope, Dn, L
+    C = rays.C
+    H, W = rays.dx.shape
+    f = np.array([rays.dx[H // 2, W // 2], rays.dy[H // 2, W // 2]], np.float64)
+    f /= np.hypot(f[0], f[1])
+    lf = np.array([-f[1], f[0]])
+    a1 = boxes.cs
+    a2 = np.stack([-a1[:, 1], a1[:, 0]], 1)
+    o = C[:2] - boxes.c
+    o1, o2 = np.einsum("ij,ij->i", o, a1), np.einsum("ij,ij->i", o, a2)
+    q = np.maximum(np.abs(np.stack([o1, o2], 1)) - boxes.h, 0.0)
+    dmin = np.hypot(q[:, 0], q[:, 1])
+    corners = np.stack([boxes.c + sx * boxes.h[:, :1] * a1 + sy * boxes.h[:, 1:] * a2
+                        for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))], 1) - C[:2]
+    front = (corners @ f > 0).any(1)
+    near = np.nonzero((dmin < MAX_RANGE) & (dmin > 1e-3) & front)[0]
+    near = near[np.argsort(dmin[near], kind="stable")]
+    dmax = np.sqrt((corners ** 2).sum(-1)).max(1)
+    none = np.zeros(0, np.int64)
+    if near.size == 0:
+        return none, none, dmin, dmax
+    cn = corners[near]
+    rel_c = boxes.c[near] - C[:2]
+    phi_c = np.arctan2(rel_c @ lf, rel_c @ f)
+    delta = np.arctan2(rel_c[:, None, 0] * cn[..., 1] - rel_c[:, None, 1] * cn[..., 0],
+                       (rel_c[:, None] * cn).sum(-1))
+    lo, hi = phi_c + delta.min(1), phi_c + delta.max(1)
+    phi = np.arctan2(rays.dx * lf[0] + rays.dy * lf[1], rays.dx * f[0] + rays.dy * f[1])
+    w_lo, w_hi = phi.min(0), phi.max(0)
+    over = (lo[None] <= w_hi[:, None]) & (hi[None] >= w_lo[:, None])       # (W, n), boxes nearest first
+    uu, kk = np.nonzero(over)
+    bb = near[kk]
+    # occlusion: a tall level box entered by both edge rays of a column hides everything beyond it
+    t_max_in = np.zeros(uu.size)
+    both = np.ones(uu.size, bool)
+    for edge in (w_lo, w_hi):
+        e = np.cos(edge)[uu, None] * f + np.sin(edge)[uu, None] * lf
+        t_in, t_out, _ = _slab2d(o1[bb], o2[bb], np.einsum("ij,ij->i", e, a1[bb]),
+                                 np.einsum("ij,ij->i", e, a2[bb]), boxes.h[bb, 0], boxes.h[bb, 1])
+        both &= (t_in < t_out) & (t_in > 0)
+        t_max_in = np.maximum(t_max_in, t_in)
+    s_top = np.maximum(rays.slope.max(0), 0.0)
+    tall = (boxes.mat[bb] == BUILDING) & (boxes.z[bb, 1] >= C[2] + s_top[uu] * t_max_in)
+    block = np.full(W, np.inf)
+    np.minimum.at(block, uu[both & tall], t_max_in[both & tall])
+    keep = dmin[bb] <= block[uu]
+    return uu[keep], bb[keep], dmin, dmax
 
 
-def _shade(world: World, P: np.ndarray, box: np.ndarray, face: np.ndarray, fp: np.ndarray,
-           normal: np.ndarray) -> np.ndarray:
-    """Albedo (…, 3) of surface points P (…, 3) from their material and texture."""
-    n_pix = P.shape[0]
-    col = np.zeros((n_pix, 3), np.float32)
-    mat = np.where(box >= 0, world.box_mat[np.maximum(box, 0)], ROAD)
-    # in-face coordinates: horizontal coordinate along the face, and z (top faces: both local axes)
-    bc = world.box_c[np.maximum(box, 0)]
-    cs = world.box_cs[np.maximum(box, 0)]
-    rel = P[:, :2] - bc
-    l1 = rel[:, 0] * cs[:, 0] + rel[:, 1] * cs[:, 1]
-    l2 = -rel[:, 0] * cs[:, 1] + rel[:, 1] * cs[:, 0]
-    a = np.where(face == 0, l2, l1)
-    b = np.where(face == 2, l2, P[:, 2])
-    base = world.box_color[np.maximum(box, 0)]
-    bid = world.box_id[np.maximum(box, 0)]
-    z = P[:, 2]
-
-    m = mat == ROAD
-    if m.any():
-        s, d = world.road_coords(P[m, :2])
-        f = fp[m]
-        ad = np.abs(d)
-        tex = 0.30 + nz.fbm(s, d, f, world.seed, 0.7, 5) * 0.25 + nz.fbm(d, s, f, world.seed + 1, 6.0, 3) * 0.2
-        road = ad < ROAD_HALF
-        dash = nz.band(d, -0.08, 0.08, f) * nz.periodic_band(s, 9.0, 0.0, 3.0, f)
-        line = nz.band(ad, LANE - 0.06, LANE + 0.06, f)
-        mark = np.clip(dash + line, 0, 1) * road
-        asphalt = np.stack([tex, tex, tex * 1.03], 1)
-        grass = np.stack([0.22 + tex * 0.4, 0.35 + tex * 0.5, 0.12 + tex * 0.2], 1)
-        c = np.where(road[:, None], asphalt, grass)
-        col[m] = c * (1 - mark[:, None]) + np.array([0.85, 0.85, 0.8], np.float32) * mark[:, None]
-
-    m = mat == BUILDING
-    if m.any():
-        aa, zz, f, sd = a[m], b[m], fp[m], bid[m]
-        storey = 3.2
-        win = (nz.periodic_band(zz, storey, 0.9, 2.3, f) * nz.periodic_band(aa + (sd % 7) * 0.37, 2.8, 0.6, 1.9, f)
-               * nz.band(zz, 0.8, world.box_z[box[m], 1] - 0.6, f))
-        course = 1 - 0.35 * nz.periodic_band(zz, 0.3, 0.0, 0.04, f)
-        brick = 1 + nz.fbm(aa, zz, f, 11 + world.seed, 0.4, 5) * 0.6 + nz.fbm(aa, zz + 17.0, f, 3, 3.3, 3) * 0.35
-        wall = base[m] * (brick * course)[:, None]
-        glass = np.array([0.12, 0.16, 0.22], np.float32) * (1 + nz.fbm(aa, zz, f, 5, 0.8, 3))[:, None]
-        col[m] = wall * (1 - win[:, None]) + glass * win[:, None]
-
-    for mid, scale, fq in ((PAVEMENT, 0.4, 1.0), (CAR, 0.25, 1.5), (POLE, 0.3, 2.0), (TRUNK, 0.6, 3.0),
-                           (CANOPY, 0.9, 1.2), (CRATE, 0.5, 2.0)):
-        m = mat == mid
-        if not m.any():
-            continue
-        aa, bb, f = a[m], b[m], fp[m]
-        tex = 1 + nz.fbm(aa, bb, f, int(mid) * 17 + world.seed, fq, 5) * scale
-        c = base[m] * tex[:, None]
-        if mid == PAVEMENT:
-            tiles = 1 - 0.3 * np.maximum(nz.periodic_band(aa, 0.6, 0, 0.04, f), nz.periodic_band(bb, 0.6, 0, 0.04, f))
-            kerb = (face[m] != 2)[:, None]
-            c = np.where(kerb, c * 1.25, c * tiles[:, None])
-        elif mid == CRATE:
-            c = c * (1 - 0.35 * nz.periodic_band(z[m], 0.25, 0, 0.05, f))[:, None]
-        elif mid == CAR:
-            glass = (z[m] > 1.0) & (face[m] != 2)
-            c = np.where(glass[:, None], c * 0.4 + 0.05, c)
-        col[m] = c
-    light = 0.55 + 0.45 * np.clip(normal @ SUN, 0, 1)
-    return np.clip(col * light[:, None].astype(np.float32), 0, 1)
+def cast(world: World, boxes: Boxes, rays: Rays):
+    """(t, box, face): horizontal distance to the first surface of every pixel (inf: sky), the box index
+    (``GROUND``, ``SKY``), and the face id (see the module constants)."""
+    C = rays.C
+    H, W = rays.dx.shape
+    t = ground_hit(world.terrain, C, rays.dx.ravel(), rays.dy.ravel(), rays.slope.ravel(), MAX_RANGE)
+    box = np.where(np.isfinite(t), GROUND, SKY).astype(np.int64)
+    face = np.full(H * W, FACE_GROUND, np.int8)
+    if len(boxes) == 0:
+        return t.reshape(H, W), box.reshape(H, W), face.reshape(H, W)
+    uu, bb, dmin, dmax = _candidates(boxes, rays)
+    if uu.size:
+        # rows of each (column, box) pair whose slope can reach the box's height range at its distances;
+        # slope falls monotonically down a column, so a flattened key sorts column by column
+        zmin = boxes.z[bb, 0] - np.abs(boxes.g[bb, 0]) * boxes.h[bb, 0] - np.abs(boxes.g[bb, 1]) * boxes.h[bb, 1]
+        zmax = boxes.z[bb, 1] + np.abs(boxes.g[bb, 0]) * boxes.h[bb, 0] + np.abs(boxes.g[bb, 1]) * boxes.h[bb, 1]
+        lo_d, hi_d = np.maximum(dmin[bb], 0.05), np.maximum(dmax[bb], 0.05)
+        s_lo = np.minimum((zmin - C[2]) / lo_d, (zmin - C[2]) / hi_d)
+        s_hi = np.maximum((zmax - C[2]) / lo_d, (zmax - C[2]) / hi_d)
+        key = (np.arange(W)[:, None] * 8.0 + np.clip(-rays.slope.T, -3.9, 3.9)).ravel()
+        v0 = np.searchsorted(key, uu * 8.0 + np.clip(-s_hi, -3.9, 3.9), "left") - uu * H
+        v1 = np.searchsorted(key, uu * 8.0 + np.clip(-s_lo, -3.9, 3.9), "right") - uu * H
+        n = np.maximum(v1 - v0, 0)
+        pair = np.repeat(np.arange(uu.size), n)
+        row = v0[pair] + (np.arange(pair.size) - np.repeat(np.cumsum(n) - n, n))
+        pix = row * W + uu[pair]
+        b = bb[pair]
+        ahead = t[pix] > dmin[b]                  # the ground (so far) is not nearer than the box
+        pix, b = pix[ahead], b[ahead]
+        th, fc = _hit_boxes(boxes, rays, C, pix, b)
+        ok = np.isfinite(th)
+        pix, b, th, fc = pix[ok], b[ok], th[ok], fc[ok]
+        best = t.copy()
+        np.minimum.at(best, pix, th)
+        win = th <= best[pix]
+        t = best
+        box[pix[win]] = b[win]
+        face[pix[win]] = fc[win]
+    return t.reshape(H, W), box.reshape(H, W), face.reshape(H, W)
 
 
-def _sky(ray: np.ndarray, seed: int) -> np.ndarray:
-    """Sky colour (…, 3) of world ray directions: a gradient with clouds (points at infinity)."""
-    up = np.clip(ray[:, 2], 0.03, 1.0)
-    px, py = ray[:, 0] / up * 40.0, ray[:, 1] / up * 40.0
-    cloud = np.clip(nz.value_noise(px, py, 0.02, seed) * 0.7 + nz.value_noise(px, py, 0.06, seed + 1) * 0.3
-                    - 0.45, 0, 1) * 1.6
-    blue = np.stack([0.55 - 0.25 * up, 0.7 - 0.2 * up, 0.95 - 0.05 * up], 1).astype(np.float32)
-    return np.clip(blue * (1 - cloud[:, None]) + 0.92 * cloud[:, None], 0, 1)
+def _hit_boxes(boxes: Boxes, rays: Rays, C, pix, b):
+    """Exact hit distance (inf: none) and face of the rays of pixels ``pix`` with boxes ``b``."""
+    a1 = boxes.cs[b]
+    A1x, A1y = a1[:, 0], a1[:, 1]
+    ox, oy = C[0] - boxes.c[b, 0], C[1] - boxes.c[b, 1]
+    o1, o2 = ox * A1x + oy * A1y, -ox * A1y + oy * A1x
+    DX, DY, S = rays.dx.ravel()[pix], rays.dy.ravel()[pix], rays.slope.ravel()[pix]
+    d1 = DX * A1x + DY * A1y
+    d2 = -DX * A1y + DY * A1x
+    t_in, t_out, ax = _slab2d(o1, o2, d1, d2, boxes.h[b, 0], boxes.h[b, 1])
+    g1, g2 = boxes.g[b, 0], boxes.g[b, 1]
+    top_c = boxes.z[b, 1] + g1 * o1 + g2 * o2              # plane heights along the ray: c + q t
+    bot_c = boxes.z[b, 0] + g1 * o1 + g2 * o2
+    qz = g1 * d1 + g2 * d2
+    ez = C[2] + S * t_in
+    top_e, bot_e = top_c + qz * t_in, bot_c + qz * t_in
+    rel = S - qz
+    side = (ez >= bot_e) & (ez <= top_e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_top = np.where((ez > top_e) & (rel < 0), (top_c - C[2]) / rel, np.inf)
+        t_bot = np.where((ez < bot_e) & (rel > 0), (bot_c - C[2]) / rel, np.inf)
+    th = np.where(side, t_in, np.minimum(t_top, t_bot))
+    ok = (t_in < t_out) & (t_in > 0.05) & (th <= t_out)
+    fc = np.where(side, ax.astype(np.int8), np.where(t_top <= t_bot, FACE_TOP, FACE_BOTTOM)).astype(np.int8)
+    return np.where(ok, th, np.inf), fc
 
 
-def render_view(world: World, T_w_c: np.ndarray, K: np.ndarray, size: tuple[int, int],
-                noise_seed: tuple[int, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Render one view: RGB uint8 (H, W, 3) and depth float32 (H, W), metres along z, 0 = sky.
+def render_view(world: World, boxes: Boxes, T_w_c: np.ndarray, K: np.ndarray, size: tuple[int, int],
+                noise_seed: tuple[int, ...] | None = None, exposure: float = 1.0,
+                moving_from: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Render one view of ``world`` with the frame's ``boxes``: RGB uint8 (H, W, 3), depth float32 (H, W)
+    in metres along z (0 = sky), and a bool (H, W) mask of the pixels that see a box with index
+    >= ``moving_from`` (the independently moving ones; all False when None).
 
-    ``noise_seed`` seeds the sensor noise (None: no noise).
+    ``noise_seed`` seeds the sensor noise (None: no noise); ``exposure`` scales the light.
     """
+    from savo.synth.shade import shade
+
     W, H = size
-    t, box, face, slope, Dn, L = cast(world, T_w_c, K, size)
-    C = T_w_c[:3, 3]
-    sky = ~np.isfinite(t)
-    hit = ~sky
-    tt = t[hit]
-    cols = np.broadcast_to(np.arange(W)[None], (H, W))[hit]
-    P = np.empty((tt.size, 3))
-    P[:, 0] = C[0] + tt * Dn[cols, 0]
-    P[:, 1] = C[1] + tt * Dn[cols, 1]
-    P[:, 2] = C[2] + tt * slope[hit]
-    ray = np.stack([np.broadcast_to(Dn[None, :, 0], (H, W)), np.broadcast_to(Dn[None, :, 1], (H, W)), slope], -1)
-    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
-    bx, fc = box[hit], face[hit]
-    cs = world.box_cs[np.maximum(bx, 0)]
-    r = ray[hit]
-    n = np.zeros((tt.size, 3))
-    n[:, :2] = np.where((fc == 0)[:, None], cs, np.stack([-cs[:, 1], cs[:, 0]], 1))
-    n[fc >= 2] = [0.0, 0.0, 1.0]
-    n *= -np.sign((n * r).sum(1, keepdims=True) + 1e-12)     # face the camera
-    depth = np.zeros((H, W), np.float32)
-    depth[hit] = (tt / L[cols]).astype(np.float32)
-    cosi = np.abs((n * r).sum(1))
-    fp = (depth[hit] / K[0, 0] / np.maximum(cosi, 0.08)).astype(np.float32)
-    img = np.empty((H, W, 3), np.float32)
-    img[hit] = _shade(world, P, bx, fc, fp, n)
-    img[sky] = _sky(ray[sky], world.seed)
-    img *= 255.0
+    rays = camera_rays(T_w_c, K, size)
+    t, box, face = cast(world, boxes, rays)
+    depth = np.where(np.isfinite(t), t / rays.L, 0.0).astype(np.float32)
+    img = shade(world, boxes, rays, t, box, face, float(K[0, 0]))
+    img *= np.float32(255.0 * exposure)
     if noise_seed is not None:
-        img += np.random.default_rng(list(noise_seed)).normal(0.0, NOISE_SIGMA, img.shape).astype(np.float32)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8), depth
+        img += np.random.default_rng(list(noise_seed)).standard_normal(img.shape, np.float32) * np.float32(NOISE_SIGMA)
+    moving = (box >= moving_from) if moving_from is not None else np.zeros((H, W), bool)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8), depth, moving

@@ -1,12 +1,14 @@
-"""The procedural street world: a winding road and the boxes that line it.
+"""The procedural street world: roads on rolling terrain and the boxes that line them.
 
-Conventions: world frame x east, y north, z up, metres; the road surface is
-the plane z = 0. The road centre line is a curve of straight runs and
-constant-curvature arcs, sampled every ``DS`` metres; ``s`` is arc length
-along it and ``d`` the signed lateral offset (positive to the left of the
-direction of travel). Every object is an oriented box standing on (or
-above) the ground: centre (x, y), heading, half-lengths along and across its
-heading, and a height interval [z0, z1].
+Conventions: world frame x east, y north, z up, metres. The ground is the
+terrain of :mod:`savo.synth.terrain`; roads are those of
+:mod:`savo.synth.roads`. Every object is an oriented box: centre (x, y),
+heading, half-lengths along and across its heading (local axes a1, a2), and
+a bottom and top face that are planes ``z = z_c + g1 l1 + g2 l2`` in the
+local coordinates (l1, l2): things resting on the ground (pavement slabs,
+cars, hedges, crates) take the terrain's tangent plane at their centre,
+buildings, poles and trees stand level and reach below the ground.
+``zref`` is the ground height a box's texture counts storeys from.
 """
 
 from __future__ import annotations
@@ -16,154 +18,303 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-DS = 0.5                # centre-line sampling step, m
-LANE = 3.5              # lane width, m; the camera drives in the right lane
-ROAD_HALF = 6.0         # kerb offset from the centre line, m (two lanes + parking strips)
-PAVE_W = 3.0            # pavement width, m
-PAVE_H = 0.15           # kerb height, m
+from savo.synth.roads import DS, PAVE_H, PAVE_W, RoadNet
+from savo.synth.terrain import Terrain, make_terrain
+from savo.synth.texture import Textures, make_textures
 
 # materials
-SKY, ROAD, PAVEMENT, BUILDING, CAR, POLE, TRUNK, CANOPY, CRATE = range(9)
+ROAD, PAVEMENT, BUILDING, CAR, POLE, TRUNK, CANOPY, CRATE, HEDGE, SIGN = range(10)
+# facade styles (BUILDING) and paint styles (CAR)
+BRICK, PLASTER, CONCRETE, GLASS = range(4)
+MAX_GRADE = 0.03
+SETBACK = (0.5, 6.0)    # m between the pavement and a facade
+P_PARKED = 0.55         # share of kerb slots with a parked car
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """Struct of arrays of N boxes (see the module docstring)."""
+    c: np.ndarray         # (N, 2) centres
+    cs: np.ndarray        # (N, 2) cos, sin of heading (axis a1)
+    h: np.ndarray         # (N, 2) half-lengths along a1, a2
+    z: np.ndarray         # (N, 2) bottom and top plane heights at the centre
+    g: np.ndarray         # (N, 2) slope of both planes along a1, a2
+    zref: np.ndarray      # (N,) ground height for texture coordinates
+    mat: np.ndarray       # (N,) material
+    style: np.ndarray     # (N,) style within the material
+    color: np.ndarray     # (N, 3) base albedo
+    ident: np.ndarray     # (N,) texture seed
+    params: np.ndarray    # (N, 4) material parameters (facades: storey, window width, window period, sill)
+
+    def __len__(self) -> int:
+        return len(self.mat)
+
+    @staticmethod
+    def concat(parts: list["Boxes"]) -> "Boxes":
+        return Boxes(*(np.concatenate([getattr(p, f) for p in parts]) for f in Boxes.__dataclass_fields__))
+
+    def take(self, keep: np.ndarray) -> "Boxes":
+        return Boxes(*(getattr(self, f)[keep] for f in Boxes.__dataclass_fields__))
+
+
+class BoxList:
+    """Collects boxes before they become a :class:`Boxes`."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+
+    def add(self, c, heading, ha, hc, z0, z1, mat, color, *, g=(0.0, 0.0), zref=0.0, style=0, ident=0,
+            params=(0.0, 0.0, 0.0, 0.0)) -> None:
+        self.rows.append((c[0], c[1], heading, ha, hc, z0, z1, g[0], g[1], zref, mat, style,
+                          *color, ident, *params))
+
+    def build(self) -> Boxes:
+        a = np.array(self.rows, np.float64).reshape(-1, 20)
+        return Boxes(c=a[:, 0:2], cs=np.stack([np.cos(a[:, 2]), np.sin(a[:, 2])], 1), h=a[:, 3:5],
+                     z=a[:, 5:7], g=a[:, 7:9], zref=a[:, 9], mat=a[:, 10].astype(np.int16),
+                     style=a[:, 11].astype(np.int16), color=a[:, 12:15].astype(np.float32),
+                     ident=a[:, 15].astype(np.int64), params=a[:, 16:20].astype(np.float32))
 
 
 @dataclass(frozen=True)
 class World:
-    """Centre line samples and object boxes of one drive's world."""
+    """Everything static about one drive's world."""
     seed: int
-    line_xy: np.ndarray      # (M, 2) centre line points
-    line_heading: np.ndarray  # (M,) heading of the tangent, rad (0 = +x)
-    line_s: np.ndarray       # (M,) arc length, m
-    tree: cKDTree            # over line_xy, for (s, d) of ground points
-    box_c: np.ndarray        # (N, 2) centres
-    box_cs: np.ndarray       # (N, 2) cos, sin of heading
-    box_h: np.ndarray        # (N, 2) half-lengths along / across heading
-    box_z: np.ndarray        # (N, 2) z0, z1
-    box_mat: np.ndarray      # (N,) material id
-    box_color: np.ndarray    # (N, 3) base albedo in [0, 1]
-    box_id: np.ndarray       # (N,) texture seed
+    roads: RoadNet
+    terrain: Terrain
+    boxes: Boxes
+    textures: Textures
+    sun: np.ndarray           # (3,) unit vector towards the sun
+    asphalt: float            # base albedo of the road surface
 
-    def pose_at(self, s: float, d: float) -> tuple[np.ndarray, float]:
-        """Point at arc length ``s`` and offset ``d``, and the tangent heading there."""
-        i = np.clip(s / DS, 0, len(self.line_s) - 1.001)
-        i0 = int(np.floor(i))
-        f = i - i0
-        p = self.line_xy[i0] * (1 - f) + self.line_xy[i0 + 1] * f
-        h0, h1 = self.line_heading[i0], self.line_heading[i0 + 1]
-        h = h0 + f * np.arctan2(np.sin(h1 - h0), np.cos(h1 - h0))
-        left = np.array([-np.sin(h), np.cos(h)])
-        return p + d * left, float(h)
-
-    def road_coords(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(s, d) of world points (…, 2) relative to the centre line (nearest sample, projected)."""
-        flat = xy.reshape(-1, 2)
-        _, idx = self.tree.query(flat)
-        h = self.line_heading[idx]
-        rel = flat - self.line_xy[idx]
-        along = rel[:, 0] * np.cos(h) + rel[:, 1] * np.sin(h)
-        d = -rel[:, 0] * np.sin(h) + rel[:, 1] * np.cos(h)
-        s = self.line_s[idx] + along
-        return s.reshape(xy.shape[:-1]), d.reshape(xy.shape[:-1])
+    def ground_height(self, xy: np.ndarray) -> np.ndarray:
+        return self.terrain.height(xy[..., 0], xy[..., 1])
 
 
-def _centre_line(rng: np.random.Generator, length: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Straight runs and arcs (radius 35-90 m, turns of 20-80 degrees), sampled every DS."""
-    n = int(np.ceil(length / DS)) + 2
-    curvature = np.zeros(n)
-    i = int(60 / DS)                          # start straight
-    while i < n:
-        run = int(rng.uniform(40, 120) / DS)
-        i += run
-        radius = rng.uniform(35, 90)
-        turn = np.deg2rad(rng.uniform(20, 80))
-        arc = int(radius * turn / DS)
-        curvature[i:i + arc] = rng.choice([-1, 1]) / radius
-        i += arc
-    heading = np.concatenate([[0.0], np.cumsum(curvature[:-1] * DS)])
-    heading += rng.uniform(-np.pi, np.pi)
-    step = np.stack([np.cos(heading), np.sin(heading)], 1) * DS
-    mid = 0.5 * (step[:-1] + step[1:])       # midpoint rule for smoother positions
-    xy = np.concatenate([[[0.0, 0.0]], np.cumsum(mid, 0)])
-    s = np.arange(n) * DS
-    return xy, heading, s
+def resting(terrain: Terrain, c, heading: float, z0: float, z1: float):
+    """(z0, z1, g) of a box resting on the terrain's tangent plane at c, z0/z1 above the ground."""
+    h, gx, gy = terrain.height_grad(np.array([c[0]]), np.array([c[1]]))
+    a1 = np.array([np.cos(heading), np.sin(heading)])
+    g = (float(gx[0] * a1[0] + gy[0] * a1[1]), float(-gx[0] * a1[1] + gy[0] * a1[0]))
+    return float(h[0]) + z0, float(h[0]) + z1, g, float(h[0])
 
 
-def build_world(seed: int, length: float) -> World:
-    """A world whose centre line is ``length`` metres long (the drive uses s >= 60 m)."""
-    rng = np.random.default_rng([seed, 7])
-    xy, heading, s = _centre_line(rng, length)
-    curvature = np.gradient(heading, DS)
-    tree = cKDTree(xy)
-    boxes: list[tuple] = []           # (s, d, half_along, half_across, z0, z1, mat, colour, yaw_offset)
+def _standing(terrain: Terrain, c, radius: float, height: float):
+    """(z0, z1, zref) of a level box standing on the ground at c and reaching below it."""
+    h = float(terrain.height(np.array([c[0]]), np.array([c[1]]))[0])
+    return h - 0.6 - MAX_GRADE * radius, h + height, h
 
-    def add(si, d, ha, hc, z0, z1, mat, color, yaw=0.0):
-        boxes.append((si, d, ha, hc, z0, z1, mat, color, yaw))
 
-    for side in (-1, 1):
-        # pavement slabs, slightly overlapping: up to 10 m long on straights, shorter in bends so
-        # that the kerb stays within 2 cm of the curve (fewer boxes along a grazing ray)
-        si = 0.0
-        while si < length:
-            ahead = curvature[int(si / DS):int((si + 10.0) / DS) + 1]
-            k = np.abs(ahead).max() if ahead.size else 0.0
-            seg = 10.0 if k < 1e-6 else float(np.clip(np.sqrt(8 * 0.02 / k), 2.0, 10.0))
-            add(si + seg / 2, side * (ROAD_HALF + PAVE_W / 2), seg / 2 + 0.1, PAVE_W / 2, 0.0, PAVE_H,
-                PAVEMENT, (0.55, 0.55, 0.53))
-            si += seg
-        # facades at varying set-backs
-        si = rng.uniform(0, 10)
-        while si < length:
-            w = rng.uniform(8, 22)
-            if rng.random() < 0.85:
-                setback = rng.uniform(0.5, 6.0)
-                depth = rng.uniform(8, 14)
-                d0 = ROAD_HALF + PAVE_W + setback
-                hue = rng.uniform(0, 1)
-                base = np.array([0.55 + 0.3 * hue, 0.42 + 0.2 * rng.random(), 0.30 + 0.35 * (1 - hue)])
-                add(si + w / 2, side * (d0 + depth / 2), w / 2 - 0.3, depth / 2, 0.0, rng.uniform(6, 24),
-                    BUILDING, tuple(np.clip(base * rng.uniform(0.7, 1.1), 0, 1)))
-            si += w + (rng.uniform(1, 6) if rng.random() < 0.4 else 0.6)
-        # parked cars in the parking strip
-        si = rng.uniform(0, 15)
-        while si < length:
-            if rng.random() < 0.55:
-                col = tuple(rng.uniform(0.1, 0.9, 3))
-                d = side * (LANE + 1.15 + rng.uniform(-0.15, 0.15))
-                yaw = rng.uniform(-0.04, 0.04)
-                add(si, d, 2.2, 0.9, 0.15, 0.95, CAR, col, yaw)
-                add(si - 0.2, d, 1.2, 0.8, 0.95, 1.45, CAR, tuple(0.6 * np.array(col)), yaw)
-            si += rng.uniform(6, 14)
-        # poles, trees and crates on the pavement
-        si = rng.uniform(0, 10)
-        while si < length:
-            r = rng.random()
-            d = side * (ROAD_HALF + 0.6)
-            if r < 0.35:
-                add(si, d, 0.09, 0.09, 0.0, rng.uniform(5, 8), POLE, (0.45, 0.46, 0.5))
-            elif r < 0.8:
-                add(si, side * (ROAD_HALF + 1.4), 0.18, 0.18, 0.0, 2.8, TRUNK, (0.35, 0.25, 0.15))
-                c = rng.uniform(1.3, 2.0)
-                add(si, side * (ROAD_HALF + 1.4), c, c, 2.4, 2.4 + rng.uniform(2.5, 4.0), CANOPY,
-                    (0.2, 0.45 + 0.15 * rng.random(), 0.15), rng.uniform(0, 1.5))
-            else:
-                add(si, side * (ROAD_HALF + 2.2), 0.5, 0.5, 0.0, rng.uniform(0.8, 1.2), CRATE,
-                    tuple(rng.uniform(0.3, 0.8, 3)))
-            si += rng.uniform(7, 18)
+def _facade(rng, boxes: BoxList, terrain, c, heading, ha, hc, height, ident) -> None:
+    style = int(rng.choice([BRICK, PLASTER, CONCRETE, GLASS], p=[0.35, 0.3, 0.2, 0.15]))
+    if style == BRICK:
+        base = rng.choice([[0.55, 0.27, 0.18], [0.62, 0.42, 0.28], [0.75, 0.63, 0.45], [0.45, 0.22, 0.17]])
+    elif style == PLASTER:
+        base = rng.uniform([0.6, 0.55, 0.45], [0.95, 0.9, 0.85])
+    elif style == CONCRETE:
+        base = np.full(3, rng.uniform(0.45, 0.7)) * rng.uniform(0.95, 1.05, 3)
+    else:
+        base = rng.choice([[0.25, 0.35, 0.42], [0.3, 0.38, 0.35], [0.35, 0.36, 0.42]])
+    base = np.clip(np.asarray(base) * rng.uniform(0.85, 1.1), 0, 1)
+    storey = rng.uniform(2.9, 3.6)
+    params = (storey, rng.uniform(0.9, 1.6), rng.uniform(2.2, 3.6), rng.uniform(0.8, 1.0))
+    z0, z1, zref = _standing(terrain, c, np.hypot(ha, hc), height)
+    boxes.add(c, heading, ha, hc, z0, z1, BUILDING, base, zref=zref, style=style, ident=ident, params=params)
 
-    arr = np.array([b[:6] for b in boxes], np.float64)
-    si, d = arr[:, 0], arr[:, 1]
-    i = np.clip(np.round(si / DS).astype(int), 0, len(s) - 1)
-    h = heading[i] + np.array([b[8] for b in boxes])
-    c = xy[i] + d[:, None] * np.stack([-np.sin(heading[i]), np.cos(heading[i])], 1)
-    cs = np.stack([np.cos(h), np.sin(h)], 1)
-    half = arr[:, 2:4]
-    mat = np.array([b[6] for b in boxes], np.int16)
-    # drop any box that reaches into the carriageway somewhere along a bend
-    corners = np.concatenate([c] + [c + a * half[:, :1] * cs + b * half[:, 1:] * np.stack([-cs[:, 1], cs[:, 0]], 1)
-                                    for a in (-1, 1) for b in (-1, 1)])
-    dist, _ = tree.query(corners)
-    limit = np.select([mat == CAR, mat == CANOPY], [LANE + 0.1, LANE + 0.8], ROAD_HALF - 0.05)
-    keep = (dist.reshape(5, -1) >= limit[None]).all(0)
-    return World(seed=seed, line_xy=xy, line_heading=heading, line_s=s, tree=tree,
-                 box_c=c[keep], box_cs=cs[keep], box_h=half[keep], box_z=arr[keep, 4:6],
-                 box_mat=mat[keep], box_color=np.array([b[7] for b in boxes], np.float32)[keep],
-                 box_id=np.arange(len(boxes))[keep] + 1000 * (seed % 1000))
+
+def _line_point(net: RoadNet, idx: np.ndarray, d: float):
+    left = np.stack([-np.sin(net.heading[idx]), np.cos(net.heading[idx])], -1)
+    return net.xy[idx] + d * left
+
+
+def _place_along(seed: list, net: RoadNet, terrain: Terrain, road: int, side: int, reach: float, boxes: BoxList,
+                 ident_base: int) -> None:
+    """Pavement, facades, parked cars, trees, poles, signs, hedges and crates on one side of ``road``,
+    up to arc length ``reach``; each kind from its own random stream ``seed + [kind]`` drawn along the
+    road, so a longer reach only adds boxes."""
+    sec = net.section
+    sel = np.nonzero(net.road == road)[0]
+    n = len(sel)
+    length = min((n - 1) * DS, reach)
+    jxy = net.junction_xy
+    count = [ident_base]       # texture seeds: kinds apart by 10**5, so a longer reach keeps them
+
+    def idx_at(s):
+        return sel[min(int(round(s / DS)), n - 1)]
+
+    def near_junction(s, r=25.0):
+        return len(jxy) > 0 and np.abs(jxy - net.xy[idx_at(s)]).max(1).min() < r
+
+    def ident():
+        count[0] += 1
+        return count[0]
+
+    # pavement slabs: short near junctions and in bends, so that the kerb follows the kerb line
+    rng = np.random.default_rng([*seed, 0])
+    count[0] = ident_base + 0 * 100_000
+    si = 0.0
+    while si < length:
+        k = np.abs(net.curvature[sel[int(si / DS):int((si + 10.0) / DS) + 1]]).max(initial=0.0)
+        seg = 1.5 if near_junction(si) else (10.0 if k < 1e-6 else float(np.clip(np.sqrt(0.16 / k), 1.5, 10.0)))
+        i = idx_at(si + seg / 2)
+        c = _line_point(net, i, side * (sec.half + PAVE_W / 2))
+        z0, z1, g, zr = resting(terrain, c, net.heading[i], -0.4, PAVE_H)
+        boxes.add(c, net.heading[i], seg / 2 + 0.05, PAVE_W / 2, z0, z1, PAVEMENT,
+                  np.array([0.62, 0.6, 0.57]) * rng.uniform(0.9, 1.1), g=g, zref=zr, ident=ident())
+        si += seg
+    # facades at varying set-backs, some with a hedge in front
+    rng = np.random.default_rng([*seed, 1])
+    count[0] = ident_base + 1 * 100_000
+    si = rng.uniform(0, 8)
+    while si < length:
+        w = rng.uniform(8, 22)
+        if rng.random() < 0.88:
+            setback = rng.uniform(*SETBACK)
+            depth = rng.uniform(8, 14)
+            d0 = sec.half + PAVE_W + setback
+            i = idx_at(si + w / 2)
+            _facade(rng, boxes, terrain, _line_point(net, i, side * (d0 + depth / 2)), net.heading[i],
+                    w / 2 - 0.3, depth / 2, rng.uniform(6, 24), ident())
+            if setback > 1.6 and rng.random() < 0.45:
+                hc = rng.uniform(0.3, 0.5)
+                c = _line_point(net, i, side * (sec.half + PAVE_W + 0.3 + hc))
+                z0, z1, g, zr = resting(terrain, c, net.heading[i], -0.3, rng.uniform(0.8, 1.6))
+                boxes.add(c, net.heading[i], w / 2 - 0.5, hc, z0, z1, HEDGE,
+                          np.array([0.16, 0.3, 0.1]) * rng.uniform(0.8, 1.2, 3), g=g, zref=zr, ident=ident())
+        si += w + (rng.uniform(2, 8) if rng.random() < 0.35 else 0.6)
+    # parked cars along the kerb
+    rng = np.random.default_rng([*seed, 2])
+    count[0] = ident_base + 2 * 100_000
+    si = rng.uniform(0, 12)
+    while si < length:
+        if rng.random() < P_PARKED:
+            i = idx_at(si)
+            c = _line_point(net, i, side * (sec.half - 1.15 + rng.uniform(-0.12, 0.12)))
+            yaw = net.heading[i] + rng.uniform(-0.04, 0.04) + (np.pi if rng.random() < 0.15 else 0.0)
+            add_car(boxes, terrain, c, yaw, _car_colour(rng), ident())
+        si += rng.uniform(6, 14)
+    # trees, lamp poles, sign posts and crates on the pavement
+    rng = np.random.default_rng([*seed, 3])
+    count[0] = ident_base + 3 * 100_000
+    si = rng.uniform(0, 10)
+    while si < length:
+        r = rng.random()
+        i = idx_at(si)
+        hd = net.heading[i]
+        if r < 0.25:
+            c = _line_point(net, i, side * (sec.half + 0.5))
+            z0, z1, zr = _standing(terrain, c, 0.1, rng.uniform(5, 8))
+            boxes.add(c, hd, 0.08, 0.08, z0, z1, POLE, (0.45, 0.46, 0.5), zref=zr, ident=ident())
+        elif r < 0.35:
+            c = _line_point(net, i, side * (sec.half + 0.45))
+            z0, z1, zr = _standing(terrain, c, 0.05, rng.uniform(2.6, 3.2))
+            boxes.add(c, hd, 0.04, 0.04, z0, z1, POLE, (0.55, 0.56, 0.58), zref=zr, ident=ident())
+            boxes.add(c, hd, 0.025, 0.3, z1 - 0.75, z1, SIGN,
+                      rng.choice([[0.85, 0.1, 0.1], [0.1, 0.25, 0.7], [0.9, 0.75, 0.1]]), zref=zr,
+                      style=int(rng.integers(3)), ident=ident())
+        elif r < 0.8:
+            c = _line_point(net, i, side * (sec.half + 1.4))
+            trunk_h = rng.uniform(2.2, 3.0)
+            z0, z1, zr = _standing(terrain, c, 0.2, trunk_h + 0.5)
+            boxes.add(c, hd, 0.16, 0.16, z0, z1, TRUNK, (0.33, 0.25, 0.17), zref=zr, ident=ident())
+            crown = rng.uniform(1.3, 2.1)
+            lo, hi = zr + trunk_h, zr + trunk_h + rng.uniform(2.5, 4.5)
+            colour = np.array([0.2, 0.42, 0.13]) * rng.uniform(0.8, 1.2, 3)
+            yaw = rng.uniform(0, np.pi / 2)
+            for turn in (0.0, np.pi / 4):       # two boxes at 45 degrees: a rounder crown
+                boxes.add(c, hd + yaw + turn, crown, crown, lo, hi, CANOPY, colour, zref=zr, ident=ident())
+        else:
+            c = _line_point(net, i, side * (sec.half + 2.2))
+            z0, z1, g, zr = resting(terrain, c, hd, -0.2, rng.uniform(0.8, 1.2))
+            boxes.add(c, hd, 0.45, 0.45, z0, z1, CRATE, rng.uniform(0.3, 0.8, 3), g=g, zref=zr, ident=ident())
+        si += rng.uniform(6, 16)
+
+
+def _end_building(rng, net: RoadNet, terrain: Terrain, arm: int, boxes: BoxList, ident: int) -> None:
+    """A building across the end of side street ``arm`` (road ``arm + 1``)."""
+    end = net.arm_ends[arm]
+    e = end[2:]
+    depth = rng.uniform(8, 14)
+    c = end[:2] + e * (depth / 2 + 1.0)
+    _facade(rng, boxes, terrain, c, float(np.arctan2(e[1], e[0])) + np.pi / 2,
+            net.section.half + PAVE_W + rng.uniform(4, 10), depth / 2, rng.uniform(8, 24), ident)
+
+def _car_colour(rng) -> np.ndarray:
+    if rng.random() < 0.45:                             # white, silver, grey, black
+        return np.full(3, rng.choice([0.85, 0.65, 0.4, 0.12])) * rng.uniform(0.95, 1.05, 3)
+    return rng.uniform(0.1, 0.85, 3)
+
+
+def add_car(boxes: BoxList, terrain: Terrain, c, yaw: float, colour, ident: int) -> None:
+    """A car (body and cabin) resting on the ground at c, facing ``yaw``."""
+    z0, z1, g, zr = resting(terrain, c, yaw, 0.22, 0.95)
+    boxes.add(c, yaw, 2.2, 0.88, z0, z1, CAR, colour, g=g, zref=zr, ident=ident)
+    off = np.array([np.cos(yaw), np.sin(yaw)]) * -0.25
+    z0, z1, g, zr = resting(terrain, c + off, yaw, 0.95, 1.45)
+    boxes.add(c + off, yaw, 1.25, 0.8, z0, z1, CAR, colour, g=g, zref=zr, style=1, ident=ident)
+
+
+def _outline(b: Boxes, step: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+    """Points on each box's outline (every <= step m) and its centre, with the box index of each."""
+    pts, owner = [b.c], [np.arange(len(b))]
+    a1, a2 = b.cs, np.stack([-b.cs[:, 1], b.cs[:, 0]], 1)
+    corners = [b.c + sx * b.h[:, :1] * a1 + sy * b.h[:, 1:] * a2 for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    longest = int(np.ceil(2 * b.h.max() / step)) if len(b) else 1
+    for k in range(4):
+        p, q = corners[k], corners[(k + 1) % 4]
+        for f in np.linspace(0, 1, longest + 1)[:-1]:
+            pts.append(p + f * (q - p))
+            owner.append(np.arange(len(b)))
+    return np.concatenate(pts), np.concatenate(owner)
+
+
+def _clearance(b: Boxes, tree: cKDTree) -> np.ndarray:
+    """Smallest distance of each box's outline from the centre-line samples of ``tree``."""
+    pts, owner = _outline(b)
+    dist, _ = tree.query(pts)
+    out = np.full(len(b), np.inf)
+    np.minimum.at(out, owner, dist)
+    return out
+
+
+def world_terrain(seed: int) -> Terrain:
+    """The terrain of the world of ``seed``: slopes up to 60-100 % of ``MAX_GRADE``."""
+    return make_terrain(np.random.default_rng([seed, 8]), np.random.default_rng([seed, 8, 1]).uniform(0.6, 1.0)
+                        * MAX_GRADE)
+
+
+def build_world(seed: int, net: RoadNet, cameras: np.ndarray, reach: float) -> World:
+    """The world of road network ``net`` as far as cameras at ``cameras`` (n, 2) can see (``reach`` m):
+    boxes along the route and along the side streets that come that close, terrain, sun and textures,
+    all from ``seed``."""
+    section = net.section
+    terrain = world_terrain(seed)
+    seen = cKDTree(np.asarray(cameras, np.float64).reshape(-1, 2))
+    margin = reach + 2 * (section.half + PAVE_W + 25.0)       # boxes stand up to this far from their road
+    route = net.road == 0
+    near = np.nonzero(route & (seen.query(net.xy)[0] < margin))[0]
+    reach_s = float(net.s[near].max()) + 30.0 if near.size else 0.0
+    boxes = BoxList()
+    arms = [a for a in range(len(net.arm_ends)) if (seen.query(net.xy[net.road == a + 1])[0] < margin).any()]
+    for road in [0] + [a + 1 for a in arms]:
+        key = 0 if road == 0 else 1 + int(net.arm_key[road - 1])
+        for side in (-1, 1):       # one random stream per street side: a longer route keeps the same boxes
+            _place_along([seed, 7, key, side + 1], net, terrain, road, side,
+                         reach_s if road == 0 else np.inf, boxes, 1000 * (seed % 1000) + 10**6 * (2 * key + side + 1))
+    b = boxes.build()
+    limit = np.select([b.mat == PAVEMENT, b.mat == CAR, b.mat == CANOPY, b.mat == BUILDING, b.mat == HEDGE],
+                      [section.half - 0.05, section.carriageway + 0.1, section.carriageway + 0.8,
+                       section.half + PAVE_W + 0.3, section.half + PAVE_W - 0.05], section.half + 0.2)
+    parts = [b.take(_clearance(b, net.tree) >= limit)]
+    for a in arms:                 # the building that ends a side street may touch its end, no other road
+        cap = BoxList()
+        _end_building(np.random.default_rng([seed, 7, 1 + int(net.arm_key[a]), 9]), net, terrain, a, cap,
+                      10**9 + int(net.arm_key[a]))
+        cb = cap.build()
+        if _clearance(cb, cKDTree(net.xy[net.road != a + 1]))[0] >= section.half + PAVE_W + 0.3:
+            parts.append(cb)
+    rng = np.random.default_rng([seed, 9])
+    az, el = rng.uniform(0, 2 * np.pi), np.deg2rad(rng.uniform(25, 60))
+    sun = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+    return World(seed=seed, roads=net, terrain=terrain, boxes=Boxes.concat(parts), textures=make_textures(seed),
+                 sun=sun, asphalt=float(rng.uniform(0.26, 0.38)))

@@ -5,14 +5,18 @@ Layouts (what ``savo.kitti`` and real-KITTI tools read):
 raw       ``<out>/2011_09_26/calib_{cam_to_cam,velo_to_cam,imu_to_velo}.txt`` and per drive
           ``2011_09_26_drive_<NNNN>_sync/`` with ``image_02/data/%010d.png`` (+ ``image_03``),
           ``oxts/data/%010d.txt``, ``oxts/dataformat.txt``, ``velodyne_points/data/%010d.bin``,
-          a ``timestamps.txt`` beside each ``data/``, and dense depth ``depth_02/data/%010d.png``.
+          a ``timestamps.txt`` beside each ``data/``, dense depth ``depth_02/data/%010d.png``
+          and, with ``masks``, ``moving_02/data/%010d.png``.
 odometry  ``<out>/sequences/NN/image_2/%06d.png`` (+ ``image_3``), ``calib.txt``, ``times.txt``,
-          dense depth ``depth_2/%06d.png``, and ``<out>/poses/NN.txt``: image_2 poses (in these
-          sequences camera 0 coincides with camera 2, see :func:`savo.synth.calib.odometry_calib`).
+          dense depth ``depth_2/%06d.png`` (with ``masks`` also ``moving_2/%06d.png``), and
+          ``<out>/poses/NN.txt``: image_2 poses (in these sequences camera 0 coincides with
+          camera 2, see :func:`savo.synth.calib.odometry_calib`).
 
 Conventions: poses ``T_w_c`` with the first frame's camera as world; depth
-PNGs are uint16 depth x 256 with 0 = no depth (sky). Each drive is written
-into a temporary folder beside its final name and renamed when complete.
+PNGs are uint16 depth x 256 with 0 = no depth (sky); moving-object masks are
+uint8 PNGs, 255 where the pixel sees an independently moving car (camera 2).
+Each drive is written into a temporary folder beside its final name and
+renamed when complete.
 """
 
 from __future__ import annotations
@@ -35,7 +39,10 @@ from savo.synth import calib
 from savo.synth.drive import Drive, make_drive, render_frame
 from savo.synth.sensors import OXTS_DATAFORMAT, oxts_packets, scan
 
-MIN_SIZE = (32, 16)
+COARSE_TEXTURE = 0.3            # m: paving stones, window frames, groups of brick courses
+TEXTURE_DISTANCE = 10.0         # m at which a pixel must still resolve COARSE_TEXTURE
+MIN_SIZE = tuple(int(np.ceil(TEXTURE_DISTANCE / COARSE_TEXTURE * base / f))
+                 for base, f in zip(calib.BASE_SIZE, (calib.FX, calib.FY)))     # (58, 18)
 RAW_DATE = "2011_09_26"
 _START_POSIX = calendar.timegm((2011, 9, 26, 13, 0, 0))
 
@@ -69,8 +76,10 @@ def _check(out: Path, layout: str, drives: int, frames: int, size, overwrite: bo
         raise ConfigError(f"--frames {frames} asks for no frame; give 1 or more (10 per second of driving).")
     W, H = (int(size[0]), int(size[1]))
     if W < MIN_SIZE[0] or H < MIN_SIZE[1]:
-        raise ConfigError(f"--size {W}x{H} is too small to render; give at least {MIN_SIZE[0]}x{MIN_SIZE[1]} "
-                          "(KITTI is 1242x375, training uses 416x128).")
+        raise ConfigError(f"--size {W}x{H} is too small for the world's textures (a pixel {TEXTURE_DISTANCE:g} m "
+                          f"ahead would cover more than {COARSE_TEXTURE:g} m, the size of its paving stones and "
+                          f"window frames); give at least {MIN_SIZE[0]}x{MIN_SIZE[1]} (KITTI is 1242x375, training "
+                          "uses 416x128).")
     if out.exists() and not out.is_dir():
         raise file_error(out, "is a file, not a folder", fix="give a folder for --out", cls=ConfigError)
     if out.is_dir() and any(out.iterdir()) and not overwrite:
@@ -107,47 +116,58 @@ def _render_all(d: Drive, cams: tuple[int, ...], bar, pool):
             bar.update(1)
 
 
-def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], bar, pool) -> None:
+def _mask_png(moving: np.ndarray) -> np.ndarray:
+    return np.where(moving, 255, 0).astype(np.uint8)
+
+
+def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], masks: bool, bar, pool) -> None:
     n = len(d.T_w_c2)
     folders = {c: tmp / f"image_0{c}" / "data" for c in cams}
-    for f in (*folders.values(), tmp / "depth_02" / "data", tmp / "oxts" / "data", tmp / "velodyne_points" / "data"):
+    extra = [tmp / "moving_02" / "data"] if masks else []
+    for f in (*folders.values(), tmp / "depth_02" / "data", tmp / "oxts" / "data", tmp / "velodyne_points" / "data",
+              *extra):
         f.mkdir(parents=True)
     times = _frame_times(d.seed, d.drive, n)
     for i, views in _render_all(d, cams, bar, pool):
         name = f"{i:010d}"
-        for c, (rgb, _) in views.items():
+        for c, (rgb, _, _) in views.items():
             kitti.write_png(folders[c] / f"{name}.png", rgb)
-        rgb2, depth2 = views[2]
+        rgb2, depth2, moving2 = views[2]
         kitti.write_png(tmp / "depth_02" / "data" / f"{name}.png", _depth_png(depth2))
+        if masks:
+            kitti.write_png(tmp / "moving_02" / "data" / f"{name}.png", _mask_png(moving2))
         kitti.write_velodyne(tmp / "velodyne_points" / "data" / f"{name}.bin", scan(depth2, rgb2, d.size))
     for i, packet in enumerate(oxts_packets(d.T_w_c2, d.size, d.seed, d.drive)):
         kitti.write_oxts(tmp / "oxts" / "data" / f"{i:010d}.txt", packet)
     atomic_write_text(tmp / "oxts" / "dataformat.txt", OXTS_DATAFORMAT)
-    for sub in [f"image_0{c}" for c in cams] + ["depth_02", "oxts", "velodyne_points"]:
+    for sub in [f"image_0{c}" for c in cams] + ["depth_02", "oxts", "velodyne_points"] + (["moving_02"] if masks else []):
         kitti.write_timestamps(tmp / sub / "timestamps.txt", times)
 
 
-def _write_odometry_sequence(tmp: Path, d: Drive, cams: tuple[int, ...], bar, pool) -> None:
+def _write_odometry_sequence(tmp: Path, d: Drive, cams: tuple[int, ...], masks: bool, bar, pool) -> None:
     folders = {c: tmp / f"image_{c}" for c in cams}
-    for f in (*folders.values(), tmp / "depth_2"):
+    for f in (*folders.values(), tmp / "depth_2", *([tmp / "moving_2"] if masks else [])):
         f.mkdir(parents=True)
     for i, views in _render_all(d, cams, bar, pool):
-        for c, (rgb, _) in views.items():
+        for c, (rgb, _, _) in views.items():
             kitti.write_png(folders[c] / f"{i:06d}.png", rgb)
         kitti.write_png(tmp / "depth_2" / f"{i:06d}.png", _depth_png(views[2][1]))
+        if masks:
+            kitti.write_png(tmp / "moving_2" / f"{i:06d}.png", _mask_png(views[2][2]))
     kitti.write_odometry_calib(tmp / "calib.txt", calib.odometry_calib(d.size))
     kitti.write_times(tmp / "times.txt", np.arange(len(d.T_w_c2)) * 0.1)
 
 
 def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, size=(1242, 375), seed: int = 0,
                stereo: bool = False, overwrite: bool = False, progress: bool = True,
-               workers: int = 1) -> SynthSummary:
+               workers: int = 1, masks: bool = False) -> SynthSummary:
     """Render ``drives`` drives of ``frames`` frames at ``size`` = (W, H) and write them under ``out``.
 
     ``workers`` > 1 renders frames in that many processes (files are still written in order,
-    so the bytes do not depend on it).
+    so the bytes do not depend on it). ``masks`` also writes the moving-object mask of every
+    camera-2 frame beside its depth.
 
-    Bad options (layout, counts, a size under 32x16, a non-empty ``out`` without
+    Bad options (layout, counts, a size under ``MIN_SIZE`` = 58x18, a non-empty ``out`` without
     ``overwrite``) raise a SavoError before anything is written. Same arguments, same bytes.
     """
     from tqdm import tqdm
@@ -185,9 +205,9 @@ def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, siz
             tmp.mkdir(parents=True)
             try:
                 if layout == "raw":
-                    _write_raw_drive(tmp, d, cams, bar, pool)
+                    _write_raw_drive(tmp, d, cams, masks, bar, pool)
                 else:
-                    _write_odometry_sequence(tmp, d, cams, bar, pool)
+                    _write_odometry_sequence(tmp, d, cams, masks, bar, pool)
             except BaseException:
                 shutil.rmtree(tmp, ignore_errors=True)       # nothing half-written is left behind
                 raise

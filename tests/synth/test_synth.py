@@ -1,4 +1,9 @@
-"""savo.synth: render small drives, write them, read them back through savo.kitti only, check the ground truth."""
+"""savo.synth: render short drives, write them, read them back through savo.kitti only, check the ground truth.
+
+Frames are 416x128, KITTI's training size: there the world's finest textures
+(window frames, paving joints, bricks) span a few pixels, so a bilinear warp
+with the exact depth and pose reproduces a frame to within the sensor noise.
+"""
 
 from __future__ import annotations
 
@@ -13,15 +18,16 @@ from savo import kitti
 from savo.errors import SavoError
 from savo.synth import gt_flow, render_drive, synthesize
 
-SIZE = (160, 64)
-FRAMES = 10
+SIZE = (416, 128)
+FRAMES = 6
 SEED = 3
+NOISE_MEDIAN = 1.08     # median over pixels of |n1 - n2| averaged over 3 channels, n ~ N(0, 1) grey level
 
 
 @pytest.fixture(scope="module")
 def raw_root(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("synth_raw")
-    synthesize(out, "raw", drives=1, frames=FRAMES, size=SIZE, seed=SEED, stereo=True, progress=False)
+    synthesize(out, "raw", drives=1, frames=FRAMES, size=SIZE, seed=SEED, stereo=True, progress=False, masks=True)
     return out
 
 
@@ -34,7 +40,7 @@ def odo_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def rendered():
-    return render_drive(SEED, FRAMES, SIZE, drive=0)
+    return render_drive(SEED, FRAMES, SIZE, drive=0, with_moving=True)
 
 
 def _stream(root: Path, layout: str, camera: str) -> kitti.Stream:
@@ -54,11 +60,13 @@ def _edges(depth: np.ndarray) -> np.ndarray:
     return (cv2.dilate(d, k) - cv2.erode(d, k)) > 0.05 * np.maximum(d, 1e-3)
 
 
-def _warp_errors(img_t, img_t1, depth_t, depth_t1, T_w_t, T_w_t1, K):
-    """Independent inverse warp (numpy + cv2.remap): MAE of warped and of identity on valid, visible pixels.
+def _warp_residual(img_t, img_t1, depth_t, depth_t1, T_w_t, T_w_t1, K, static_t=None, static_t1=None):
+    """Independent inverse warp (numpy + cv2.remap): |warped - frame t| and |frame t+1 - frame t| (grey
+    levels, mean of the channels) on the valid, visible pixels, and their share of the frame.
 
-    Valid: depth > 0 (not sky), lands inside frame t+1, away from silhouettes in both frames, and
-    not occluded (the depth frame t+1 sees there matches the warped point's depth).
+    Valid: depth > 0 (not sky), lands inside frame t+1, away from silhouettes in both frames, not
+    occluded (the depth frame t+1 sees there matches the warped point's depth), and static in both
+    frames where masks of the moving cars are given.
     """
     H, W = depth_t.shape
     v, u = np.mgrid[0:H, 0:W].astype(np.float64)
@@ -74,14 +82,24 @@ def _warp_errors(img_t, img_t1, depth_t, depth_t1, T_w_t, T_w_t1, K):
     seen = depth_t1[np.rint(mv_s).astype(int), np.rint(mu_s).astype(int)]
     edge_t1 = _edges(depth_t1)[np.rint(mv_s).astype(int), np.rint(mu_s).astype(int)]
     visible = inside & (np.abs(seen - z) < 0.03 * z) & ~_edges(depth_t) & ~edge_t1
+    if static_t is not None:
+        visible &= static_t & static_t1[np.rint(mv_s).astype(int), np.rint(mu_s).astype(int)]
     warped = cv2.remap(img_t1.astype(np.float32), mu_s, mv_s, cv2.INTER_LINEAR)
     diff_w = np.abs(warped - img_t.astype(np.float32)).mean(-1)[visible]
     diff_i = np.abs(img_t1.astype(np.float32) - img_t.astype(np.float32)).mean(-1)[visible]
-    return diff_w.mean(), diff_i.mean(), visible.mean()
+    return diff_w, diff_i, visible.mean()
+
+
+def _warp_errors(*args, **kwargs):
+    """(mean warp error, mean identity error, visible share) of :func:`_warp_residual`."""
+    diff_w, diff_i, frac = _warp_residual(*args, **kwargs)
+    return diff_w.mean(), diff_i.mean(), frac
 
 
 @pytest.mark.parametrize("layout", ["raw", "odometry"])
-def test_warp_with_ground_truth_reproduces_frame(layout, raw_root, odo_root):
+def test_warp_with_ground_truth_reproduces_frame(layout, raw_root, odo_root, rendered):
+    """Written files only: images, depth PNGs and poses as savo.kitti reads them (moving cars masked)."""
+    moving_px = rendered[4]
     root = raw_root if layout == "raw" else odo_root
     cam = "image_02" if layout == "raw" else "image_2"
     s = _stream(root, layout, cam)
@@ -96,14 +114,49 @@ def test_warp_with_ground_truth_reproduces_frame(layout, raw_root, odo_root):
         img_t, img_t1 = kitti.read_image(s.image_paths[t]), kitti.read_image(s.image_paths[t + 1])
         d_t = _depth_png(depth_dir / s.image_paths[t].name)
         d_t1 = _depth_png(depth_dir / s.image_paths[t + 1].name)
-        mae_w, mae_i, frac = _warp_errors(img_t, img_t1, d_t, d_t1, poses[t], poses[t + 1], K)
+        mae_w, mae_i, frac = _warp_errors(img_t, img_t1, d_t, d_t1, poses[t], poses[t + 1], K,
+                                          ~moving_px[t], ~moving_px[t + 1])
         print(f"{layout} frame {t}: warp MAE {mae_w:.2f}, identity MAE {mae_i:.2f}, visible {frac:.2f}")
         assert frac > 0.25
         assert mae_w < 2.0 and mae_w < 0.25 * mae_i
 
 
+def test_moving_masks_are_written_beside_the_depth(raw_root, rendered):
+    moving = rendered[4]
+    drive = raw_root / "2011_09_26" / "2011_09_26_drive_0001_sync"
+    for t in range(FRAMES):
+        mask = cv2.imread(str(drive / "moving_02" / "data" / f"{t:010d}.png"), cv2.IMREAD_UNCHANGED)
+        assert mask.dtype == np.uint8 and set(np.unique(mask)) <= {0, 255}
+        np.testing.assert_array_equal(mask == 255, moving[t])
+    stamps = kitti.read_timestamps(drive / "moving_02" / "timestamps.txt")
+    np.testing.assert_array_equal(stamps, kitti.read_timestamps(drive / "image_02" / "timestamps.txt"))
+
+
+def test_warp_explains_frame_within_sensor_noise_outside_moving_cars():
+    """A pair with an oncoming car in view: outside it, the warp leaves only the sensor noise."""
+    from savo.synth.drive import make_drive, render_frame
+    from test_world import _car_in_view
+
+    d = make_drive(1000, 0, 160, SIZE)
+    k = _car_in_view(d, 160)
+    assert k is not None
+    T = d.poses(2)
+    for noise, bound in ((False, 1.0), (True, 1.3 * NOISE_MEDIAN)):
+        (a, da, ma), (b, db, mb) = (render_frame(d, i, T[i], 2, noise) for i in (k, k + 1))
+        assert ma.sum() > 50
+        static, diff_i, frac = _warp_residual(a, b, da.astype(float), db.astype(float), T[k], T[k + 1], d.K,
+                                              ~ma, ~mb)
+        cars, _, _ = _warp_residual(a, b, da.astype(float), db.astype(float), T[k], T[k + 1], d.K, ma,
+                                    np.ones_like(mb))
+        print(f"noise {noise}: median warp error {np.median(static):.2f} outside the cars "
+              f"({np.median(cars):.2f} on them), identity {np.median(diff_i):.2f}, visible {frac:.2f}")
+        assert frac > 0.4
+        assert np.median(static) < bound                      # the typical pixel: within the sensor noise
+        assert np.median(cars) > 3 * np.median(static)         # what the ego-motion cannot explain
+
+
 def test_velodyne_depth_equals_rendered_depth(raw_root, rendered):
-    _, depth, _, _ = rendered
+    _, depth, _, _, _ = rendered
     s = _stream(raw_root, "raw", "image_02")
     drive_dir = s.calib_path / s.sequence
     for t in (0, FRAMES - 1):
@@ -117,7 +170,7 @@ def test_velodyne_depth_equals_rendered_depth(raw_root, rendered):
 
 
 def test_oxts_poses_match_rendered_poses(raw_root, rendered):
-    _, _, T_w_c, _ = rendered
+    _, _, T_w_c, _, _ = rendered
     expected = np.linalg.inv(T_w_c[0]) @ T_w_c
     got = kitti.stream_poses(_stream(raw_root, "raw", "image_02"))
     assert np.abs(got[:, :3, 3] - expected[:, :3, 3]).max() < 1e-4
@@ -137,7 +190,7 @@ def test_right_camera_poses_and_baseline(raw_root):
 
 
 def test_odometry_poses_and_calib(odo_root, rendered):
-    _, _, T_w_c, K = rendered
+    _, _, T_w_c, K, _ = rendered
     s = _stream(odo_root, "odometry", "image_2")
     np.testing.assert_allclose(kitti.stream_poses(s), np.linalg.inv(T_w_c[0]) @ T_w_c, atol=1e-8)
     np.testing.assert_allclose(kitti.stream_intrinsics(s), K, rtol=1e-9)
@@ -146,13 +199,13 @@ def test_odometry_poses_and_calib(odo_root, rendered):
 
 
 def test_images_match_render_and_look_like_a_street(raw_root, rendered):
-    rgb, depth, _, _ = rendered
+    rgb, depth, _, _, _ = rendered
     s = _stream(raw_root, "raw", "image_02")
     assert np.array_equal(kitti.read_image(s.image_paths[0]), rgb[0])
     H = SIZE[1]
-    sky = depth[0] == 0
-    assert sky[: H // 3].mean() > 0.05 and sky[H // 2:].mean() == 0   # sky above, ground below
-    below = depth[0][-1]
+    sky = depth == 0
+    assert sky.any() and not sky[:, H // 2:].any()           # sky (where the street opens) only above
+    below = depth[:, -1]
     assert np.all((below > 1.0) & (below < 8.0))              # road a few metres ahead of the camera
     assert rgb.std() > 20                                       # textured, not flat colour
 
@@ -181,20 +234,19 @@ def _tree_hash(root: Path) -> dict[str, str]:
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def test_same_seed_same_bytes(tmp_path, raw_root):
-    again = tmp_path / "again"
-    synthesize(again, "raw", drives=1, frames=FRAMES, size=SIZE, seed=SEED, stereo=True, progress=False)
-    a, b = _tree_hash(raw_root), _tree_hash(again)
-    assert a == b and len(a) == 5 * FRAMES + 9
+def test_same_seed_same_bytes(tmp_path):
+    """Byte for byte, serially and with two worker processes (at a small size: nothing depends on it)."""
+    args = dict(layout="raw", drives=1, frames=3, size=(208, 64), seed=SEED, stereo=True, progress=False, masks=True)
+    synthesize(tmp_path / "first", **args)
+    synthesize(tmp_path / "again", **args)
+    a, b = _tree_hash(tmp_path / "first"), _tree_hash(tmp_path / "again")
+    assert a == b and len(a) == 6 * 3 + 10                     # with moving-car masks (and their timestamps)
     assert not any(".partial" in k or k.endswith(".tmp") for k in a)
-    parallel = tmp_path / "parallel"
-    synthesize(parallel, "raw", drives=1, frames=FRAMES, size=SIZE, seed=SEED, stereo=True, progress=False,
-               workers=2)
-    assert _tree_hash(parallel) == a
-    other = tmp_path / "other"
-    synthesize(other, "raw", drives=1, frames=2, size=SIZE, seed=SEED + 1, progress=False)
+    synthesize(tmp_path / "parallel", **args, workers=2)
+    assert _tree_hash(tmp_path / "parallel") == a
+    synthesize(tmp_path / "other", **{**args, "frames": 1, "seed": SEED + 1, "stereo": False, "masks": False})
     name = "2011_09_26/2011_09_26_drive_0001_sync/image_02/data/0000000000.png"
-    assert _tree_hash(other)[name] != a[name]
+    assert _tree_hash(tmp_path / "other")[name] != a[name]
 
 
 @pytest.mark.parametrize("kwargs, word", [
@@ -247,7 +299,7 @@ def _projected(depth_t, T_w_t, T_w_t1, K):
 
 
 def test_gt_flow_matches_reprojection(rendered):
-    _, depth, T, K = rendered
+    _, depth, T, K, _ = rendered
     for t in (0, 4):
         d = depth[t].astype(np.float64)
         f = gt_flow(depth[t], T[t], T[t + 1], K)
@@ -274,13 +326,6 @@ def test_stereo_pair_is_consistent(raw_root):
     assert frac > 0.1 and mae_w < 2.0 and mae_w < 0.25 * mae_i
 
 
-def test_stops_are_static():
-    _, _, T, _ = render_drive(1, 120, (32, 16), noise=False)
-    step = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
-    assert (step == 0).sum() >= 5                             # at least one stop within 12 s
-    assert step.max() < 1.2                                   # at most ~11 m/s at 10 Hz
-
-
 def test_failed_drive_leaves_no_partial_folder(tmp_path, monkeypatch):
     import savo.synth.write as w
 
@@ -301,7 +346,7 @@ def test_oxts_velocities_agree_with_positions(raw_root):
     speed = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / 0.1     # m/s between packets
     vf = np.array([p["vf"] for p in packets])
     np.testing.assert_allclose(vf[1:-1], 0.5 * (speed[:-1] + speed[1:]), rtol=0.02, atol=0.05)
-    assert all(abs(p["roll"]) < 0.05 and abs(p["pitch"]) < 0.05 for p in packets)   # level car
+    assert all(abs(p["roll"]) < 0.06 and abs(p["pitch"]) < 0.06 for p in packets)   # slopes up to 3 %
     assert all(p["az"] == pytest.approx(9.81, abs=0.5) for p in packets)            # gravity on the up axis
     stamps = kitti.read_timestamps(data.parent / "timestamps.txt")
     np.testing.assert_allclose(np.diff(stamps), 0.1, atol=1e-3)

@@ -1,0 +1,141 @@
+"""Gentle rolling terrain: the height of the ground, and where a ray meets it.
+
+Conventions: world frame x east, y north, z up, metres. The ground height
+is ``h(x, y) = sum_i a_i cos(k_i . (x, y) + phi_i)``; its gradient never
+exceeds ``grade`` = sum_i a_i |k_i| (the steepest slope, at most 3 %), and
+its curvature is below ``grade * max |k_i|``. Roads, pavements and
+everything standing on the ground follow it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """Sum of cosine waves (wave vectors ``k`` rad/m, amplitudes ``amp`` m, phases ``phase``)."""
+    k: np.ndarray
+    amp: np.ndarray
+    phase: np.ndarray
+
+    @property
+    def grade(self) -> float:
+        """Upper bound of |grad h| (dimensionless)."""
+        return float(np.sum(self.amp * np.linalg.norm(self.k, axis=1)))
+
+    @property
+    def curvature(self) -> float:
+        """Upper bound of the second directional derivative of h (1/m)."""
+        return float(np.sum(self.amp * np.linalg.norm(self.k, axis=1) ** 2))
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        arg = np.multiply.outer(np.asarray(x, np.float64), self.k[:, 0]) + \
+            np.multiply.outer(np.asarray(y, np.float64), self.k[:, 1]) + self.phase
+        return np.cos(arg) @ self.amp
+
+    def height_grad(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(h, dh/dx, dh/dy) at the points."""
+        arg = np.multiply.outer(np.asarray(x, np.float64), self.k[:, 0]) + \
+            np.multiply.outer(np.asarray(y, np.float64), self.k[:, 1]) + self.phase
+        s = np.sin(arg) * self.amp
+        return np.cos(arg) @ self.amp, -(s @ self.k[:, 0]), -(s @ self.k[:, 1])
+
+
+def make_terrain(rng: np.random.Generator, grade: float) -> Terrain:
+    """Two waves of 250-700 m wavelength in random directions whose slopes add up to ``grade``."""
+    n = 2
+    lam = rng.uniform(250.0, 700.0, n)
+    ang = rng.uniform(0, 2 * np.pi, n)
+    k = np.stack([np.cos(ang), np.sin(ang)], 1) * (2 * np.pi / lam)[:, None]
+    w = rng.dirichlet(np.ones(n))
+    amp = grade * w / np.linalg.norm(k, axis=1)
+    return Terrain(k=k, amp=amp, phase=rng.uniform(0, 2 * np.pi, n))
+
+
+def ground_hit(terrain: Terrain, C: np.ndarray, dx: np.ndarray, dy: np.ndarray, slope: np.ndarray,
+               t_max: float) -> np.ndarray:
+    """Horizontal distance t at which the rays C + t (dx, dy, slope) first meet the ground (inf: not by t_max).
+
+    (dx, dy) are unit horizontal directions and ``slope`` dz per horizontal metre (1-D arrays). Along a
+    ray every wave's phase is linear in t, so f(t) = C_z + slope t - h(C + t d) costs one cosine a wave.
+    As |dh/dt| <= grade, the first root is at least (C_z - h(C)) / (grade - slope) away. Rays steeper
+    than the grade (f strictly decreasing) are bracketed at once; shallower ones march in steps short
+    enough that the curvature cannot hide a crossing deeper than 5 mm. Each bracket is then
+    closed by Newton's method, falling back to bisection whenever a step would leave it, to 1e-7 m.
+    """
+    G = terrain.grade + 1e-9
+    H0 = C[2] - float(terrain.height(C[0], C[1]))
+    t = np.full(slope.size, np.inf)
+    if H0 <= 0:
+        return t
+    lo = np.where(slope < G, H0 / np.maximum(G - slope, 1e-12), np.inf)
+    steep = slope < -G
+    hi = np.where(steep, np.minimum(H0 / np.maximum(-slope - G, 1e-12), t_max), t_max)
+    idx = np.nonzero(lo < t_max)[0]
+    if idx.size == 0:
+        return t
+    a, b, s = lo[idx], hi[idx], slope[idx]
+    alpha = terrain.k @ C[:2] + terrain.phase                        # (M,) phase at the camera
+    beta = [dx[idx] * kx + dy[idx] * ky for kx, ky in terrain.k]     # phase per metre along each ray
+    amp = terrain.amp
+
+    def f(tt, sel):
+        out = C[2] + s[sel] * tt
+        for m in range(len(amp)):
+            out = out - amp[m] * np.cos(alpha[m] + beta[m][sel] * tt)
+        return out
+
+    hit = np.ones(idx.size, bool)                 # steep rays whose bracket ends before t_max surely hit
+    open_end = np.nonzero(steep[idx] & (b >= t_max))[0]
+    hit[open_end] = f(b[open_end], open_end) <= 0                    # f is monotone there
+    shallow = np.nonzero(~steep[idx])[0]
+    if shallow.size:
+        step = max(np.sqrt(8 * 0.005 / max(terrain.curvature, 1e-12)), 0.25)   # sagitta 5 mm
+        j = np.arange(int(np.ceil((t_max - a[shallow].min()) / step)) + 1)
+        grid = np.minimum(a[shallow, None] + j[None] * step, t_max)
+        fv = f(grid, shallow[:, None])
+        below = fv <= 0
+        first = below.argmax(1)
+        hit[shallow] = below.any(1)
+        rows = np.arange(shallow.size)
+        a[shallow] = np.where(hit[shallow], grid[rows, np.maximum(first - 1, 0)], a[shallow])
+        b[shallow] = np.where(hit[shallow], grid[rows, first], b[shallow])
+    live = np.nonzero(hit)[0]
+    # Newton from the root of the second-order expansion of f about the camera, kept inside the bracket
+    # (bisection when a step would leave it)
+    slope1 = np.zeros(idx.size)
+    curv = np.zeros(idx.size)
+    for m in range(len(amp)):
+        slope1 += -amp[m] * np.sin(alpha[m]) * beta[m]           # dh/dt at t = 0
+        curv += -amp[m] * np.cos(alpha[m]) * beta[m] ** 2        # d2h/dt2 at t = 0
+    lin = s - slope1                                              # f(t) ~ H0 + lin t - curv t^2 / 2
+    disc = lin * lin + 2 * curv * H0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        quad = np.where(np.abs(curv) > 1e-12, (lin + np.sqrt(np.maximum(disc, 0))) / np.where(
+            np.abs(curv) > 1e-12, curv, 1.0), -H0 / np.minimum(lin, -1e-12))
+    guess = np.where((disc >= 0) & (quad > 0), quad, -H0 / np.minimum(lin, -1e-12))
+    tt = np.where((guess > a) & (guess < b), guess, 0.5 * (a + b))
+    out = tt.copy()
+    for _ in range(60):
+        if live.size == 0:
+            break
+        tl = tt[live]
+        fv = C[2] + s[live] * tl
+        dv = s[live].copy()
+        for m in range(len(amp)):
+            arg = alpha[m] + beta[m][live] * tl
+            fv -= amp[m] * np.cos(arg)
+            dv += amp[m] * beta[m][live] * np.sin(arg)
+        al = np.where(fv > 0, tl, a[live])
+        bl = np.where(fv > 0, b[live], tl)
+        a[live], b[live] = al, bl
+        nt = tl - fv / np.where(np.abs(dv) < 1e-12, -1e-12, dv)
+        nt = np.where((nt >= al) & (nt <= bl), nt, 0.5 * (al + bl))
+        tt[live] = nt
+        out[live] = nt
+        live = live[(np.abs(nt - tl) >= 1e-7) & (np.abs(fv) > 1e-10)]
+    t[idx[hit]] = out[hit]
+    return t
