@@ -335,7 +335,8 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
               f"## Pose: held-out sequence ({len(gt)} frames, sim3 alignment; segments {', '.join(map(str, lengths))} m)",
               "", _pose_table(pose_results), "",
               "![trajectories](trajectories.png)", "",
-              "## Depth: held-out sequence against the rendered depth (per-image median scaling, cap 80 m)", "",
+              "## Depth: held-out sequence against the rendered depth (Garg crop as on KITTI, per-image median "
+              "scaling, cap 80 m)", "",
               _depth_table(depth_results), "",
               "![input frames and predicted depth](depth_strip.png)", "",
               "## Loss curves", ""]

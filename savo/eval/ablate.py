@@ -9,7 +9,7 @@ to ``<out>/tables.md`` and ``<out>/tables.csv``.
 
 Depth is scored with the Eigen protocol when ``split_file`` is given (frames
 under ``depth_root``, LiDAR ground truth), otherwise against the dense depth
-PNGs beside the test sequences (``savo synth`` writes them; no crop). Pose is
+PNGs beside the test sequences (``savo synth`` writes them; Garg crop, as on KITTI). Pose is
 scored on the odometry sequences ``seqs`` of ``test_root``. The best value of
 each column among savo's rows and the baseline is bold; the published numbers
 of DESIGN.md and the seed report's Tables I and II follow as reference rows
@@ -211,8 +211,8 @@ def _evaluate_preset(checkpoint: Path, preset: str, streams, eval_dir: Path, opt
         depth = run_depth_eval(options["depth_root"], options["split_file"],
                                infer.depth_predictor(checkpoint, options["device"]), eval_dir)
     elif gts:
-        depth = evaluate_depth_maps(gts, preds, crop="none")
-        depth.update({"ground_truth": "dense depth PNGs", "crop": "none"})
+        depth = evaluate_depth_maps(gts, preds, crop=infer.DENSE_CROP)
+        depth.update({"ground_truth": "dense depth PNGs", "crop": infer.DENSE_CROP})
         write_json(eval_dir / "depth.json", depth)
     return pose, depth
 
@@ -228,6 +228,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
                        **_ignored: Any) -> str:
     """Body of ``savo ablate``: train, evaluate, write and return the two tables (see the module docstring)."""
     from savo.eval.depth import check_split_frames, parse_split_file
+    from savo.eval.infer import DENSE_CROP
     from savo.eval.run import evaluate_sequence, find_sequence, orb_baseline, parse_lengths, write_json
     from savo.prep.config import parse_seqs
     from savo.atomic import atomic_write_bytes
@@ -267,7 +268,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
     columns = pose_columns([s.sequence for s in streams])
     reference = _published_pose()
     depth_note = ("Eigen split, LiDAR ground truth, Garg crop" if split_file else
-                  "dense ground-truth depth of the test sequences, no crop")
+                  f"dense ground-truth depth of the test sequences, {DENSE_CROP.capitalize()} crop")
     tables = [("depth", list(DEPTH_COLUMNS), depth_rows + _published_depth())]
     if {"09", "10"} & {s.sequence for s in streams}:
         tables.append(("pose", columns, pose_rows + reference))

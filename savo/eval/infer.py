@@ -267,6 +267,9 @@ def _image_size(path: "Path | str") -> Tuple[int, int]:
 
 
 # --------------------------------------------------------------------------- dense ground truth
+DENSE_CROP = "garg"     # crop of dense (synthetic) depth scoring: KITTI's, so the tables read alike
+
+
 def read_depth_png(path: "Path | str") -> np.ndarray:
     """H×W depth in metres from a uint16 PNG of depth × 256 (0 = no depth → 0)."""
     import cv2
@@ -298,7 +301,7 @@ def dense_depth_dir(stream) -> Optional[Path]:
 
 
 def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path | str | None" = None,
-                             device: str = "auto", crop: str = "none", max_depth: float = 80.0,
+                             device: str = "auto", crop: str = DENSE_CROP, max_depth: float = 80.0,
                              progress: bool = True) -> Dict[str, Any]:
     """Depth errors of a checkpoint on every frame of ``stream`` against dense depth PNGs.
 
@@ -311,13 +314,15 @@ def evaluate_depth_on_stream(checkpoint: "Path | str", stream, depth_dir: "Path 
 
 
 def score_depths_on_stream(stream, preds: List[np.ndarray], depth_dir: "Path | str | None" = None,
-                           crop: str = "none", max_depth: float = 80.0) -> Dict[str, Any]:
+                           crop: str = DENSE_CROP, max_depth: float = 80.0) -> Dict[str, Any]:
     """Depth errors of predicted depths (one per frame of ``stream``) against its dense depth PNGs.
 
     ``depth_dir`` defaults to :func:`dense_depth_dir`. Uses
     :func:`savo.eval.depth.evaluate_depth_maps` (per-image median scaling, cap
-    1e-3..``max_depth`` m); ``crop`` defaults to ``none`` (the Garg crop is made
-    for LiDAR coverage, dense synthetic depth covers the whole image).
+    1e-3..``max_depth`` m) with the crop of the KITTI protocol by default
+    (``DENSE_CROP`` = ``garg``: the same fractions of rows and columns as on KITTI's
+    Eigen split), so synthetic and KITTI depth tables read alike; ``crop="none"``
+    scores every pixel with ground truth.
     """
     from savo.eval.depth import evaluate_depth_maps
 

@@ -372,3 +372,19 @@ def test_eval_depth_split_end_to_end_on_raw_layout(trained, tmp_path, capsys):
     assert dense_depth_dir(stream) == raw / drive / "depth_02" / "data"
     dense = evaluate_depth_on_stream(trained["ckpt"], stream, device="cpu", progress=False)
     assert dense["images"] == 4 and 0 < dense["abs_rel"] < 10
+
+
+def test_dense_depth_is_scored_in_kittis_crop_by_default(stream01, monkeypatch):
+    """Outside the Garg crop the prediction is garbage: the default score ignores it, crop="none" does not."""
+    from savo.eval import infer
+    from savo.eval.depth import crop_mask
+
+    depth_dir = infer.dense_depth_dir(stream01)
+    gts = [infer.read_depth_png(p) for p in infer.depth_gt_paths(stream01, depth_dir)]
+    inside = crop_mask(gts[0].shape, "garg")
+    assert 0.2 < inside.mean() < 0.7                         # the same fractions of rows and columns as on KITTI
+    preds = [np.where(inside, 2.0 * g, 55.0) for g in gts]    # exact up to scale inside, wrong outside
+    scored = infer.score_depths_on_stream(stream01, preds)
+    assert scored["crop"] == "garg" and scored["abs_rel"] == pytest.approx(0.0, abs=1e-9)
+    everything = infer.score_depths_on_stream(stream01, preds, crop="none")
+    assert everything["crop"] == "none" and everything["abs_rel"] > 0.05
