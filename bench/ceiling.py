@@ -1,11 +1,14 @@
 """Benchmark the photometric ceiling: how well can the training loss pin a pose when the depth is exact?
 
 For one held-out synthetic drive (``--seed``, ``--drive``, ``--frames``), every
-frame is rendered at ``--supersample`` × ``--size`` and box-averaged to
-``--size`` (each pixel integrates N×N samples; N odd so that the centre sample
-is the pixel centre and gives the exact depth there), with the synthetic
-sensor noise added after averaging. Then every consecutive pose T_{t-1,t} is
-fitted by Adam (``--iters`` steps, lr 3e-3, started at the true pose) to the
+frame is made as bench/learn.py makes its frames: rendered by ``savo synth`` at
+``--supersample`` × ``--size`` (with the drive's exposure and sensor noise) and
+INTER_AREA-resized to ``--size`` by prep, so each pixel integrates N×N samples
+(N odd, so that the centre sample is the pixel centre and gives the exact
+depth there). Pixels that
+see an independently moving car (in either frame of a pair) are left out:
+no ego-motion explains them. Then every consecutive pose T_{t-1,t} is fitted
+by Adam (``--iters`` steps, lr 3e-3, started at the true pose) to the
 training loss (0.85 SSIM + 0.15 L1 over the valid pixels) of warping frame
 t-1 into frame t with the *true* depth of frame t (sky at 1000 m) and the
 exact intrinsics of the averaged image. The composed optima are scored like
@@ -14,13 +17,21 @@ training motion (the mean consecutive motion of ``--train-drives`` drives of
 ``--train-seed``, as bench/learn.py uses) and zero motion, and the mean
 angle between fitted and true translation directions.
 
+The same thing measured directly, without a fit: the mean L1 warp error of
+consecutive frames with the true depth and pose, and with the true
+translation turned by ``--turn`` degrees (rotation kept; four turns, left,
+right, up and down of the direction of motion, averaged; also the sideways
+and the vertical pair alone), over the pixels valid in all five warps; the
+table gives how much the turn raises the error (pairs that move at least
+0.1 m).
+
 This is not a method (it is given the true depth and starts at the truth) but a
 bound on what photometric self-supervision can resolve at a resolution: a pose
 network trained on this loss cannot be expected to be more exact than the
 loss's own optimum, apart from what it learns as a prior.
 
     python bench/ceiling.py [--size 128x64] [--supersample 3] [--frames 100] [--seed 1000] [--drive 0]
-                            [--train-seed 0] [--train-drives 4] [--iters 150] [--threads 2]
+                            [--train-seed 0] [--train-drives 20] [--iters 150] [--turn 1] [--threads 2]
 """
 
 from __future__ import annotations
@@ -29,15 +40,21 @@ import argparse
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 
 def render_supersampled(drive, size, ss: int):
-    """(rgb uint8 N×H×W×3, depth float32 N×H×W) of camera 2, each pixel the mean of ss×ss samples.
+    """(rgb uint8 N×H×W×3, depth float32 N×H×W, moving bool N×H×W) of camera 2 as bench/learn.py's
+    networks see them: rendered at ss × size with sensor noise (what ``savo synth`` writes), then
+    INTER_AREA-resized to ``size`` (what ``savo prep`` does); depth is the centre sample's and a pixel
+    is moving when any of its samples sees a moving car.
 
     Pixel centres at integer coordinates: fine pixel i sees coarse coordinate (i − (ss − 1)/2) / ss,
     so the fine intrinsics are fx·ss, cx·ss + (ss − 1)/2 (and likewise for y).
     """
-    from savo.synth.render import NOISE_SIGMA, render_view
+    import cv2
+
+    from savo.synth.drive import render_frame
 
     W, H = size
     K = drive.K.copy()
@@ -45,17 +62,27 @@ def render_supersampled(drive, size, ss: int):
     K[1, 1] *= ss
     K[0, 2] = K[0, 2] * ss + (ss - 1) / 2
     K[1, 2] = K[1, 2] * ss + (ss - 1) / 2
-    imgs, depths = [], []
-    for i, T in enumerate(drive.poses(2)):
-        fine, fine_depth = render_view(drive.world, T, K, (W * ss, H * ss), None)
-        img = fine.astype(np.float32).reshape(H, ss, W, ss, 3).mean((1, 3))
-        img += np.random.default_rng([drive.seed, drive.drive, i, 2]).normal(0.0, NOISE_SIGMA, img.shape)
-        imgs.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    imgs, depths, moving = [], [], []
+    for i, T in enumerate(tqdm(drive.poses(2), desc="render", unit="frame", leave=False)):
+        fine, fine_depth, fine_moving = render_frame(drive, i, T, 2, noise=True, K=K, size=(W * ss, H * ss))
+        imgs.append(cv2.resize(fine, (W, H), interpolation=cv2.INTER_AREA))
         depths.append(fine_depth[ss // 2::ss, ss // 2::ss])
-    return np.stack(imgs), np.stack(depths)
+        moving.append(fine_moving.reshape(H, ss, W, ss).any((1, 3)))
+    return np.stack(imgs), np.stack(depths), np.stack(moving)
 
 
-def fit_poses(imgs, depths, K, poses, iters: int, chunk: int = 32) -> np.ndarray:
+def _pair_masks(moving, depth, K, rel):
+    """Static target pixels whose source sample does not touch a moving car either (B×1×H×W float)."""
+    import torch
+
+    from savo.geometry import inverse_warp
+
+    mov = torch.from_numpy(moving.astype(np.float32))[:, None]
+    warped, _ = inverse_warp(mov[:-1], depth, rel, K)
+    return ((mov[1:] == 0) & (warped == 0)).float()
+
+
+def fit_poses(imgs, depths, K, poses, static, iters: int, chunk: int = 32) -> np.ndarray:
     """Per-pair photometric optima T_{t-1,t} (N−1)×4×4 started at the truth (see the module docstring)."""
     import torch
 
@@ -66,20 +93,68 @@ def fit_poses(imgs, depths, K, poses, iters: int, chunk: int = 32) -> np.ndarray
     depth = torch.from_numpy(np.where(depths > 0, depths, 1000.0)).float()[:, None]
     true_rel = torch.from_numpy(np.linalg.inv(poses[:-1]) @ poses[1:]).float()
     fitted = []
-    for a in range(0, len(true_rel), chunk):  # a chunk of pairs at a time keeps memory small
-        b = min(a + chunk, len(true_rel))
+    for a in tqdm(range(0, len(true_rel), chunk), desc="fit", unit="chunk", leave=False):
+        b = min(a + chunk, len(true_rel))      # a chunk of pairs at a time keeps memory small
         v = mat_to_pose_vec(true_rel[a:b]).clone().requires_grad_(True)
         Kt = torch.from_numpy(K).float().expand(b - a, 3, 3)
+        keep = static[a:b]
         opt = torch.optim.Adam([v], lr=3e-3)
         for _ in range(iters):
             warped, valid = inverse_warp(images[a:b], depth[a + 1:b + 1], pose_vec_to_mat(v), Kt)
             err = photometric_map(images[a + 1:b + 1], warped)
-            loss = ((err * valid).flatten(1).sum(1) / valid.flatten(1).sum(1).clamp_min(1)).sum()
+            w = valid * keep
+            loss = ((err * w).flatten(1).sum(1) / w.flatten(1).sum(1).clamp_min(1)).sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
         fitted.append(pose_vec_to_mat(v.detach()).double().numpy())
     return np.concatenate(fitted)
+
+
+def turned(T: np.ndarray, degrees: float) -> list[np.ndarray]:
+    """T with its translation turned by ``degrees`` up, down, left and right of itself (rotation kept)."""
+    t = T[:3, 3]
+    n = np.linalg.norm(t)
+    if n == 0:
+        return [T.copy() for _ in range(4)]
+    f = t / n
+    side = np.cross(f, [0.0, 1.0, 0.0])
+    side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    up = np.cross(side, f)
+    a = np.radians(degrees)
+    out = []
+    for axis in (side, -side, up, -up):   # the perpendicular the direction tilts towards
+        T2 = T.copy()
+        T2[:3, 3] = n * (np.cos(a) * f + np.sin(a) * axis)
+        out.append(T2)
+    return out
+
+
+def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: float = 0.1) -> tuple[float, list]:
+    """(mean L1 with the true pose, [mean L1 with the translation turned left, right, up, down by
+    ``degrees``]), grey levels (of 255), over the pixels that are valid, static and inside in all five
+    warps, pooled over the pairs that move at least ``min_step`` m."""
+    import torch
+
+    from savo.geometry import inverse_warp
+
+    images = torch.from_numpy(imgs).permute(0, 3, 1, 2).float()
+    depth = torch.from_numpy(np.where(depths > 0, depths, 1000.0)).float()[:, None]
+    rel = np.linalg.inv(poses[:-1]) @ poses[1:]
+    sums, count = np.zeros(5), 0.0
+    Kt = torch.from_numpy(K).float()[None]
+    for i in range(len(rel)):
+        if np.linalg.norm(rel[i, :3, 3]) < min_step:
+            continue
+        errs, mask = [], static[i:i + 1].clone()
+        for T in [rel[i]] + turned(rel[i], degrees):
+            warped, valid = inverse_warp(images[i:i + 1], depth[i + 1:i + 2], torch.from_numpy(T).float()[None], Kt)
+            errs.append((images[i + 1:i + 2] - warped).abs().mean(1, keepdim=True))
+            mask = mask * valid
+        sums += [float((e * mask).sum()) for e in errs]
+        count += float(mask.sum())
+    means = sums / max(count, 1.0)
+    return float(means[0]), [float(m) for m in means[1:]]
 
 
 def direction_error_deg(fitted_rel: np.ndarray, true_rel: np.ndarray, min_step: float = 0.1) -> float:
@@ -99,9 +174,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--drive", type=int, default=0)
     ap.add_argument("--train-seed", type=int, default=0)
-    ap.add_argument("--train-drives", type=int, default=4)
+    ap.add_argument("--train-drives", type=int, default=20)
     ap.add_argument("--train-frames", type=int, default=150)
     ap.add_argument("--iters", type=int, default=150)
+    ap.add_argument("--turn", type=float, default=1.0, help="degrees the translation is turned for the L1 row")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     if args.supersample < 1 or args.supersample % 2 == 0:
@@ -111,32 +187,38 @@ def main() -> None:
     from learn import mean_motion, repeat_motion
 
     from savo.eval.pose import snippet_ate
-    from savo.synth.drive import make_drive
+    from savo.synth.drive import make_drive, plan_drive
 
     torch.set_num_threads(args.threads)
     size = tuple(int(v) for v in args.size.split("x"))
     drive = make_drive(args.seed, args.drive, args.frames, size)
     poses = drive.poses(2)
-    T_mean = mean_motion([make_drive(args.train_seed, k, args.train_frames, size).poses(2)
-                          for k in range(args.train_drives)])
+    T_mean = mean_motion([plan_drive(args.train_seed, k, args.train_frames).T_w_c2 for k in range(args.train_drives)])
     t0 = time.perf_counter()
-    imgs, depths = render_supersampled(drive, size, args.supersample)
+    imgs, depths, moving = render_supersampled(drive, size, args.supersample)
     t1 = time.perf_counter()
-    fitted = fit_poses(imgs, depths, drive.K, poses, args.iters)
+    true_rel = np.linalg.inv(poses[:-1]) @ poses[1:]
+    depth_t = torch.from_numpy(np.where(depths > 0, depths, 1000.0)).float()[1:, None]
+    static = _pair_masks(moving, depth_t, torch.from_numpy(drive.K).float().expand(len(true_rel), 3, 3),
+                         torch.from_numpy(true_rel).float())
+    base, turns = turn_sensitivity(imgs, depths, drive.K, poses, static, args.turn)
+    raise_all, raise_side, raise_up = (100 * (np.mean(t) / base - 1) for t in (turns, turns[:2], turns[2:]))
+    fitted = fit_poses(imgs, depths, drive.K, poses, static, args.iters)
     t2 = time.perf_counter()
     traj = [np.eye(4)]
     for T in fitted:
         traj.append(traj[-1] @ T)
-    true_rel = np.linalg.inv(poses[:-1]) @ poses[1:]
     ceiling = snippet_ate(poses, np.stack(traj), 5)[0]
     mean = snippet_ate(poses, repeat_motion(T_mean, len(poses)), 5)[0]
     zero = snippet_ate(poses, repeat_motion(np.eye(4), len(poses)), 5)[0]
     print(f"drive {args.drive} of seed {args.seed}, {args.frames} frames at {size[0]}x{size[1]}, "
           f"{args.supersample}x{args.supersample} samples a pixel (render {t1 - t0:.0f} s, fit {t2 - t1:.0f} s)")
     print("| size | translation direction error of the optimum (°) | 5-frame ATE: optimum | mean training motion "
-          "| zero motion |")
+          f"| zero motion | mean L1, true pose | mean L1, translation turned {args.turn:g}° | raise (left/right, "
+          "up/down) |")
     print(f"| {size[0]}x{size[1]} | {direction_error_deg(fitted, true_rel):.2f} | {ceiling:.4f} | {mean:.4f} "
-          f"| {zero:.4f} |")
+          f"| {zero:.4f} | {base:.3f} | {np.mean(turns):.3f} | {raise_all:+.1f} % ({raise_side:+.1f} %, "
+          f"{raise_up:+.1f} %) |")
 
 
 if __name__ == "__main__":
