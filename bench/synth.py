@@ -3,7 +3,8 @@
 Run from the project root:  python bench/synth.py [--frames 40] [--demo-frames 300] [--pictures docs/images]
 
 Rendering is single-process numpy; on a shared machine run it when the load is low
-and read the figures as upper bounds of the time taken.
+and read the figures as upper bounds of the time taken (the CPU-time rate is what one
+process gets from a whole core).
 """
 
 from __future__ import annotations
@@ -18,15 +19,16 @@ from pathlib import Path
 import numpy as np
 
 
-def render_rate(size: tuple[int, int], frames: int) -> float:
-    """Frames per second of rendering one drive (RGB + depth, left camera) at ``size``."""
+def render_rate(size: tuple[int, int], frames: int) -> tuple[float, float]:
+    """Frames per second of rendering one drive (RGB, depth and moving mask, left camera) at ``size``:
+    by the wall clock and by this process's CPU time (which other jobs on the machine barely change)."""
     from savo.synth.drive import make_drive
 
     d = make_drive(0, 0, frames, size)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for _ in d.frames():
         pass
-    return frames / (time.perf_counter() - t)
+    return frames / (time.perf_counter() - t), frames / (time.process_time() - c)
 
 
 def demo_time(frames: int, workers: int = 1) -> float:
@@ -43,19 +45,22 @@ def demo_time(frames: int, workers: int = 1) -> float:
         shutil.rmtree(out)
 
 
-def save_pictures(folder: Path, frame: int = 20) -> None:
-    """Write ``synth_frame.png`` (RGB) and ``synth_depth.png`` (inverse depth, sky black) at 1242x375."""
+def save_pictures(folder: Path, seed: int = 1000, drive: int = 0, frame: int = 240) -> None:
+    """Write ``synth_frame.png`` (RGB) and ``synth_depth.png`` (inverse depth, sky black, moving cars
+    outlined) at 1242x375: frame ``frame`` of held-out drive ``drive`` of bench/learn.py (seed 1000)."""
     import cv2
 
     from savo.kitti import write_png
     from savo.synth.drive import make_drive, render_frame
 
-    d = make_drive(0, 0, frame + 1, (1242, 375))
-    rgb, depth = render_frame(d, frame, d.poses(2)[frame], 2)
+    d = make_drive(seed, drive, frame + 1, (1242, 375))
+    rgb, depth, moving = render_frame(d, frame, d.poses(2)[frame], 2)
     inv = np.where(depth > 0, 1.0 / np.maximum(depth, 1e-3), 0.0)
     grey = np.clip(inv / inv.max() * 255.0, 0, 255).astype(np.uint8)
     colour = cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_MAGMA), cv2.COLOR_BGR2RGB)
     colour[depth == 0] = 0
+    edge = moving & ~cv2.erode(moving.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    colour[edge] = (0, 255, 255)
     folder.mkdir(parents=True, exist_ok=True)
     write_png(folder / "synth_frame.png", rgb)
     write_png(folder / "synth_depth.png", colour)
@@ -69,7 +74,8 @@ def main() -> None:
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
     for size, n in (((416, 128), args.frames), ((1242, 375), max(3, args.frames // 8))):
-        print(f"render {size[0]}x{size[1]}: {render_rate(size, n):.1f} frames/s ({n} frames)")
+        wall, cpu = render_rate(size, n)
+        print(f"render {size[0]}x{size[1]}: {wall:.1f} frames/s by the clock, {cpu:.1f} by CPU time ({n} frames)")
     if args.demo_frames:
         for workers in (1, 2):
             sec = demo_time(args.demo_frames, workers)

@@ -85,12 +85,15 @@ def _read(folder: Path) -> list[np.ndarray]:
 
 
 def plot(stats: dict, path: Path) -> None:
+    """Speed and yaw-rate histograms of the pooled sets (shares of frames), written atomically."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from savo.atomic import atomic_path
+    from savo.atomic import atomic_write_bytes
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
     for label, s in stats.items():
@@ -102,10 +105,10 @@ def plot(stats: dict, path: Path) -> None:
     a.set(xlabel="speed (m/s)", ylabel="share of frames", title="speed")
     b.set(xlabel="|yaw rate| (degrees per frame, 10 Hz)", ylabel="share of frames", title="yaw rate", yscale="log")
     a.legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def main() -> None:

@@ -94,32 +94,39 @@ def _joints(x: np.ndarray, period, width: float, fp) -> np.ndarray:
 
 def shade(world: World, boxes: Boxes, rays, t, box, face, fx: float) -> np.ndarray:
     """Linear RGB (H, W, 3) float32 of the view cast by :func:`savo.synth.render.cast`."""
-    from savo.synth.render import FACE_BOTTOM, FACE_TOP, GROUND
+    from savo.synth.render import FACE_BOTTOM, FACE_TOP, GROUND, MAX_RANGE
 
     H, W = t.shape
     img = np.empty((H * W, 3), F32)
     flat = np.isfinite(t).ravel()
     sel = np.nonzero(flat)[0]
+    bx = box.ravel()[sel]
+    # ground first, then the boxes' pixels material by material: each kind is one contiguous slice
+    kind = np.where(bx == GROUND, -1, boxes.mat[np.maximum(bx, 0)] if len(boxes) else 0).astype(np.int16)
+    order = np.argsort(kind, kind="stable")                     # a radix sort on int16
+    sel, bx, kind = sel[order], bx[order], kind[order]
+    n_ground = int(np.count_nonzero(kind < 0))
     C = rays.C
     tt = t.ravel()[sel]
     dx, dy, sl = rays.dx.ravel()[sel], rays.dy.ravel()[sel], rays.slope.ravel()[sel]
     P = np.stack([C[0] + tt * dx, C[1] + tt * dy, C[2] + tt * sl], 1)
-    inv = 1.0 / np.sqrt(1 + sl * sl)
-    rx, ry, rz = dx * inv, dy * inv, sl * inv
-    bx = box.ravel()[sel]
+    inv = (1.0 / np.sqrt(1 + sl * sl)).astype(F32)
+    rx, ry, rz = dx.astype(F32) * inv, dy.astype(F32) * inv, sl.astype(F32) * inv
     fc = face.ravel()[sel]
-    g = bx == GROUND
     b = np.maximum(bx, 0)
-    cs = boxes.cs[b] if len(boxes) else np.zeros((len(b), 2))
+    cs = boxes.cs[b].astype(F32) if len(boxes) else np.zeros((len(b), 2), F32)
     # surface normals: ground from the terrain, side faces along a box axis, tops and bottoms tilted
-    nx, ny, nz_ = np.zeros(len(b)), np.zeros(len(b)), np.ones(len(b))
-    if g.any():
-        _, gx, gy = world.terrain.height_grad(P[g, 0], P[g, 1])
-        nx[g], ny[g] = -gx, -gy
-    s0, s1 = (~g) & (fc == 0), (~g) & (fc == 1)
+    n = len(b)
+    nx, ny, nz_ = np.zeros(n, F32), np.zeros(n, F32), np.ones(n, F32)
+    if n_ground:
+        _, gx, gy = world.terrain.height_grad(P[:n_ground, 0], P[:n_ground, 1])
+        nx[:n_ground], ny[:n_ground] = -gx, -gy
+    s0, s1 = fc == 0, fc == 1
+    s0[:n_ground] = s1[:n_ground] = False
     nx[s0], ny[s0], nz_[s0] = cs[s0, 0], cs[s0, 1], 0.0
     nx[s1], ny[s1], nz_[s1] = -cs[s1, 1], cs[s1, 0], 0.0
-    tb = (~g) & ((fc == FACE_TOP) | (fc == FACE_BOTTOM))
+    tb = (fc == FACE_TOP) | (fc == FACE_BOTTOM)
+    tb[:n_ground] = False
     if tb.any():
         gg = boxes.g[b[tb]]
         c_ = cs[tb]
@@ -127,38 +134,33 @@ def shade(world: World, boxes: Boxes, rays, t, box, face, fx: float) -> np.ndarr
         ny[tb] = -(gg[:, 0] * c_[:, 1] + gg[:, 1] * c_[:, 0])
     norm = np.sqrt(nx * nx + ny * ny + nz_ * nz_)
     nr = (nx * rx + ny * ry + nz_ * rz) / norm
-    flip = -np.sign(nr + 1e-12) / norm                          # face the camera
+    flip = -np.sign(nr + F32(1e-12)) / norm                    # face the camera
     nx, ny, nz_ = nx * flip, ny * flip, nz_ * flip
     cos = np.abs(nr)
     minor = (tt / inv / fx).astype(F32)
-    major = (minor / np.maximum(cos, 0.02)).astype(F32)
-    ndr = nx * rx + ny * ry + nz_ * rz
+    major = minor / np.maximum(cos, F32(0.02))
+    ndr = nx * rx + ny * ry + nz_ * rz                          # the view ray projected onto the surface
     mx, my, mz = rx - ndr * nx, ry - ndr * ny, rz - ndr * nz_
     ml = np.sqrt(mx * mx + my * my + mz * mz)
     head_on = ml < 1e-6                                         # looking straight at the surface
-    ml = np.where(head_on, 1.0, ml)
-    mx, my, mz = np.where(head_on, ny, mx / ml), np.where(head_on, -nx, my / ml), np.where(head_on, 0.0, mz / ml)
-    wx, wy, wz = ny * mz - nz_ * my, nz_ * mx - nx * mz, nx * my - ny * mx
-    fp = Footprint(minor, major, tuple(a.astype(F32) for a in (mx, my, mz)),
-                   tuple(a.astype(F32) for a in (wx, wy, wz)))
-    P = P.astype(F32)                     # surface coordinates for texturing (0.1 mm at 2 km)
-    col = np.empty((len(sel), 3), F32)
-    if g.any():
-        gi = np.nonzero(g)[0]
-        col[gi] = _ground(world, P[gi], fp.take(gi), C)
-    if (~g).any():
-        bi = np.nonzero(~g)[0]
-        col[bi] = _boxes(world, boxes, P[bi], b[bi], fc[bi], fp.take(bi))
+    ml = np.where(head_on, F32(1.0), ml)
+    mx, my, mz = np.where(head_on, ny, mx / ml), np.where(head_on, -nx, my / ml), np.where(head_on, F32(0.0), mz / ml)
+    fp = Footprint(minor, major, (mx, my, mz), (ny * mz - nz_ * my, nz_ * mx - nx * mz, nx * my - ny * mx))
+    P32 = P.astype(F32)                   # surface coordinates for texturing (0.1 mm at 2 km)
+    col = np.empty((n, 3), F32)
+    if n_ground:
+        g = slice(0, n_ground)
+        col[g] = _ground(world, P32[g], fp.take(g), C)
+    if n > n_ground:
+        k = slice(n_ground, n)
+        col[k] = _boxes(world, boxes, P32[k], b[k], fc[k], fp.take(k), kind[k])
     sun = world.sun
     lit = np.clip(nx * sun[0] + ny * sun[1] + nz_ * sun[2], 0, None)
     facing = np.nonzero(lit > 0)[0]
     if facing.size:
-        from savo.synth.render import MAX_RANGE
-
-        lit[facing] *= sun_visibility(boxes, P[facing].astype(np.float64), bx[facing], sun, minor[facing], C[:2],
-                                      MAX_RANGE + 60.0)
-    light = 0.36 + 0.14 * nz_ + 0.72 * lit
-    img[sel] = col * (light * EXPOSURE).astype(F32)[:, None]
+        lit[facing] *= sun_visibility(boxes, P[facing], bx[facing], sun, minor[facing], C[:2], MAX_RANGE + 60.0)
+    light = (F32(0.36) + F32(0.14) * nz_ + F32(0.72) * lit) * F32(EXPOSURE)
+    img[sel] = col * light[:, None]
     sky = np.nonzero(~flat)[0]
     if sky.size:
         sd = rays.slope.ravel()[sky]
@@ -255,26 +257,29 @@ def _asphalt(world: World, x, y, s, d, fp: Footprint, fs, fd, stain) -> np.ndarr
 
 
 # --------------------------------------------------------------------------- boxes
-def _boxes(world: World, boxes: Boxes, P, b, fc, fp: Footprint) -> np.ndarray:
-    """Albedo of box surface points P (n, 3) of boxes b seen on faces fc."""
+def _boxes(world: World, boxes: Boxes, P, b, fc, fp: Footprint, mat: np.ndarray) -> np.ndarray:
+    """Albedo of box surface points P (n, 3) of boxes b seen on faces fc; ``mat`` (their boxes' material)
+    is sorted, so each material is one slice."""
     from savo.synth.render import FACE_TOP
 
     tx = world.textures
     col = np.empty((len(b), 3), F32)
     side = fc < FACE_TOP
-    c, s_ = boxes.cs[b, 0], boxes.cs[b, 1]
-    rx, ry = P[:, 0] - boxes.c[b, 0], P[:, 1] - boxes.c[b, 1]
+    c, s_ = boxes.cs[b, 0].astype(F32), boxes.cs[b, 1].astype(F32)
+    rx, ry = P[:, 0] - boxes.c[b, 0].astype(F32), P[:, 1] - boxes.c[b, 1].astype(F32)
     l1, l2 = rx * c + ry * s_, -rx * s_ + ry * c
     wx, wy = P[:, 0] * c + P[:, 1] * s_, -P[:, 0] * s_ + P[:, 1] * c    # world-anchored, along the box axes
-    zl = P[:, 2] - boxes.zref[b]
+    zl = P[:, 2] - boxes.zref[b].astype(F32)
     # face axes: u horizontal along the face (tops: a1), v up (tops: a2)
     f0 = fc == 0
-    eu = (np.where(f0, -s_, c), np.where(f0, c, s_), np.zeros(len(b)))
-    ev = (np.where(side, 0.0, -s_), np.where(side, 0.0, c), np.where(side, 1.0, 0.0))
-    mat = boxes.mat[b]
+    zero = np.zeros(len(b), F32)
+    eu = (np.where(f0, -s_, c), np.where(f0, c, s_), zero)
+    ev = (np.where(side, zero, -s_), np.where(side, zero, c), np.where(side, F32(1.0), zero))
     base = boxes.color[b]
-    for mid in np.unique(mat):
-        k = np.nonzero(mat == mid)[0]
+    starts = np.flatnonzero(np.diff(mat, prepend=mat[:1] - 1))
+    for lo, hi in zip(starts, np.append(starts[1:], len(mat))):
+        mid = mat[lo]
+        k = slice(int(lo), int(hi))
         f = fp.take(k)
         euk, evk = tuple(e[k] for e in eu), tuple(e[k] for e in ev)
         fu, fv = f.along(euk), f.along(evk)

@@ -136,6 +136,7 @@ def ground_hit(terrain: Terrain, C: np.ndarray, dx: np.ndarray, dy: np.ndarray, 
         nt = np.where((nt >= al) & (nt <= bl), nt, 0.5 * (al + bl))
         tt[live] = nt
         out[live] = nt
-        live = live[(np.abs(nt - tl) >= 1e-7) & (np.abs(fv) > 1e-10)]
+        # a Newton step under 0.1 mm leaves an error of |f''/2f'| step^2 < 1e-9 m: done (bisection steps go on)
+        live = live[(np.abs(nt - tl) >= (1e-4 if _ < 8 else 1e-7)) & (np.abs(fv) > 1e-10)]
     t[idx[hit]] = out[hit]
     return t

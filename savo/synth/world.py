@@ -22,9 +22,9 @@ from savo.synth.roads import DS, PAVE_H, PAVE_W, RoadNet
 from savo.synth.terrain import Terrain, make_terrain
 from savo.synth.texture import Textures, make_textures
 
-# materials
-ROAD, PAVEMENT, BUILDING, CAR, POLE, TRUNK, CANOPY, CRATE, HEDGE, SIGN = range(10)
-# facade styles (BUILDING) and paint styles (CAR)
+# materials of boxes (the ground is no box: savo.synth.render.GROUND)
+PAVEMENT, BUILDING, CAR, POLE, TRUNK, CANOPY, CRATE, HEDGE, SIGN = range(1, 10)
+# facade styles (BUILDING); a CAR box of style 1 is a cabin
 BRICK, PLASTER, CONCRETE, GLASS = range(4)
 MAX_GRADE = 0.03
 SETBACK = (0.5, 6.0)    # m between the pavement and a facade
@@ -87,9 +87,6 @@ class World:
     sun: np.ndarray           # (3,) unit vector towards the sun
     asphalt: float            # base albedo of the road surface
 
-    def ground_height(self, xy: np.ndarray) -> np.ndarray:
-        return self.terrain.height(xy[..., 0], xy[..., 1])
-
 
 def resting(terrain: Terrain, c, heading: float, z0: float, z1: float):
     """(z0, z1, g) of a box resting on the terrain's tangent plane at c, z0/z1 above the ground."""
@@ -106,6 +103,7 @@ def _standing(terrain: Terrain, c, radius: float, height: float):
 
 
 def _facade(rng, boxes: BoxList, terrain, c, heading, ha, hc, height, ident) -> None:
+    """A building of a random facade style, colour and window grid."""
     style = int(rng.choice([BRICK, PLASTER, CONCRETE, GLASS], p=[0.35, 0.3, 0.2, 0.15]))
     if style == BRICK:
         base = rng.choice([[0.55, 0.27, 0.18], [0.62, 0.42, 0.28], [0.75, 0.63, 0.45], [0.45, 0.22, 0.17]])
@@ -123,6 +121,7 @@ def _facade(rng, boxes: BoxList, terrain, c, heading, ha, hc, height, ident) -> 
 
 
 def _line_point(net: RoadNet, idx: np.ndarray, d: float):
+    """The point at offset d (left positive) from centre-line sample ``idx``."""
     left = np.stack([-np.sin(net.heading[idx]), np.cos(net.heading[idx])], -1)
     return net.xy[idx] + d * left
 
@@ -239,7 +238,9 @@ def _end_building(rng, net: RoadNet, terrain: Terrain, arm: int, boxes: BoxList,
     _facade(rng, boxes, terrain, c, float(np.arctan2(e[1], e[0])) + np.pi / 2,
             net.section.half + PAVE_W + rng.uniform(4, 10), depth / 2, rng.uniform(8, 24), ident)
 
+
 def _car_colour(rng) -> np.ndarray:
+    """Car paint: white, silver, grey or black (45 %), else any colour."""
     if rng.random() < 0.45:                             # white, silver, grey, black
         return np.full(3, rng.choice([0.85, 0.65, 0.4, 0.12])) * rng.uniform(0.95, 1.05, 3)
     return rng.uniform(0.1, 0.85, 3)
