@@ -3,37 +3,25 @@
 Each command parses its options, calls one library function and prints its
 summary. Library modules are imported inside the commands, so ``savo --help``
 starts instantly. Errors a user can cause are :class:`savo.errors.SavoError`;
-they are printed as one line and the process exits with status 2 (``--debug``
-shows the traceback instead).
+they are printed as one line and the process exits with status 2. Any other
+exception is a bug: one line names it (type, message, where in savo) and the
+process exits 1. ``--debug`` shows the traceback instead of either line.
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
+import traceback
 from pathlib import Path
 from typing import Optional, Tuple
 
 import click
 
 from savo import __version__
-from savo.errors import NotBuiltError, SavoError
+from savo.errors import SavoError
 
 EXIT_USAGE = 2
-
-
-def _library(module: str, function: str, feature: str):
-    """Return ``module.function``, or say in one line that the feature is not built yet."""
-    not_built = NotBuiltError(f"`savo {feature}` is not built yet in savo {__version__}.")
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.startswith("savo"):
-            raise not_built from exc
-        raise
-    if not hasattr(mod, function):
-        raise not_built
-    return getattr(mod, function)
+EXIT_BUG = 1
 
 
 def parse_size(value: Optional[str]) -> Optional[Tuple[int, int]]:
@@ -62,11 +50,34 @@ def cli(ctx: click.Context, debug: bool) -> None:
     """savo: self-supervised deep visual odometry on KITTI.
 
     \b
-    Pipeline:  savo synth | KITTI  ->  savo prep  ->  savo train  ->  savo eval
+    Pipeline:  savo synth | KITTI  ->  savo prep  ->  savo train  ->  savo eval  (savo predict: your images)
     Quick look at everything on a laptop:  savo demo
+
+    \b
+    Where KITTI lives, said once: SAVO_KITTI_RAW / SAVO_KITTI_ODOMETRY, or [kitti] raw / odometry
+    in ./savo.toml or ~/.config/savo/config.toml (also defaults of every command); see savo config.
     """
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
+    from savo.settings import load_settings
+
+    try:  # savo.toml and the environment: defaults of every command (savo config shows them)
+        ctx.obj["settings"] = load_settings(commands=cli.commands)
+        ctx.default_map = ctx.obj["settings"].default_map
+    except SavoError as exc:  # raised by the command that runs, so that --help still works
+        ctx.obj["settings"] = exc
+
+
+def _settings():
+    """The settings the group loaded (raising their error now, if they had one)."""
+    found = (click.get_current_context().find_root().obj or {}).get("settings")
+    if isinstance(found, Exception):
+        raise found
+    if found is None:  # a command invoked without the group (tests of a single command)
+        from savo.settings import load_settings
+
+        found = load_settings(commands=cli.commands)
+    return found
 
 
 # --------------------------------------------------------------------------- synth
@@ -94,7 +105,9 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, m
       savo synth --out data/synth_raw --layout raw --drives 3 --frames 200 --size 416x128
       savo synth --out data/synth_odo --layout odometry --drives 1 --stereo
     """
-    synthesize = _library("savo.synth", "synthesize", "synth")
+    _settings()  # a broken savo.toml stops every command, not only those that read KITTI
+    from savo.synth import synthesize
+
     summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
                          seed=seed, stereo=stereo, overwrite=overwrite, workers=workers, masks=masks)
     click.echo(str(summary))
@@ -103,9 +116,11 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, m
 # --------------------------------------------------------------------------- prep
 @cli.command()
 @click.option("--data-root", type=click.Path(file_okay=False, path_type=Path),
-              help="Root of a KITTI raw or odometry tree (or savo synth output).")
-@click.option("--layout", type=click.Choice(["raw", "odometry"]), help="Layout of --data-root.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Output folder, e.g. cache/kitti.")
+              help="Root of a KITTI raw or odometry tree (or savo synth output) [default: the configured raw "
+                   "tree, else odometry; see savo config].")
+@click.option("--layout", type=click.Choice(["raw", "odometry"]), help="Layout of --data-root [default: detected].")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder [default: cache/kitti (raw) or cache/kitti_odometry; _test added for --split test].")
 @click.option("--split", type=click.Choice(["train", "test"]), default="train", show_default=True,
               help="train drops static frames and sets aside validation drives; test keeps every frame.")
 @click.option("--seqs", default=None, help="Sequences: 00-08, 09,10 or names.")
@@ -142,21 +157,24 @@ def prep(**opts):
 
     \b
     Examples:
+      savo prep --flow farneback                  # the configured KITTI raw tree -> cache/kitti
       savo prep --data-root ~/kitti/raw --layout raw --out cache/kitti --flow farneback
       savo prep --data-root ~/kitti/odometry --layout odometry --split test --seqs 09,10 --out cache/odo_test
       savo prep --data-root ~/kitti/raw --layout raw --out cache/big --backend dask --scheduler tcp://head:8786
       savo prep --verify cache/kitti
       savo prep --list-flows
     """
-    command = _library("savo.prep", "run_prep_command", "prep")
-    click.echo(command(**opts))
+    from savo.prep import run_prep_command
+
+    click.echo(run_prep_command(settings=_settings(), **opts))
 
 
 # --------------------------------------------------------------------------- train
 @cli.command()
-@click.option("--data", type=click.Path(file_okay=False, path_type=Path), help="Prep output folder (shards).")
-@click.option("--ablation", default=None, help="Preset: sfmlearner, flow-lstm, ..., full.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder.")
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path),
+              help="Prep output folder (shards) [default: cache/kitti].")
+@click.option("--ablation", default=None, help="Preset: sfmlearner, flow-lstm, ..., full [default: full].")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder [default: runs/<ablation>].")
 @click.option("--steps", type=int, default=None, help="Generator steps [default: 1000].")
 @click.option("--batch-size", type=int, default=None, help="Windows per step and process [default: 4].")
 @click.option("--seq-len", type=int, default=None, help="Frames per training window [default: 9].")
@@ -164,7 +182,9 @@ def prep(**opts):
 @click.option("--width-mult", type=float, default=None, help="Channel width multiplier of every network [default: 1].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None, help="[default: auto]")
 @click.option("--seed", type=int, default=None, help="Seed of weights, batch order and augmentation [default: 0].")
-@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint, with the options "
+              "given now (a run with the same options continues without it).")
+@click.option("--overwrite", is_flag=True, help="Delete the run in --out and start over.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
               help="JSON file of options (command-line options win).")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
@@ -179,49 +199,116 @@ def prep(**opts):
 @click.option("--workers", type=int, default=None, help="DataLoader workers per process [default: 0].")
 @click.option("--skip-nonfinite", is_flag=True, default=None,
               help="Skip (and count) batches whose loss is NaN or infinite instead of stopping.")
+@click.option("--tensorboard", type=click.Choice(["auto", "on", "off"]), default=None,
+              help="TensorBoard logs in <out>/tb: auto writes them when tensorboard is installed (the tb extra), "
+                   "on requires it [default: auto].")
 def train(**opts):
     """Train depth and ego-motion networks on prep shards.
 
     \b
     Examples:
+      savo train --ablation full                  # cache/kitti -> runs/full
       savo train --data cache/kitti --ablation full --out runs/full
       savo train --data cache/kitti --ablation sfmlearner --out runs/sfm --steps 2000 --batch-size 4
       savo train --out runs/full --resume
       torchrun --nproc_per_node 2 -m savo.cli train --data cache/kitti --ablation full --out runs/ddp
     """
-    command = _library("savo.train", "run_train_command", "train")
-    click.echo(command(**opts))
+    _settings()
+    from savo.train import run_train_command
+
+    click.echo(run_train_command(**opts))
 
 
 # --------------------------------------------------------------------------- eval
 @cli.command(name="eval")
-@click.option("--data-root", type=click.Path(file_okay=False, path_type=Path), help="KITTI tree.")
-@click.option("--seq", default=None, help="Odometry sequence, e.g. 09.")
-@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), help="savo checkpoint (.pt).")
+@click.option("--data-root", type=click.Path(file_okay=False, path_type=Path),
+              help="KITTI tree [default: the configured odometry tree; the raw tree for --split-file].")
+@click.option("--seq", default=None, help="Odometry sequence, e.g. 09 (or a raw drive name).")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
+              help="savo checkpoint (.pt) [default: the best checkpoint of the most recent run in runs/].")
+@click.option("--run", default=None, help="Score the best checkpoint of this run (a name in runs/ or a folder).")
 @click.option("--poses", type=click.Path(dir_okay=False, path_type=Path), help="Score an existing KITTI pose file.")
 @click.option("--method", type=click.Choice(["orb", "zero"]), default=None, help="Classical baseline.")
-@click.option("--depth", is_flag=True, help="Run the Eigen depth protocol instead of the pose protocol.")
-@click.option("--split-file", type=click.Path(dir_okay=False, path_type=Path), help="Depth test frames.")
+@click.option("--depth", is_flag=True, help="Score depth instead of poses: the Eigen split (--split-file) or the "
+              "dense depth maps of a sequence (--seq).")
+@click.option("--split-file", type=click.Path(dir_okay=False, path_type=Path), help="Depth test frames (Eigen split).")
+@click.option("--depth-dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Dense depth PNGs (depth x 256) of --seq [default: the depth folder beside its images].")
 @click.option("--align", type=click.Choice(["none", "se3", "scale", "sim3"]), default="sim3", show_default=True,
               help="Alignment of the prediction onto the ground truth before ATE, KITTI errors and RPE.")
 @click.option("--segment-lengths", default=None,
               help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("results"),
-              show_default=True, help="Results folder.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Results folder [default: results/<run> for a run's checkpoint, else results].")
 def eval_(**opts):
-    """Score trajectories (KITTI odometry) or depth (Eigen split).
+    """Score trajectories (KITTI odometry) or depth (Eigen split, or dense depth maps).
 
     \b
     Examples:
+      savo eval --seq 09                          # the most recent run in runs/, the configured odometry tree
+      savo eval --seq 09 --run sfmlearner
       savo eval --data-root ~/kitti/odometry --seq 09 --checkpoint runs/full/checkpoints/best.pt
       savo eval --data-root ~/kitti/odometry --seq 09 --poses my_09.txt
       savo eval --data-root ~/kitti/odometry --seq 09 --method orb
       savo eval --data-root ~/kitti/odometry --seq 09 --method zero --align scale
       savo eval --depth --data-root ~/kitti/raw --split-file eigen_test_files.txt --checkpoint best.pt
+      savo eval --depth --data-root data/synth_odo --seq 00   # dense depth maps, as savo synth writes
     """
-    command = _library("savo.eval", "run_eval_command", "eval")
-    click.echo(command(**opts))
+    from savo.eval import run_eval_command
+
+    click.echo(run_eval_command(settings=_settings(), **opts))
+
+
+# --------------------------------------------------------------------------- predict
+@cli.command()
+@click.argument("images", nargs=-1, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--dir", "folder", type=click.Path(file_okay=False, path_type=Path),
+              help="A folder of consecutive frames: depth of each and the trajectory.")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
+              help="savo checkpoint (.pt) [default: the best checkpoint of the most recent run in runs/].")
+@click.option("--run", default=None, help="Use the best checkpoint of this run (a name in runs/ or a folder).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("predictions"),
+              show_default=True, help="Output folder: depth/, preview/ (and poses.txt, trajectory.png for --dir).")
+@click.option("--batch-size", type=int, default=8, show_default=True, help="Images per network pass.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+def predict(**opts):
+    """Depth of your own images (and the trajectory of a folder of frames) with a trained checkpoint.
+
+    \b
+    Writes depth/<name>.png (uint16, depth x 256, as KITTI), depth/<name>.npy, preview/<name>.png;
+    with --dir also poses.txt (KITTI format) and trajectory.png. Depth and motion are in the
+    network's scale (monocular). Images of another size are resized as savo prep resizes KITTI.
+
+    \b
+    Examples:
+      savo predict --checkpoint runs/full/checkpoints/best.pt photo1.png photo2.jpg --out pred
+      savo predict --dir ~/kitti/odometry/sequences/09/image_2 --out pred_09
+      savo predict --run sfmlearner --dir my_drive/ --device cuda
+    """
+    _settings()
+    from savo.predict import run_predict_command
+
+    click.echo(run_predict_command(**opts))
+
+
+# --------------------------------------------------------------------------- config
+@cli.command()
+def config():
+    """Print where savo looks for KITTI and the defaults of each command, with where each came from.
+
+    \b
+    Sources, earlier ones win: command-line options; SAVO_KITTI_RAW and SAVO_KITTI_ODOMETRY;
+    ./savo.toml; ~/.config/savo/config.toml ($XDG_CONFIG_HOME/savo/config.toml). SAVO_CONFIG=FILE
+    reads that file instead of the two. The output is TOML: it can start a savo.toml.
+
+    \b
+    Example:
+      savo config
+    """
+    from savo.defaults import describe_settings
+
+    click.echo(describe_settings(_settings()))
 
 
 # --------------------------------------------------------------------------- ablate
@@ -259,8 +346,10 @@ def ablate(**opts):
       savo ablate --data cache/kitti --out runs/ablate --steps 20000 --test-root ~/kitti/odometry
       savo ablate --data cache/synth --out runs/ab --steps 200 --test-root synth --seqs 01 --presets sfmlearner,full
     """
-    command = _library("savo.eval.ablate", "run_ablate_command", "ablate")
-    click.echo(command(**opts))
+    _settings()
+    from savo.ablate import run_ablate_command
+
+    click.echo(run_ablate_command(**opts))
 
 
 # --------------------------------------------------------------------------- demo
@@ -276,12 +365,42 @@ def demo(out, minutes, device, fresh):
     Example:
       savo demo --out demo --minutes 10
     """
-    run_demo = _library("savo.demo", "run_demo", "demo")
+    _settings()
+    from savo.demo import run_demo
+
     click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh))
 
 
+def describe_bug(exc: BaseException) -> str:
+    """One line for an exception that is not a SavoError: its type, message and where in savo it arose.
+
+    >>> try:
+    ...     {}["key"]
+    ... except KeyError as exc:
+    ...     print(describe_bug(exc).split(" at ")[0])
+    savo: unexpected error KeyError: 'key'
+    """
+    message = " ".join(str(exc).split())
+    line = f"savo: unexpected error {type(exc).__name__}" + (f": {message}" if message else "")
+    package = Path(__file__).resolve().parent
+    frames = traceback.extract_tb(exc.__traceback__)
+    inside = [f for f in frames if Path(f.filename).resolve().is_relative_to(package)]
+    if inside or frames:
+        where = (inside or frames)[-1]
+        path = Path(where.filename).resolve()
+        shown = path.relative_to(package.parent) if path.is_relative_to(package.parent) else path
+        line += f" at {shown.as_posix()}:{where.lineno}"
+    return (line + "; this is a bug in savo or its installation, not in your input: re-run with "
+            "savo --debug ... to see the traceback, and report it.")
+
+
 def main(argv: Optional[list] = None) -> None:
-    """Console entry point: run the click group, turn SavoError into one line and exit 2."""
+    """Console entry point: run the click group and end every error in one line.
+
+    A SavoError (bad input) prints its sentence and exits 2; any other exception
+    is a bug and prints :func:`describe_bug`'s line and exits 1. ``--debug``
+    re-raises both, so the traceback shows.
+    """
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
         cli.main(args=argv, prog_name="savo", standalone_mode=False)
@@ -298,6 +417,11 @@ def main(argv: Optional[list] = None) -> None:
         sys.exit(exc.exit_code)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    except Exception as exc:  # not bad input: a bug, named in one line
+        if debug:
+            raise
+        click.echo(describe_bug(exc), err=True)
+        sys.exit(EXIT_BUG)
 
 
 if __name__ == "__main__":

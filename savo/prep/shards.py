@@ -1,29 +1,26 @@
-"""The shard files and the manifest of a prep output (DESIGN.md "Shard format", version 1).
+"""The shard files of a prep output (docs/conventions.md "Shard format"; the manifest: :mod:`savo.prep.manifest`).
 
 A shard holds one contiguous run of kept frames of one stream:
 ``rgb`` uint8 (N, H, W, 3), ``flow`` float16 (N-1, H, W, 2), ``K`` float32
 (3, 3), ``frame_index`` int32 (N), ``timestamps`` float64 (N), and
 optionally ``poses`` float64 (N, 4, 4) T_w_c; frame-sized chunks. It is
-written frame by frame to a temporary name in the same folder and renamed
-when complete, so memory stays at one frame and a file under its final name
-is whole.
+written in blocks of frames to a temporary name in the same folder and
+renamed when complete, so memory stays at one block and a file under its
+final name is whole.
 """
 
 from __future__ import annotations
 
 import errno
 import hashlib
-import json
 import os
 from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
 
-from savo.errors import SavoError, ShardError, file_error
+from savo.errors import SavoError, file_error
 
-FORMAT_VERSION = 1
-MANIFEST = "manifest.json"
 TEMP_MARK = ".tmp-"
 
 
@@ -64,12 +61,16 @@ class ShardWriter:
     temporary file.
     """
 
+    BLOCK = 16  # frames buffered between HDF5 writes (416×128: about 6 MB)
+
     def __init__(self, final: Path, size, K: np.ndarray, attrs: Dict[str, Any], with_poses: bool) -> None:
         import h5py
 
         self.final = Path(final)
         self.tmp = temp_path(self.final)
         self.n = 0
+        self._written = 0
+        self._pending: list = []
         w, h = size
         self.file = h5py.File(self.tmp, "w", track_order=True)
         for key, value in attrs.items():
@@ -85,25 +86,42 @@ class ShardWriter:
 
     def append(self, rgb: np.ndarray, flow: Optional[np.ndarray], frame: int, time: float,
                pose: Optional[np.ndarray]) -> None:
-        """Add one frame; ``flow`` (from the previous frame to this one) is None for the first."""
+        """Add one frame; ``flow`` (from the previous frame to this one) is None for the first.
+
+        Frames are buffered and written ``BLOCK`` at a time (one HDF5 call per dataset
+        and block instead of one per frame); :meth:`commit` writes the rest.
+        """
         if (flow is None) != (self.n == 0):
             raise ValueError("flow is given for every frame but the first of a shard")
-        i = self.n
-        self.rgb.resize(i + 1, axis=0)
-        self.rgb[i] = rgb
-        if flow is not None:
-            self.flow.resize(i, axis=0)
-            self.flow[i - 1] = flow.astype(np.float16)
-        for ds, value in ((self.index, frame), (self.times, time)):
-            ds.resize(i + 1, axis=0)
-            ds[i] = value
-        if self.poses is not None:
-            self.poses.resize(i + 1, axis=0)
-            self.poses[i] = pose
+        self._pending.append((rgb, None if flow is None else flow.astype(np.float16), frame, time, pose))
         self.n += 1
+        if len(self._pending) >= self.BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        start, k = self._written, len(self._pending)
+        rgb, flow, frame, time, pose = zip(*self._pending)
+        end = start + k
+        self.rgb.resize(end, axis=0)
+        self.rgb[start:end] = np.stack(rgb)
+        flows = [f for f in flow if f is not None]
+        if flows:
+            self.flow.resize(end - 1, axis=0)
+            self.flow[end - 1 - len(flows):end - 1] = np.stack(flows)
+        self.index.resize(end, axis=0)
+        self.index[start:end] = np.asarray(frame, np.int32)
+        self.times.resize(end, axis=0)
+        self.times[start:end] = np.asarray(time, np.float64)
+        if self.poses is not None:
+            self.poses.resize(end, axis=0)
+            self.poses[start:end] = np.stack(pose)
+        self._written, self._pending = end, []
 
     def commit(self) -> Dict[str, Any]:
         """Close, rename to the final name, and return ``{"path", "frames", "sha256", "bytes"}``."""
+        self._flush()
         self.file.close()
         os.replace(self.tmp, self.final)
         return {"file": self.final.name, "frames": self.n, "sha256": sha256_file(self.final),
@@ -133,34 +151,3 @@ def write_shard(final: Path, rgb: np.ndarray, flow: np.ndarray, K: np.ndarray, f
             writer.append(rgb[i], flow[i - 1] if i else None, int(frame_index[i]), float(timestamps[i]),
                           None if poses is None else poses[i])
         return writer.commit()
-
-
-def read_manifest(out_dir: Path) -> Dict[str, Any]:
-    """The manifest of a prep output; ShardError when missing or not savo's."""
-    path = Path(out_dir) / MANIFEST
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise file_error(path, "is missing, so this is not a savo prep output",
-                         fix="run `savo prep --data-root ... --out` first", cls=ShardError) from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise file_error(path, f"cannot be read as JSON ({exc})", fix="re-run savo prep with --overwrite",
-                         cls=ShardError) from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_VERSION:
-        raise file_error(path, f"is not a savo prep manifest of format {FORMAT_VERSION}",
-                         fix="re-run savo prep with --overwrite", cls=ShardError)
-    return manifest
-
-
-def write_manifest(out_dir: Path, manifest: Dict[str, Any]) -> None:
-    """Write ``manifest.json`` atomically (temp name in the same folder, then rename)."""
-    path = Path(out_dir) / MANIFEST
-    tmp = temp_path(path)
-    try:
-        tmp.write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        if is_disk_full(exc):
-            raise disk_full_error(path) from None
-        raise

@@ -24,6 +24,7 @@ from savo.errors import ConfigError, file_error
 CRITIC_OPTIMIZERS = ("auto", "adam", "rmsprop", "sgd")
 LR_SCHEDULES = ("constant", "step", "cosine")
 DEVICES = ("auto", "cpu", "cuda")
+TENSORBOARD = ("auto", "on", "off")
 
 
 @dataclass
@@ -43,7 +44,7 @@ class TrainConfig:
     jitter: float = 0.1                 # colour jitter amplitude
     max_scale: float = 1.0              # scale-and-crop upper bound (1 = off)
     # model
-    ablation: str = "full"              # preset name (DESIGN.md)
+    ablation: str = "full"              # preset name (savo.train.presets)
     width_mult: float = 1.0
     model: Dict[str, Any] = field(default_factory=dict)   # other ModelConfig fields
     # loss weights (fields of LossWeights; unset ones keep the preset's defaults)
@@ -73,6 +74,7 @@ class TrainConfig:
     seed: int = 0
     amp: bool = True                    # mixed precision (CUDA only)
     skip_nonfinite: bool = False        # skip (and count) batches with a non-finite loss
+    tensorboard: str = "auto"           # <out>/tb: auto (when tensorboard is installed) | on (required) | off
     resume: bool = False
 
     # ------------------------------------------------------------------ checks
@@ -80,8 +82,12 @@ class TrainConfig:
         """Raise ConfigError naming the first invalid key; return self."""
         def need(key: str, ok: bool, what: str) -> None:
             if not ok:
-                raise ConfigError(f"Option {key} = {getattr(self, key)!r} is invalid: it must be {what}; "
-                                  f"fix it on the command line or with --set {key}=VALUE.")
+                raise ConfigError(f"{as_typed(key, getattr(self, key))} is invalid: it must be {what}; "
+                                  f"pass another {option_name(key)}.")
+
+        for key, what in (("data", "the prep output folder"), ("out", "the run folder")):
+            if getattr(self, key) is None:
+                raise ConfigError(f"savo train needs {option_name(key)} ({what}); pass it.")
 
         positive_int = ("seq_len", "batch_size", "steps", "log_every", "ckpt_every", "val_every",
                         "val_batches", "critic_steps")
@@ -97,6 +103,7 @@ class TrainConfig:
         for key in ("lr", "width_mult", "lr_gamma"):
             v = getattr(self, key)
             need(key, _is_number(v) and v > 0, "a positive number")
+        need("width_mult", self.width_mult <= 4, "at most 4 (e.g. 1.0 or 0.25)")
         need("max_seconds", self.max_seconds is None or (_is_number(self.max_seconds) and self.max_seconds > 0),
              "a positive number of seconds or null")
         need("critic_lr", self.critic_lr is None or (_is_number(self.critic_lr) and self.critic_lr > 0),
@@ -112,14 +119,13 @@ class TrainConfig:
         need("critic_optimizer", self.critic_optimizer in CRITIC_OPTIMIZERS, f"one of {', '.join(CRITIC_OPTIMIZERS)}")
         need("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}")
         need("device", self.device in DEVICES, f"one of {', '.join(DEVICES)}")
+        need("tensorboard", self.tensorboard in TENSORBOARD, f"one of {', '.join(TENSORBOARD)}")
         need("size", self.size is None or (len(self.size) == 2 and all(isinstance(v, int) and v >= 16
                                                                         for v in self.size)),
              "null or [W, H] with sides of at least 16 px")
         for key in ("amp", "skip_nonfinite", "resume"):
             need(key, isinstance(getattr(self, key), bool), "true or false")
         need("ablation", isinstance(self.ablation, str) and bool(self.ablation), "a preset name")
-        need("data", self.data is not None, "the prep output folder (--data)")
-        need("out", self.out is not None, "the run folder (--out)")
         return self
 
     def to_dict(self) -> Dict[str, Any]:
@@ -137,6 +143,29 @@ def _is_number(v: Any) -> bool:
 
 
 FIELD_TYPES: Dict[str, str] = {f.name: str(f.type) for f in dataclasses.fields(TrainConfig)}
+#: Fields that `savo train` has an option of their own for (``seq_len`` -> ``--seq-len``); the others are
+#: set with ``--set KEY=VALUE``. Error messages name a field by the option a user types.
+CLI_FIELDS = ("data", "out", "ablation", "steps", "epochs", "batch_size", "seq_len", "size", "width_mult", "device",
+              "seed", "lr", "critic_steps", "grad_clip", "log_every", "val_every", "ckpt_every", "workers",
+              "skip_nonfinite", "tensorboard", "resume")
+
+
+def option_name(key: str) -> str:
+    """How a user sets field ``key``: ``--seq-len`` for a field with an option, else ``--set KEY=VALUE``."""
+    return "--" + key.replace("_", "-") if key in CLI_FIELDS else f"--set {key}=VALUE"
+
+
+def as_typed(key: str, value: Any) -> str:
+    """Field ``key`` with ``value`` written as on the command line: ``--seq-len 1``, ``--set lr_gamma=-1.0``."""
+    if isinstance(value, (tuple, list)) and len(value) == 2 and key == "size":
+        text = f"{value[0]}x{value[1]}"
+    elif value is None or isinstance(value, (bool, dict, list)):
+        text = json.dumps(value)
+    else:
+        text = str(value)
+    if key not in CLI_FIELDS:
+        return f"--set {key}={text}"
+    return "--" + key.replace("_", "-") + ("" if value is True else f" {text}")
 
 
 def _coerce(key: str, value: Any, source: str) -> Any:
@@ -145,6 +174,9 @@ def _coerce(key: str, value: Any, source: str) -> Any:
     text = value.strip() if isinstance(value, str) else None
 
     def bad(what: str) -> ConfigError:
+        if source == "command line":
+            return ConfigError(f"{option_name(key)} {value!r} is not {what}; give {option_name(key)} a value of "
+                               f"that kind.")
         return ConfigError(f"{source}: {key} = {value!r} is not {what}; give {key} a value of that kind.")
 
     if text is not None and text.lower() in ("none", "null") and kind.startswith("Optional"):
@@ -231,8 +263,8 @@ def apply_values(config: TrainConfig, values: Mapping[str, Any], source: str) ->
             else:
                 changes[key] = coerced
         else:
-            raise ConfigError(f"{source}: unknown option {key!r}; the options are the fields of "
-                              f"savo.train.config.TrainConfig, w_<loss term> and model.<field>.")
+            raise ConfigError(f"{source}: unknown option {key!r}; the options are the keys listed in docs/train.md "
+                              f"(Options), w_<loss term> and model.<field>.")
     return dataclasses.replace(config, loss=loss, model=model, **changes)
 
 
@@ -281,11 +313,6 @@ def build_config(*, cli: Mapping[str, Any], config_file: Optional[Path] = None,
     config = apply_values(config, given, "command line")
     config = apply_values(config, parse_overrides(overrides), "--set")
     return config.validate()
-
-
-def config_from_dict(values: Mapping[str, Any]) -> TrainConfig:
-    """Rebuild a TrainConfig from :meth:`TrainConfig.to_dict` output (no validation of paths)."""
-    return apply_values(TrainConfig(), values, "checkpoint configuration")
 
 
 def dataclass_dict(obj: Any) -> Dict[str, Any]:

@@ -1,8 +1,8 @@
-"""Run-folder logs: metrics.csv, TensorBoard (when installed) and the end-of-run pictures.
+"""Run-folder logs: metrics.csv, TensorBoard (the `tb` extra) and the end-of-run pictures.
 
 ``metrics.csv`` has one row per logged step: ``step``, then a column per loss
 term (the mean over the steps since the previous row), then ``val_*`` columns
-on rows where validation ran (empty elsewhere), plus ``lr`` and ``steps_per_s``.
+on rows where validation ran (empty elsewhere), then ``lr``.
 The whole file is rewritten atomically on every flush, so it is never half
 written; on resume, rows after the checkpoint's step are dropped.
 """
@@ -13,7 +13,7 @@ import csv
 import io
 import math
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -45,10 +45,9 @@ class MetricsLog:
         for row in self.rows:
             for key in row:
                 seen.setdefault(key, None)
-        train = [k for k in seen if k != "step" and not k.startswith("val_") and k not in ("lr", "steps_per_s")]
+        train = [k for k in seen if k not in ("step", "lr") and not k.startswith("val_")]
         val = [k for k in seen if k.startswith("val_")]
-        extra = [k for k in ("lr", "steps_per_s") if k in seen]
-        return ["step", *train, *val, *extra]
+        return ["step", *train, *val, *(["lr"] if "lr" in seen else [])]
 
     def flush(self) -> None:
         buf = io.StringIO()
@@ -59,16 +58,33 @@ class MetricsLog:
         atomic_write_bytes(self.path, buf.getvalue().encode())
 
 
-class TensorBoardLog:
-    """SummaryWriter under ``<run>/tb`` when tensorboard is installed; otherwise does nothing."""
+def summary_writer_class(mode: str) -> Tuple[Optional[type], Optional[str]]:
+    """TensorBoard's SummaryWriter for ``TrainConfig.tensorboard``, or None and the sentence saying why not.
 
-    def __init__(self, folder: Path, purge_step: Optional[int] = None) -> None:
+    ``auto``: the writer when tensorboard is installed, else None and a note
+    naming the extra that brings it; ``on``: the writer, or MissingExtraError
+    (before training starts); ``off``: None and no note.
+    """
+    from savo.extras import MissingExtraError, import_extra
+
+    if mode == "off":
+        return None, None
+    try:
+        module = import_extra("torch.utils.tensorboard", "tb", "--tensorboard on" if mode == "on" else "writing them")
+    except MissingExtraError as exc:
+        if mode == "on":
+            raise
+        return None, f"No TensorBoard logs were written: {exc}"
+    return module.SummaryWriter, None
+
+
+class TensorBoardLog:
+    """A SummaryWriter under ``<run>/tb`` when ``writer_class`` is one; otherwise does nothing."""
+
+    def __init__(self, folder: Path, purge_step: Optional[int] = None, writer_class: Optional[type] = None) -> None:
         self.writer = None
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-        except ImportError:  # the `tb` extra is not installed
-            return
-        self.writer = SummaryWriter(log_dir=str(folder), purge_step=purge_step)
+        if writer_class is not None:
+            self.writer = writer_class(log_dir=str(folder), purge_step=purge_step)
 
     def log(self, step: int, values: Dict[str, float]) -> None:
         if self.writer is None:
@@ -96,7 +112,7 @@ def plot_loss_curves(rows: Sequence[Dict[str, Any]], path: Path) -> Optional[Pat
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    keys = [k for k in rows[0] if k not in ("step", "lr", "steps_per_s")]
+    keys = [k for k in rows[0] if k not in ("step", "lr")]
     keys += [k for r in rows for k in r if k.startswith("val_") and k not in keys]
     keys = list(dict.fromkeys(keys))
     train_keys = [k for k in keys if not k.startswith("val_")]

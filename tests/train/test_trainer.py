@@ -16,7 +16,7 @@ from savo.train import run_train_command
 from savo.train.checkpoint import load_system
 from savo.train.config import build_config
 from savo.train.presets import PRESETS
-from savo.train.system import compute_losses
+from savo.train.system import LossWeights, compute_losses
 from savo.train.trainer import NonFiniteLossError, train
 
 TINY = dict(batch_size=1, seq_len=3, width_mult=0.25, log_every=1)
@@ -34,17 +34,19 @@ def _rows(run):
 
 @pytest.mark.parametrize("preset", list(PRESETS))
 def test_every_preset_learns_on_a_fixed_batch(preset, one_window, tmp_path):
-    result = train(_config(one_window, tmp_path / "run", preset, 5, ["flip=0", "jitter=0"], lr=1e-3),
+    # 12 steps: the first few Adam steps at lr 1e-3 are a transient; the photometric terms need ~10 to bite
+    # (a 5-step drop came from the old smoothness weight flattening depth)
+    result = train(_config(one_window, tmp_path / "run", preset, 12, ["flip=0", "jitter=0"], lr=1e-3),
                    progress=False)
     rows = _rows(tmp_path / "run")
-    assert [int(r["step"]) for r in rows] == [1, 2, 3, 4, 5]
+    assert [int(r["step"]) for r in rows] == list(range(1, 13))
     total = [float(r["total"]) for r in rows]
     assert total[-1] < 0.98 * total[0], total
     expected_terms = {"photometric", "mask_reg", "smooth"}
     expected_terms |= {"trajectory"} if PRESETS[preset].trajectory else set()
     expected_terms |= {"gan", "critic"} if PRESETS[preset].gan else set()
     assert expected_terms <= set(rows[0])
-    assert result.steps == 5 and (tmp_path / "run" / "checkpoints" / "last.pt").is_file()
+    assert result.steps == 12 and (tmp_path / "run" / "checkpoints" / "last.pt").is_file()
 
 
 def test_resume_continues_the_uninterrupted_curve(shard_set, tmp_path):
@@ -70,15 +72,15 @@ def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
     saved = json.loads((run / "config.json").read_text())
     assert saved["preset"] == {"name": "flow-lstm-wgan", "flow_code": True, "lstm": True, "gan": "wgan",
                                "trajectory": False}
-    assert saved["config"]["size"] == [64, 32] and saved["loss_weights"]["smooth"] == 0.1
+    assert saved["config"]["size"] == [64, 32] and saved["loss_weights"]["smooth"] == LossWeights().smooth
     rows = _rows(run)
     assert "val_total" in rows[1] and rows[1]["val_total"] != "" and rows[0]["val_total"] == ""
     for name in ("loss_curves.png", "samples.png"):
         assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     pytest.importorskip("tensorboard")
-    assert list((run / "tb").glob("events.out.tfevents.*"))
+    assert list((run / "tb").glob("events.out.tfevents.*")) and "TensorBoard" not in str(result)
     ckpt = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
-    assert ckpt["format"] == "savo-checkpoint" and ckpt["version"] == 1 and ckpt["step"] == 4
+    assert ckpt["format"] == "savo-checkpoint" and ckpt["version"] == 2 and ckpt["step"] == 4
     assert {"generator", "critic"} <= set(ckpt["optimizers"]) and {"python", "numpy", "torch"} <= set(ckpt["rng"])
     assert (run / "checkpoints" / "best.pt").is_file() and result.best_val is not None
     system, config = load_system(run / "checkpoints" / "last.pt", "cpu")
@@ -109,14 +111,14 @@ def test_nonfinite_loss_stops_naming_the_term_or_is_skipped(tmp_path, make_shard
 
 def test_gradient_clipping_shrinks_the_first_update(one_window, tmp_path):
     """Adam's first step moves each weight by about lr; gradients clipped far below Adam's eps barely move."""
-    from savo.train.trainer import _seed_everything, build_system
+    from savo.train.builders import build_system, seed_everything
 
     moved = {}
     for clip in (0.0, 1e-9):
         run = tmp_path / f"clip{clip}"
         result = train(_config(one_window, run, "flow-lstm", 1, ["flip=0", "jitter=0", f"grad_clip={clip}"],
                                lr=1e-3), progress=False)
-        _seed_everything(0)
+        seed_everything(0)
         init = build_system(json.loads((run / "config.json").read_text()))
         moved[clip] = max(float((p - q).detach().abs().max()) for p, q in zip(result.system.generator_parameters(),
                                                                       init.generator_parameters()))
@@ -149,7 +151,7 @@ def test_bad_options_name_the_key(one_window, tmp_path):
         _config(one_window, tmp_path, "full", 1, ["lrr=1"])
     with pytest.raises(ConfigError, match="batch_size = 'two'"):
         _config(one_window, tmp_path, "full", 1, ["batch_size=two"])
-    with pytest.raises(ConfigError, match="Option lr = -1.0 is invalid"):
+    with pytest.raises(ConfigError, match="--lr -1.0 is invalid: it must be a positive number; pass another --lr"):
         _config(one_window, tmp_path, "full", 1, ["lr=-1"])
     with pytest.raises(ConfigError, match="unknown loss weight w_smoothness"):
         train(_config(one_window, tmp_path / "r", "full", 1, ["w_smoothness=1"]), progress=False)
@@ -196,3 +198,58 @@ def test_time_budget_stops_with_a_checkpoint(one_window, tmp_path):
     assert result.steps == 1
     assert torch.load(tmp_path / "run" / "checkpoints" / "last.pt", weights_only=True)["step"] == 1
     assert [r["step"] for r in _rows(tmp_path / "run")] == ["1"]
+
+
+TB_NOTE = ("No TensorBoard logs were written: writing them needs the tensorboard package, which is not installed; "
+           "install it with pip install -e '.[tb]' in the savo folder.")
+
+
+def test_without_tensorboard_auto_trains_and_says_why_there_are_no_logs(shard_set, tmp_path, hide_modules):
+    hide_modules("tensorboard", also=("torch.utils.tensorboard",))
+    result = train(_config(shard_set, tmp_path / "auto", "sfmlearner", 2), progress=False)
+    assert result.steps == 2 and not (tmp_path / "auto" / "tb").exists()
+    assert str(result).splitlines()[-1] == TB_NOTE
+
+
+def test_without_tensorboard_on_stops_before_writing_anything(shard_set, tmp_path, hide_modules, capsys):
+    hide_modules("tensorboard", also=("torch.utils.tensorboard",))
+    run = tmp_path / "on"
+    with pytest.raises(SystemExit) as info:
+        main(["train", "--data", str(shard_set), "--ablation", "sfmlearner", "--out", str(run), "--steps", "2",
+              "--seq-len", "3", "--width-mult", "0.25", "--tensorboard", "on"])
+    assert info.value.code == 2
+    assert capsys.readouterr().err == ("savo: error: --tensorboard on needs the tensorboard package, which is not "
+                                       "installed; install it with pip install -e '.[tb]' in the savo folder.\n")
+    assert not run.exists()
+
+
+def test_tensorboard_off_writes_no_logs_and_no_note(shard_set, tmp_path):
+    result = train(_config(shard_set, tmp_path / "off", "sfmlearner", 2, tensorboard="off"), progress=False)
+    assert not (tmp_path / "off" / "tb").exists() and TB_NOTE not in str(result)
+    with pytest.raises(ConfigError, match="--tensorboard sometimes is invalid: it must be one of auto, on, off"):
+        _config(shard_set, tmp_path / "bad", "sfmlearner", 2, tensorboard="sometimes")
+
+
+def test_resume_runs_and_reports_only_the_remaining_steps(one_window, tmp_path, monkeypatch):
+    from savo.train.trainer import Trainer
+
+    ran = []
+    real_step = Trainer.train_step
+
+    def counted(self, batch):
+        ran.append(self.state.step + 1)
+        return real_step(self, batch)
+
+    monkeypatch.setattr(Trainer, "train_step", counted)
+    options = dict(data=one_window, ablation="flow-lstm", batch_size=1, seq_len=3, width_mult=0.25, log_every=1,
+                   ckpt_every=2, progress=False)
+    run_train_command(out=tmp_path / "run", steps=4, **options)
+    assert ran == [1, 2, 3, 4]
+    ran.clear()
+    summary = run_train_command(out=tmp_path / "run", resume=True, steps=7, progress=False)
+    assert ran == [5, 6, 7]  # a restart from step 0 would run 7 steps
+    assert "Trained flow-lstm for 3 more steps (resumed at step 4, now at 7)" in summary
+    config = build_config(cli=dict(data=one_window, out=tmp_path / "run", ablation="flow-lstm", steps=7, resume=True,
+                                   **{**TINY, "log_every": 1}))
+    result = train(config, progress=False)  # finished: nothing left to run
+    assert (result.first_step, result.steps, result.steps_run) == (7, 7, 0) and ran == [5, 6, 7]

@@ -14,7 +14,7 @@ from typing import List, Optional, Tuple
 import torch
 import torch.nn as nn
 
-from .common import conv, crop_like, init_weights, scaled, upconv
+from .common import conv, crop_like, init_weights, normalise_input, scaled, upconv
 
 POSE_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 POSE_KERNELS = (7, 5, 3, 3, 3, 3, 3)
@@ -71,16 +71,24 @@ class PoseNet(nn.Module):
     ``(pose B×6, masks)`` where the pose vector is ``T_src_tgt`` with src = prev,
     tgt = cur and masks are 4 maps B×1×h×w on the current (target) frame, or
     None. The disparity is divided by its per-image mean before it enters the
-    network, so the pose does not depend on the (arbitrary) depth scale.
+    network, so the pose does not depend on the (arbitrary) depth scale; with
+    ``disp_grad=False`` it is detached there, so DispNet learns only from the
+    warp and the smoothness, never from what helps PoseNet.
     """
 
-    def __init__(self, width_mult: float = 1.0, explainability: bool = True) -> None:
+    def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none",
+                 disp_grad: bool = True) -> None:
         super().__init__()
+        self.input_norm = input_norm
+        self.disp_grad = disp_grad
         self.net = _PoseExpBackbone(7, 1, width_mult, explainability)
 
     def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
+        if not self.disp_grad:  # depth enters as an input only; no pose gradient reaches DispNet through it
+            disp = disp.detach()
         disp_n = disp / disp.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
+        prev, cur = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
         pose, masks = self.net(torch.cat([prev, cur, disp_n], 1), with_mask)
         return pose[:, 0], masks
 
@@ -92,14 +100,16 @@ class SfMPoseNet(nn.Module):
     pose s is ``T_src_tgt`` of source s, masks are 4 maps B×S×h×w (one channel per source) or None.
     """
 
-    def __init__(self, n_sources: int = 2, width_mult: float = 1.0, explainability: bool = True) -> None:
+    def __init__(self, n_sources: int = 2, width_mult: float = 1.0, explainability: bool = True,
+                 input_norm: str = "none") -> None:
         super().__init__()
         self.n_sources = n_sources
+        self.input_norm = input_norm
         self.net = _PoseExpBackbone(3 * (1 + n_sources), n_sources, width_mult, explainability)
 
     def forward(self, target: torch.Tensor, sources: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
         if sources.shape[1] != self.n_sources:
             raise ValueError(f"SfMPoseNet was built for {self.n_sources} sources, got {sources.shape[1]}")
-        x = torch.cat([target, sources.flatten(1, 2)], 1)
+        x = normalise_input(torch.cat([target, sources.flatten(1, 2)], 1), self.input_norm)
         return self.net(x, with_mask)
