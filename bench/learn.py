@@ -12,7 +12,8 @@
    ``--chunks`` slices: after each slice the run is resumed and its last
    checkpoint scored, which gives a learning curve (``learn_curve.png``).
 3. On the held-out drives: depth errors after per-image median scaling
-   (dense synthetic depth at the rendered size, no crop, cap 80 m) and the
+   (dense synthetic depth at the rendered size, KITTI's Garg crop by default
+   as ``savo eval`` scores it, ``--crop none`` for every pixel, cap 80 m) and the
    5-frame snippet ATE (SfMLearner protocol) of the composed trajectory, from
    the last checkpoint (the end of the budget). The held-out drives are
    rendered from another seed (other streets) and are longer
@@ -25,8 +26,8 @@
    every pixel at the image's median depth).
 
     python bench/learn.py [--out bench_learn] [--minutes 10] [--chunks 1] [--presets sfmlearner,full]
-                          [--train-drives 4] [--test-drives 2] [--frames 150] [--test-frames 400] [--size 128x64]
-                          [--supersample 3] [--width-mult 0.5] [--batch 4] [--threads 2] [--seq-len 5]
+                          [--train-drives 20] [--test-drives 2] [--frames 150] [--test-frames 400] [--size 128x64]
+                          [--supersample 3] [--width-mult 0.5] [--crop garg] [--batch 4] [--threads 2] [--seq-len 5]
                           [--sfm-seq-len 3] [--set KEY=VALUE ...]
 
 ``--set`` passes a training option (as ``savo train --set``) to every preset.
@@ -110,11 +111,12 @@ def plot_curves(budgets, rows, path: Path) -> None:
 class Scorer:
     """Scores methods on the held-out drives: 5-frame ATE, direction error, depth errors, depth rank correlation."""
 
-    def __init__(self, test_streams: dict) -> None:
+    def __init__(self, test_streams: dict, crop: str) -> None:
         from savo.eval import infer
         from savo.kitti import stream_poses
 
         self.streams = test_streams
+        self.crop = crop
         self.names = sorted(test_streams)
         self.gt_poses = {n: stream_poses(test_streams[n]) for n in self.names}
         self.gt_depths = {n: [infer.read_depth_png(p) for p in
@@ -136,8 +138,8 @@ class Scorer:
                 preds_all += list(depths)
         depth = None
         if preds_all:
-            depth = evaluate_depth_maps(gts_all, preds_all, crop="none", max_depth=80.0)
-            depth["spearman"] = mean_rank_correlation(gts_all, preds_all, crop="none")
+            depth = evaluate_depth_maps(gts_all, preds_all, crop=self.crop, max_depth=80.0)
+            depth["spearman"] = mean_rank_correlation(gts_all, preds_all, crop=self.crop)
         return {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates],
                 "dir_err_deg": float(np.nanmean(dirs)), "depth": depth}
 
@@ -228,7 +230,7 @@ def main() -> None:
                         help="fixed step budget per preset instead of minutes (insensitive to machine load)")
     ap.add_argument("--presets", default="sfmlearner,full",
                     help="savo presets, and 'reference' for bench/sfm_reference.py's independent SfMLearner")
-    ap.add_argument("--train-drives", type=int, default=4)
+    ap.add_argument("--train-drives", type=int, default=20)
     ap.add_argument("--test-drives", type=int, default=2)
     ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
     ap.add_argument("--test-frames", type=int, default=400,
@@ -239,6 +241,8 @@ def main() -> None:
                          "a pixel, as a camera integrates over its pixel; 1 = point-sampled)")
     ap.add_argument("--width-mult", type=float, default=0.5)
     ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--crop", default=None, choices=["garg", "eigen", "none"],
+                    help="crop of the depth scores (default: savo.eval.infer.DENSE_CROP, KITTI's Garg crop)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seq-len", type=int, default=5, help="window length of the sequential presets")
@@ -282,7 +286,10 @@ def main() -> None:
                         size=size, val_fraction=1.0 / len(train_names), min_flow=0.25, window=5,
                         seed=args.seed), progress=False)
 
-    scorer = Scorer(test_streams)
+    from savo.eval.infer import DENSE_CROP
+
+    args.crop = args.crop or DENSE_CROP
+    scorer = Scorer(test_streams, args.crop)
     rows = []
     turning = [heading_change_deg(scorer.gt_poses[n_]) for n_ in test_names]
     if not args.no_baselines:
@@ -317,13 +324,16 @@ def main() -> None:
              f"({args.sfm_seq_len} for sfmlearner and the reference)" + (f", {' '.join(args.set)}" if args.set else "")
              + "; " + ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items()) + ".",
              "",
+             f"Depth: {args.crop} crop, cap 80 m, per-image median scaling; ATE per held-out drive in brackets.",
+             "",
              "| method | 5-frame ATE (m) | direction (°) | Abs Rel | Sq Rel | RMSE | δ<1.25 | depth ρ |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         d = r["depth"]
         cells = ([f"{d[k]:.3f}" for k in ("abs_rel", "sq_rel", "rmse", "a1")] + [f"{d['spearman']:+.2f}"]
                  if d else [""] * 5)
-        lines.append(f"| {r['method']} | {r['ate5']:.4f} | {r['dir_err_deg']:.2f} | " + " | ".join(cells) + " |")
+        per_drive = ", ".join(f"{a:.4f}" for a in r["ate5_drives"])
+        lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | " + " | ".join(cells) + " |")
     table = "\n".join(lines)
     print(table)
     atomic_write_text(out / "learn.md", table + "\n")

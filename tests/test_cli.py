@@ -99,9 +99,11 @@ def test_a_missing_runtime_dependency_names_the_module_and_where_it_is_imported(
     assert done.returncode == 1
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert done.stderr.startswith("savo: unexpected error ModuleNotFoundError: ")
-    assert "scipy" in done.stderr and "at savo/synth/world.py:" in done.stderr and "savo --debug" in done.stderr
+    # The line named is savo's first import of scipy on the way to the synth command (roads.py, imported
+    # by world.py), found here independently of the error handler.
+    assert "scipy" in done.stderr and "at savo/synth/roads.py:22" in done.stderr and "savo --debug" in done.stderr
     debug = _run_savo_without("scipy", ["--debug", "synth", "--out", str(tmp_path / "s")])
-    assert debug.returncode == 1 and "Traceback" in debug.stderr and "world.py" in debug.stderr
+    assert debug.returncode == 1 and "Traceback" in debug.stderr and "roads.py" in debug.stderr
 
 
 def test_train_fields_named_by_their_options_are_options_of_savo_train():
