@@ -18,11 +18,12 @@ import torch.nn as nn
 
 from savo.geometry import mat_to_pose_vec
 from savo.synth.drive import make_drive, render_frame
+from savo.synth.render import render_view
 from savo.train.losses import photometric_map
 from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
 
-SIZE = (160, 80)   # W, H
-FRAME = 6          # the pair (5, 6) of drive 0 of seed 0: 0.72 m forward
+SIZE = (320, 160)   # W, H; at 160x80 the textured frames hold detail near the pixel scale that bilinear warping cannot reproduce
+FRAME = 6          # the pair (5, 6) of drive 0 of seed 0: 0.47 m forward in a bend turning 1.6°
 
 
 class TrueDisparity(nn.Module):
@@ -59,8 +60,10 @@ def _disparity(depth: np.ndarray) -> torch.Tensor:
 def pair():
     drive = make_drive(0, 0, FRAME + 1, SIZE)
     T_w = drive.poses(2)
-    (rgb0, depth0), (rgb1, depth1) = (render_frame(drive, t, T_w[t], 2) for t in (FRAME - 1, FRAME))
-    again, _ = render_frame(drive, FRAME + 1000, T_w[FRAME], 2)  # the view of frame t, another noise draw
+    (rgb0, depth0, _), (rgb1, depth1, _) = (render_frame(drive, t, T_w[t], 2) for t in (FRAME - 1, FRAME))
+    again, _, _ = render_view(drive.world, drive.boxes(FRAME), T_w[FRAME], drive.K, drive.size,  # the view of
+                              (drive.seed, drive.drive, FRAME + 1000, 2), float(drive.exposure[FRAME]),  # frame t,
+                              moving_from=len(drive.world.boxes))                                # another noise draw
     return {"rgb": torch.stack([_image(rgb0), _image(rgb1)])[None], "disp": torch.stack([_disparity(depth0),
             _disparity(depth1)]), "K": torch.from_numpy(drive.K).float()[None], "T_w": T_w,
             "again": _image(again)[None]}
@@ -91,7 +94,7 @@ def test_true_depth_and_pose_reach_the_noise_floor_and_pose_errors_do_not(pair, 
     weights = LossWeights()
     T_w = pair["T_w"]
     true = np.linalg.inv(T_w[FRAME - 1]) @ T_w[FRAME]
-    assert true[2, 3] > 0.5  # the camera drives forward: frame t sits ahead of frame t−1
+    assert true[2, 3] > 0.4  # the camera drives forward: frame t sits ahead of frame t−1
     floor = float(photometric_map(pair["rgb"][:, 1], pair["again"], weights.ssim_alpha, weights.ssim_window,
                                   weights.ssim_kernel).median())
     loss, median = _loss(pair, preset, true, weights)
