@@ -166,6 +166,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
                        **_ignored: Any) -> str:
     """Body of ``savo ablate``: train, evaluate, write and return the two tables (see the module docstring)."""
     from savo.eval.depth import check_split_frames, parse_split_file
+    from savo.eval.infer import DENSE_CROP
     from savo.eval.run import evaluate_sequence, find_sequence, orb_baseline, parse_lengths, write_json
     from savo.prep.config import parse_seqs
     from savo.atomic import atomic_write_bytes
@@ -204,10 +205,8 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
 
     columns = pose_columns([s.sequence for s in streams])
     reference = _published_pose()
-    from savo.eval.infer import DENSE_CROP
-
     depth_note = ("Eigen split, LiDAR ground truth, Garg crop" if split_file else
-                  f"dense ground-truth depth of the test sequences, {DENSE_CROP} crop")
+                  f"dense ground-truth depth of the test sequences, {DENSE_CROP.capitalize()} crop")
     tables = [("depth", list(DEPTH_COLUMNS), depth_rows + _published_depth())]
     if {"09", "10"} & {s.sequence for s in streams}:
         tables.append(("pose", columns, pose_rows + reference))

@@ -229,9 +229,9 @@ def _image_size(path: "Path | str") -> Tuple[int, int]:
 
 
 # --------------------------------------------------------------------------- dense ground truth
-#: Crop of the dense-depth protocol: ``none``, since the Garg crop is made for LiDAR coverage and dense
-#: (synthetic) depth covers the whole image.
-DENSE_CROP = "none"
+#: Crop of the dense-depth protocol: KITTI's Garg crop (the same fractions of rows and columns as on
+#: the Eigen split), so synthetic and KITTI depth tables read alike; ``crop="none"`` scores every pixel.
+DENSE_CROP = "garg"
 
 
 def read_depth_png(path: "Path | str") -> np.ndarray:
@@ -292,7 +292,10 @@ def score_depths_on_stream(stream, preds: List[np.ndarray], depth_dir: "Path | s
 
     ``depth_dir`` defaults to :func:`dense_depth_dir`. Uses
     :func:`savo.eval.depth.evaluate_depth_maps` (per-image median scaling, cap
-    1e-3..``max_depth`` m) with ``crop`` (:data:`DENSE_CROP` by default).
+    1e-3..``max_depth`` m) with the crop of the KITTI protocol by default
+    (``DENSE_CROP`` = ``garg``: the same fractions of rows and columns as on KITTI's
+    Eigen split), so synthetic and KITTI depth tables read alike; ``crop="none"``
+    scores every pixel with ground truth.
     """
     from savo.eval.depth import evaluate_depth_maps
 
