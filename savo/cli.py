@@ -10,6 +10,8 @@ process exits 1. ``--debug`` shows the traceback instead of either line.
 
 from __future__ import annotations
 
+import contextlib
+
 import sys
 import traceback
 from pathlib import Path
@@ -394,6 +396,29 @@ def describe_bug(exc: BaseException) -> str:
             "savo --debug ... to see the traceback, and report it.")
 
 
+@contextlib.contextmanager
+def _savo_warnings_as_lines():
+    """Print each :class:`savo.errors.SavoWarning` as one line ``savo: warning: ...`` on standard error
+    (other warnings as Python shows them)."""
+    import warnings
+
+    from savo.errors import SavoWarning
+
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, SavoWarning):
+            click.echo(f"savo: warning: {message}", err=True)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = shown
+
+
 def main(argv: Optional[list] = None) -> None:
     """Console entry point: run the click group and end every error in one line.
 
@@ -403,7 +428,8 @@ def main(argv: Optional[list] = None) -> None:
     """
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
-        cli.main(args=argv, prog_name="savo", standalone_mode=False)
+        with _savo_warnings_as_lines():
+            cli.main(args=argv, prog_name="savo", standalone_mode=False)
     except SavoError as exc:
         if debug:
             raise

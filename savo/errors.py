@@ -31,6 +31,14 @@ class CheckpointError(SavoError):
     """A checkpoint is not savo's, of another format, or does not fit the run."""
 
 
+class SavoWarning(UserWarning):
+    """Settings that run but cannot give a useful result (e.g. loss weights under which depth comes out flat).
+
+    Issued with :func:`warnings.warn` when the work starts; the CLI prints each as one line
+    ``savo <command>: warning: ...`` on standard error.
+    """
+
+
 def file_error(path: "os.PathLike[str] | str", problem: str, *, line: Optional[int] = None,
                fix: Optional[str] = None, cls: type = DataError) -> SavoError:
     """Build an error whose message names the file (and line) and the fix.

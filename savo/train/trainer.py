@@ -391,6 +391,8 @@ class Trainer:
         from tqdm import tqdm
 
         config, ctx = self.config, self.ctx
+        if ctx.is_main:
+            self._warn_about_losses()
         broadcast_module(self.system, ctx)
         resumed = self._resumed_rng is not None
         if ctx.is_main:
@@ -425,6 +427,19 @@ class Trainer:
         finally:
             self._bar.close()
         return self._finish(time.perf_counter() - self._t0)
+
+    def _warn_about_losses(self) -> None:
+        """Warn (:class:`savo.errors.SavoWarning`) at the start of training about loss weights that cannot
+        learn (:func:`savo.train.system.loss_warnings`), and keep each sentence in the summary's notes."""
+        import warnings
+
+        from savo.errors import SavoWarning
+        from savo.train.system import loss_warnings
+
+        found = loss_warnings(self.weights)
+        for sentence in found:
+            warnings.warn(f"{self.out}: {sentence}", SavoWarning, stacklevel=2)
+        self.notes = tuple(self.notes) + tuple(f"Warning: {s}" for s in found)
 
     def _end_of_step(self) -> None:
         """After a step: the time budget, the metrics row, validation and best.pt, last.pt."""

@@ -253,3 +253,24 @@ def test_resume_runs_and_reports_only_the_remaining_steps(one_window, tmp_path, 
                                    **{**TINY, "log_every": 1}))
     result = train(config, progress=False)  # finished: nothing left to run
     assert (result.first_step, result.steps, result.steps_run) == (7, 7, 0) and ran == [5, 6, 7]
+
+
+def test_a_loss_that_cannot_learn_is_warned_about_at_the_start(one_window, tmp_path, capsys):
+    # Edge-aware smoothness at 0.1 flattens depth (docs/learning.md): the run still trains, but the CLI says so
+    # first, in one line on stderr, and the summary repeats it.
+    main(["train", "--data", str(one_window), "--ablation", "sfmlearner", "--out", str(tmp_path / "flat"),
+          "--steps", "1", "--batch-size", "1", "--seq-len", "3", "--width-mult", "0.25", "--set", "w_smooth=0.1"])
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if line.startswith("savo: warning: ")]
+    assert len(lines) == 1 and "smoothness weight 0.1" in lines[0] and "Lower w_smooth" in lines[0]
+    assert "Trained sfmlearner for 1 steps" in captured.out and "Warning: the edge_aware smoothness" in captured.out
+    # the library warns with SavoWarning; the defaults give no warning at all
+    from savo.errors import SavoWarning
+
+    with pytest.warns(SavoWarning, match="appearance weight is 0"):
+        train(_config(one_window, tmp_path / "dark", "sfmlearner", 1, overrides=["w_appearance=0"]), progress=False)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SavoWarning)
+        train(_config(one_window, tmp_path / "sane", "sfmlearner", 1), progress=False)
