@@ -1,0 +1,78 @@
+"""Learning regression: a tiny run on a rendered drive must learn depth and the direction of motion.
+
+``sfmlearner`` and ``full`` each train tiny networks (width 0.25) for a few
+hundred steps on one short synthetic drive (60 frames at 128×64, rendered at
+3× and area-resized by prep, as bench/learn.py makes its data); the trained
+model then runs over the same drive (memorising it is allowed: the question
+is whether the training recipe drives depth and pose toward the truth at
+all). Checked against the renderer's exact depth and poses:
+
+- the per-image Spearman ρ of predicted and true depth ≥ ``MIN_RHO`` (0 for a
+  flat map, negative for the inverted depth that the recipe before
+  2026-12-16 learnt);
+- the median angle between the predicted and the true translation of each
+  step ≤ ``MAX_DIRECTION_DEG`` (90° for no motion, 180° for backwards).
+
+The learning rate is 1e-3 rather than the paper's 2e-4: networks this small
+go through an early phase of inverted depth at 2e-4 (``full``: ρ −0.33 after
+200 steps) that 1e-3 shortens (ρ +0.56). Measured on this drive with these
+settings: ``sfmlearner`` ρ +0.50, direction 13.0°; ``full`` ρ +0.56, 7.5°.
+The recipe before 2026-12-16 (edge-aware smoothness 0.1, SSIM at every valid
+pixel: :data:`OLD_RECIPE`) fails it (docs/learning.md, "The regression
+test").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence, Tuple
+
+import pytest
+
+from savo.eval import infer
+from savo.eval.depth import mean_rank_correlation
+from savo.eval.pose import direction_error_deg
+from savo.kitti import find_odometry_sequences, stream_poses
+from savo.prep import PrepConfig, prep
+from savo.synth import synthesize
+from savo.train.config import build_config
+from savo.train.trainer import train
+
+SIZE = (128, 64)          # training size, rendered at SUPERSAMPLE × and area-resized by prep
+SUPERSAMPLE = 3
+FRAMES = 60
+SEED = 1                  # drive 00 of seed 1: 0.8 m a frame on average, turning 80° over the 60 frames
+MIN_RHO = 0.4
+MAX_DIRECTION_DEG = 20.0
+STEPS = {"sfmlearner": 300, "full": 200}
+OLD_RECIPE = ("w_smooth=0.1", "loss.ssim_valid=pixel")
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("learning")
+    synthesize(out=root / "synth", layout="odometry", drives=1, frames=FRAMES,
+               size=(SUPERSAMPLE * SIZE[0], SUPERSAMPLE * SIZE[1]), seed=SEED, progress=False)
+    prep(PrepConfig(data_root=root / "synth", layout="odometry", out=root / "cache", split="train", size=SIZE,
+                    min_flow=0.25, window=3, val_fraction=0.0, seed=0), progress=False)
+    return root
+
+
+def learn(drive: Path, preset: str, out: Path, overrides: Sequence[str] = ()) -> Tuple[float, float, int]:
+    """Train ``preset`` on the drive's shards; (depth ρ, direction error in degrees, steps) on the drive itself."""
+    config = build_config(cli={"data": drive / "cache", "out": out, "ablation": preset, "steps": STEPS[preset],
+                               "seq_len": 3, "batch_size": 4, "width_mult": 0.25, "lr": 1e-3, "device": "cpu",
+                               "seed": 0, "log_every": 50, "val_every": 10 ** 6, "ckpt_every": 10 ** 6},
+                          overrides=([] if preset == "sfmlearner" else ["loss.intervals=[2]"]) + list(overrides))
+    result = train(config, progress=False)
+    stream = find_odometry_sequences(drive / "synth")[0]
+    poses, depths = infer.predict_stream(result.last_checkpoint, stream, device="cpu", progress=False)
+    truth = [infer.read_depth_png(p) for p in infer.depth_gt_paths(stream, infer.dense_depth_dir(stream))]
+    return mean_rank_correlation(truth, depths), direction_error_deg(stream_poses(stream), poses), result.steps
+
+
+@pytest.mark.parametrize("preset", list(STEPS))
+def test_a_tiny_run_learns_depth_and_the_direction_of_motion(drive, preset, tmp_path):
+    rho, direction, steps = learn(drive, preset, tmp_path / preset)
+    assert rho >= MIN_RHO, f"{preset}: depth rank correlation {rho:+.2f} after {steps} steps (want ≥ {MIN_RHO})"
+    assert direction <= MAX_DIRECTION_DEG, f"{preset}: motion direction off by {direction:.1f}° after {steps} steps"
