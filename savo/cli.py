@@ -10,6 +10,8 @@ process exits 1. ``--debug`` shows the traceback instead of either line.
 
 from __future__ import annotations
 
+import contextlib
+
 import sys
 import traceback
 from pathlib import Path
@@ -94,7 +96,10 @@ def _settings():
 @click.option("--overwrite", is_flag=True, help="Replace the contents of a non-empty --out.")
 @click.option("--workers", type=int, default=1, show_default=True,
               help="Processes rendering frames (the output bytes do not depend on it).")
-def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
+@click.option("--masks", is_flag=True,
+              help="Also write a mask of the independently moving cars beside each depth map "
+                   "(moving_02/ or moving_2/, 255 = moving).")
+def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, masks):
     """Render a synthetic street world in a real KITTI layout, with exact ground truth.
 
     \b
@@ -106,7 +111,7 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers):
     from savo.synth import synthesize
 
     summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
-                         seed=seed, stereo=stereo, overwrite=overwrite, workers=workers)
+                         seed=seed, stereo=stereo, overwrite=overwrite, workers=workers, masks=masks)
     click.echo(str(summary))
 
 
@@ -402,6 +407,29 @@ def describe_bug(exc: BaseException) -> str:
             "savo --debug ... to see the traceback, and report it.")
 
 
+@contextlib.contextmanager
+def _savo_warnings_as_lines():
+    """Print each :class:`savo.errors.SavoWarning` as one line ``savo: warning: ...`` on standard error
+    (other warnings as Python shows them)."""
+    import warnings
+
+    from savo.errors import SavoWarning
+
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, SavoWarning):
+            click.echo(f"savo: warning: {message}", err=True)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = shown
+
+
 def main(argv: Optional[list] = None) -> None:
     """Console entry point: run the click group and end every error in one line.
 
@@ -411,7 +439,8 @@ def main(argv: Optional[list] = None) -> None:
     """
     debug = "--debug" in (argv if argv is not None else sys.argv[1:])
     try:
-        cli.main(args=argv, prog_name="savo", standalone_mode=False)
+        with _savo_warnings_as_lines():
+            cli.main(args=argv, prog_name="savo", standalone_mode=False)
     except SavoError as exc:
         if debug:
             raise
