@@ -86,9 +86,17 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+#: ModelConfig fields added after runs were written without them, with the value those runs used.
+LEGACY_MODEL_FIELDS = {"flow_norm": "batch"}
+
+
 def build_system(description: Dict[str, Any]) -> SavoSystem:
-    """A fresh system (random initial weights from torch's RNG) of a run description."""
-    model_cfg = _dataclass_from(ModelConfig, description["model_config"], "model option", "model.")
+    """A fresh system (random initial weights from torch's RNG) of a run description.
+
+    A description written before a field of :data:`LEGACY_MODEL_FIELDS` existed gets the value it was trained
+    with (e.g. the flow encoder's BatchNorm), so its checkpoints still load."""
+    values = {**LEGACY_MODEL_FIELDS, **description["model_config"]}
+    model_cfg = _dataclass_from(ModelConfig, values, "model option", "model.")
     return SavoSystem(description["preset"]["name"], model_cfg)
 
 

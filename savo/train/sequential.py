@@ -44,7 +44,7 @@ class SequentialSystem(SavoSystem):
 
     def build_networks(self) -> None:
         w = self.cfg.width_mult
-        self.flow_encoder = FlowEncoder(w)
+        self.flow_encoder = FlowEncoder(w, self.cfg.flow_norm)
         ctx_dim = self.flow_encoder.code_dim
         if self.preset.lstm:
             self.sequence = SequenceModel(ctx_dim, self.cfg.lstm_hidden)

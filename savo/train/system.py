@@ -44,7 +44,7 @@ import torch.nn as nn
 from savo.errors import ConfigError
 from savo.train import losses as L
 from savo.train.models import PatchGAN, WGANCritic
-from savo.train.models.common import INPUT_NORMS
+from savo.train.models.common import FEATURE_NORMS, INPUT_NORMS
 from savo.train.presets import Preset, get_preset
 
 MIN_SIZE = 32  # PatchGAN and the 4-scale pyramid need at least 32 pixels each way
@@ -61,6 +61,7 @@ class ModelConfig:
     explainability: bool = True
     scales: int = 4
     input_norm: str = "centered"        # centered: (x − 0.5) / 0.5 as SfMLearner | none: images in [0, 1]
+    flow_norm: str = "none"             # flow encoder's normalisation: none | batch (the paper's) | group
     pose_disp_grad: bool = True         # sequential PoseNet: gradients flow into DispNet through its disp input
 
     def __post_init__(self) -> None:
@@ -75,6 +76,8 @@ class ModelConfig:
             raise ConfigError(f"scales must be 1..4, got {self.scales}.")
         if self.lstm_hidden < 1:
             raise ConfigError(f"lstm_hidden must be positive, got {self.lstm_hidden}.")
+        if self.flow_norm not in FEATURE_NORMS:
+            raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
         if self.input_norm not in INPUT_NORMS:
             raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
 

@@ -210,3 +210,44 @@ def test_centered_input_normalisation_maps_to_minus_one_one():
     b.load_state_dict(a.state_dict())
     img = torch.rand(1, 3, 32, 64)
     torch.testing.assert_close(b(img)[0], a(img * 2 - 1)[0])
+
+
+@pytest.mark.parametrize("norm", ["none", "group"])
+def test_a_flow_code_does_not_depend_on_the_batch_or_the_mode(norm):
+    """With ``none`` or ``group`` a flow's code is what inference computes, whatever else is in the batch."""
+    torch.manual_seed(0)
+    enc = FlowEncoder(0.25, norm)
+    flows = torch.randn(6, 2, 64, 128) * torch.tensor([0.2, 1.0, 3.0, 5.0, 8.0, 12.0])[:, None, None, None]
+    enc.train()
+    in_batch = enc(flows)[0]
+    alone = enc(flows[:1])[0]
+    enc.eval()
+    torch.testing.assert_close(in_batch, alone)
+    torch.testing.assert_close(enc(flows[:1])[0], in_batch)
+
+
+def test_a_batch_norm_flow_code_changes_with_the_batch_and_between_training_and_inference():
+    """Why ``batch`` is not the default (docs/model.md): at 128×64 the last blocks' maps are 2×1 pixels, so in
+    training a code is normalised by its batch's statistics and at inference by running ones."""
+    torch.manual_seed(0)
+    enc = FlowEncoder(0.25, "batch")
+    slow, fast = torch.randn(4, 2, 64, 128) * 0.5, torch.randn(4, 2, 64, 128) * 8.0
+    enc.train()
+    with_slow = enc(torch.cat([slow, slow[:1] * 1.01]))[-1]
+    with_fast = enc(torch.cat([fast, slow[:1] * 1.01]))[-1]
+    enc.eval()
+    at_inference = enc(slow[:1] * 1.01)[0]
+    assert (with_slow - with_fast).abs().max() > 0.1 * with_slow.abs().max()
+    assert (with_slow - at_inference).abs().max() > 0.1 * with_slow.abs().max()
+
+
+def test_flow_norm_is_checked_and_old_runs_rebuild_with_batch_norm():
+    from savo.train.builders import build_system
+
+    with pytest.raises(ConfigError, match="flow_norm"):
+        ModelConfig(flow_norm="layer")
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in SavoSystem("full", ModelConfig()).flow_encoder.modules())
+    model_config = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
+                    if k != "flow_norm"}  # a run written before the option existed trained with BatchNorm
+    old = build_system({"preset": {"name": "full"}, "model_config": model_config})
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in old.flow_encoder.modules()) == 12

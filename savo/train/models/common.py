@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn as nn
 
 MIN_CHANNELS = 4
 INPUT_NORMS = ("none", "centered")
+FEATURE_NORMS = ("batch", "group", "none")
 
 
 def normalise_input(image: torch.Tensor, mode: str) -> torch.Tensor:
@@ -20,12 +23,27 @@ def scaled(channels: int, width_mult: float) -> int:
     return max(MIN_CHANNELS, int(round(channels * width_mult)))
 
 
+def feature_norm(kind: str, channels: int) -> nn.Module | None:
+    """The normalisation layer ``kind`` of FEATURE_NORMS for ``channels`` maps: BatchNorm2d, GroupNorm with
+    gcd(channels, 8) groups (the same computation in training and inference), or None."""
+    if kind == "batch":
+        return nn.BatchNorm2d(channels)
+    if kind == "group":
+        return nn.GroupNorm(math.gcd(channels, 8), channels)
+    if kind == "none":
+        return None
+    raise ValueError(f"feature norm must be one of {', '.join(FEATURE_NORMS)}, got {kind!r}")
+
+
 def conv(c_in: int, c_out: int, kernel: int, stride: int = 1, *, bn: bool = False,
-         act: nn.Module | None = None) -> nn.Sequential:
-    """Conv2d with 'same'-style padding (kernel // 2), optional batch norm, then ``act`` (ReLU by default)."""
+         act: nn.Module | None = None, norm: str | None = None) -> nn.Sequential:
+    """Conv2d with 'same'-style padding (kernel // 2), optional normalisation, then ``act`` (ReLU by default).
+
+    ``norm`` is one of FEATURE_NORMS; ``bn=True`` is ``norm="batch"``."""
     layers: list[nn.Module] = [nn.Conv2d(c_in, c_out, kernel, stride, padding=kernel // 2)]
-    if bn:
-        layers.append(nn.BatchNorm2d(c_out))
+    layer = feature_norm(norm or ("batch" if bn else "none"), c_out)
+    if layer is not None:
+        layers.append(layer)
     layers.append(act if act is not None else nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
 

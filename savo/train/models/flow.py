@@ -18,17 +18,20 @@ LSTMState = Tuple[torch.Tensor, torch.Tensor]
 class FlowEncoder(nn.Module):
     """Encode one optical-flow field B×2×H×W (pixels) into a code B×D.
 
-    Six down-sampling blocks (two convs each, the first with stride 2, batch
-    norm and ReLU after each conv), channels 16, 32, 64, 128, 128, 128 (× width),
-    kernels 7, 5, 3, 3, 3, 3, then global average pooling: D = 128 · width.
+    Six down-sampling blocks (two convs each, the first with stride 2, a
+    normalisation and ReLU after each conv), channels 16, 32, 64, 128, 128, 128
+    (× width), kernels 7, 5, 3, 3, 3, 3, then global average pooling:
+    D = 128 · width. ``norm`` (docs/model.md "The flow encoder's normalisation"):
+    ``none`` (savo's default) no layer, ``batch`` the paper's BatchNorm, ``group``
+    GroupNorm.
     """
 
-    def __init__(self, width_mult: float = 1.0) -> None:
+    def __init__(self, width_mult: float = 1.0, norm: str = "none") -> None:
         super().__init__()
         blocks, c_in = [], 2
         for c, k in zip(FLOW_CHANNELS, FLOW_KERNELS):
             c = scaled(c, width_mult)
-            blocks += [conv(c_in, c, k, 2, bn=True), conv(c, c, k, 1, bn=True)]
+            blocks += [conv(c_in, c, k, 2, norm=norm), conv(c, c, k, 1, norm=norm)]
             c_in = c
         self.blocks = nn.Sequential(*blocks)
         self.code_dim = c_in
