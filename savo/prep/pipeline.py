@@ -23,7 +23,7 @@ from savo.errors import SavoError, ShardError, file_error
 from savo.prep.config import PrepConfig, config_hash
 from savo.prep.manifest import FORMAT_VERSION, MANIFEST, read_manifest, write_manifest
 from savo.prep.shards import TEMP_MARK
-from savo.prep.worker import Task, WorkerOptions, run_task
+from savo.prep.worker import Task, WorkerOptions, run_task, warm_up
 
 COUNT_KEYS = ("frames", "kept", "static", "short_run", "bad_frame")
 
@@ -159,6 +159,39 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
+class PoolWarmer:
+    """Start the loky worker processes (and their imports) in a background thread while prep scans the tree.
+
+    joblib reuses one loky executor per process, so the ``Parallel`` call that runs the tasks finds the
+    workers started; :meth:`wait` joins the thread first. Nothing is started for one worker (joblib runs
+    in-process then) or for the dask backend.
+    """
+
+    def __init__(self, config: PrepConfig) -> None:
+        import threading
+
+        self.workers = config.workers or available_cores()
+        self.pids: List[int] = []   # the started workers' process ids
+        self.thread = None
+        if config.backend == "loky" and self.workers > 1:
+            self.thread = threading.Thread(target=self._start, name="savo-prep-warm-up", daemon=True)
+            self.thread.start()
+
+    def _start(self) -> None:
+        import joblib
+
+        try:
+            self.pids = joblib.Parallel(n_jobs=self.workers, backend="loky")(
+                joblib.delayed(warm_up)() for _ in range(self.workers))
+        except Exception:  # a failed warm-up only costs the time it saves; the real run reports errors
+            pass
+
+    def wait(self) -> None:
+        if self.thread is not None:
+            self.thread.join()
+            self.thread = None
+
+
 def _parallel(config: PrepConfig, tasks: List[Task], opts: WorkerOptions, distributed=None):
     """Yield task results as they finish (joblib; loky processes, or a dask cluster through ``distributed``)."""
     import joblib
@@ -194,33 +227,37 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     backend = load_backend(config.flow, **config.flow_params)
     record = config.record(backend.params)
     chash = config_hash(record)
-    selection = select_streams(config)
-    tasks = plan_tasks(config, selection)
-
-    out = Path(config.out)
+    warmer = PoolWarmer(config)  # worker start-up overlaps the scan and the manifest below
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise file_error(out, f"cannot be created ({exc.strerror})", fix="choose a writable --out") from None
-    manifest = _start_manifest(config, record, chash)
-    _remove_temps(out)
-    for split in {t.split for t in tasks}:
-        (out / "shards" / split).mkdir(parents=True, exist_ok=True)
-    task_ids = {t.task_id for t in tasks}   # forget tasks of frames no longer in the tree
-    manifest["tasks"] = {k: v for k, v in manifest["tasks"].items() if k in task_ids}
-    manifest["shards"] = [s for s in manifest["shards"] if s.get("task") in task_ids]
-    pending = [t for t in tasks if not _is_done(t, manifest, out)]
-    reused = task_ids - {t.task_id for t in pending}
-    manifest["complete"] = False
-    write_manifest(out, manifest)
+        selection = select_streams(config)
+        tasks = plan_tasks(config, selection)
 
-    workers = config.workers or available_cores()
-    opts = WorkerOptions(size=tuple(config.size), flow=config.flow, flow_params=dict(backend.params),
-                         drop_static=config.split == "train", min_flow=config.min_flow, window=config.window,
-                         skip_bad_frames=config.skip_bad_frames, config_hash=chash, savo_version=__version__,
-                         single_thread=workers > 1 or config.backend == "dask")
-    by_id = {t.task_id: t for t in pending}
-    processed = 0
+        out = Path(config.out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise file_error(out, f"cannot be created ({exc.strerror})", fix="choose a writable --out") from None
+        manifest = _start_manifest(config, record, chash)
+        _remove_temps(out)
+        for split in {t.split for t in tasks}:
+            (out / "shards" / split).mkdir(parents=True, exist_ok=True)
+        task_ids = {t.task_id for t in tasks}   # forget tasks of frames no longer in the tree
+        manifest["tasks"] = {k: v for k, v in manifest["tasks"].items() if k in task_ids}
+        manifest["shards"] = [s for s in manifest["shards"] if s.get("task") in task_ids]
+        pending = [t for t in tasks if not _is_done(t, manifest, out)]
+        reused = task_ids - {t.task_id for t in pending}
+        manifest["complete"] = False
+        write_manifest(out, manifest)
+
+        workers = config.workers or available_cores()
+        opts = WorkerOptions(size=tuple(config.size), flow=config.flow, flow_params=dict(backend.params),
+                             drop_static=config.split == "train", min_flow=config.min_flow, window=config.window,
+                             skip_bad_frames=config.skip_bad_frames, config_hash=chash, savo_version=__version__,
+                             single_thread=workers > 1 or config.backend == "dask")
+        by_id = {t.task_id: t for t in pending}
+        processed = 0
+    finally:
+        warmer.wait()
     with tqdm(total=sum(len(t.image_paths) for t in pending), unit="frame", desc="prep",
               disable=not progress) as bar:
         try:

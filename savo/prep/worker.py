@@ -64,6 +64,20 @@ def _shard_attrs(task: Task, opts: WorkerOptions, backend) -> Dict[str, Any]:
             "config_hash": opts.config_hash, "split": task.split}
 
 
+def warm_up() -> int:
+    """Import what :func:`run_task` needs (OpenCV, h5py, the flow backends); run in a fresh worker so that its
+    first task does not pay for them. Returns the worker's process id."""
+    import os
+
+    import cv2  # noqa: F401
+    import h5py  # noqa: F401
+
+    import savo.prep.flow  # noqa: F401
+    import savo.prep.frames  # noqa: F401
+    import savo.prep.shards  # noqa: F401
+    return os.getpid()
+
+
 def run_task(task: Task, opts: WorkerOptions) -> Dict[str, Any]:
     """Process one task; return ``{"task_id", "shards": [records], "counts": {...}}``.
 
