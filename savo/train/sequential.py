@@ -4,7 +4,10 @@ Pairing of frames: a window of L frames and L−1 flows. Frame t's context is
 the LSTM state after the codes of flows 0..t−1 (flow t−1 goes from frame t−1
 to frame t); frame 0 gets the initial (zero) state. Without the LSTM
 (``flow-wgan``) frame t sees the code of flow t−1 itself, frame 0 a zero code.
-Every frame t ≥ 1 is a target, warped from its previous frame only:
+Every frame t ≥ 1 is a target, warped from its previous frame only (frame 0
+is no target, so in training DispNet runs on frames 1..L−1 unless the cycle
+term, which uses frame 0's disparity, is on; ``all_disps`` adds frame 0
+without gradients for pictures):
 ``PoseNet(frame t−1, frame t, disp t) → T_{t−1,t}`` (= ``T_src_tgt``), with the
 explainability mask on frame t. Backward warping under forward motion keeps
 nearly every target pixel inside the source.
@@ -77,30 +80,40 @@ class SequentialSystem(SavoSystem):
         b, n, _, h, w = rgb.shape
         ns = self.cfg.scales
         ctx = self.contexts(flow)
-        disps = self.disp_net(rgb.flatten(0, 1), ctx.flatten(0, 1))  # per scale (B·L)×1×h×w
-        disps_bl = [d.reshape(b, n, *d.shape[1:]) for d in disps]
+        # frame 0 is no target: its disparity enters a loss only through the cycle term
+        first = 0 if weights.cycle > 0 else 1
+        m = n - first
+        disps = self.disp_net(rgb[:, first:].flatten(0, 1), ctx[:, first:].flatten(0, 1))  # per scale (B·m)×1×h×w
+        disps_bl = [d.reshape(b, m, *d.shape[1:]) for d in disps]  # frames first..n−1
         prev, cur = rgb[:, :-1].flatten(0, 1), rgb[:, 1:].flatten(0, 1)
-        disp_cur = [d[:, 1:].flatten(0, 1) for d in disps_bl]
+        disp_cur = [d[:, 1 - first:].flatten(0, 1) for d in disps_bl]
         pose, masks = self.pose_net(prev, cur, disp_cur[0])
         T = pose_vec_to_mat(pose)  # (B·(L−1))×4×4
         K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
         photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
         terms = {"photometric": photo, "mask_reg": reg,
-                 "smooth": smoothness_over_scales(disps, rgb.flatten(0, 1), ns, weights)}
+                 "smooth": smoothness_over_scales(disps, rgb[:, first:].flatten(0, 1), ns, weights)}
         T_bl = T.reshape(b, n - 1, 4, 4)
         if self.preset.trajectory:
-            terms["trajectory"] = self._trajectory(rgb, disps_bl[0], T_bl, weights)
+            terms["trajectory"] = self._trajectory(rgb, disps_bl[0], first, T_bl, weights)
         if weights.cycle > 0:
             back, _ = self.pose_net(cur, prev, disps_bl[0][:, :-1].flatten(0, 1), with_mask=False)
             terms["cycle"] = L.cycle_loss(T, pose_vec_to_mat(back))
-        preds = {"disp": disps_bl[0], "disp_frames": list(range(n)), "T_src_tgt": T_bl,
+        disp, disp_frames = disps_bl[0], list(range(first, n))
+        if all_disps and first > 0:  # frame 0 for pictures and tests only (no gradients)
+            with torch.no_grad():
+                disp0 = self.disp_net(rgb[:, 0], ctx[:, 0])[0]
+            disp, disp_frames = torch.cat([disp0[:, None], disp], 1), list(range(n))
+        preds = {"disp": disp, "disp_frames": disp_frames, "T_src_tgt": T_bl,
                  "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:], "target_frames": list(range(1, n))}
         preds.update({k: v.reshape(b, n - 1, *v.shape[1:]) for k, v in scale0.items()})
         return terms, preds
 
-    def _trajectory(self, rgb: torch.Tensor, disp0: torch.Tensor, T_cons: torch.Tensor,
+    def _trajectory(self, rgb: torch.Tensor, disp: torch.Tensor, first: int, T_cons: torch.Tensor,
                     weights: LossWeights) -> torch.Tensor:
-        """Trajectory consistency over every interval k < L: PoseNet(t−k, t, disp t) vs composed T_{t−k,t}."""
+        """Trajectory consistency over every interval k < L: PoseNet(t−k, t, disp t) vs composed T_{t−k,t}.
+
+        ``disp`` holds the finest disparities of frames ``first``..L−1 (B×(L−first)×1×H×W)."""
         n = rgb.shape[1]
         ks = [k for k in weights.intervals if k < n]
         if not ks:
@@ -112,7 +125,7 @@ class SequentialSystem(SavoSystem):
             tgt_i += list(range(k, n))
             composed.append(L.compose_chain(T_cons, starts, k))  # B×(L−k)×4×4
         direct, _ = self.pose_net(rgb[:, src_i].flatten(0, 1), rgb[:, tgt_i].flatten(0, 1),
-                                  disp0[:, tgt_i].flatten(0, 1), with_mask=False)
+                                  disp[:, [t - first for t in tgt_i]].flatten(0, 1), with_mask=False)
         T_direct = pose_vec_to_mat(direct).reshape(rgb.shape[0], len(src_i), 4, 4)
         return L.trajectory_loss(T_direct, torch.cat(composed, 1), weights.trajectory_detach)
 

@@ -63,6 +63,7 @@ class ModelConfig:
     input_norm: str = "centered"        # centered: (x − 0.5) / 0.5 as SfMLearner | none: images in [0, 1]
     flow_norm: str = "none"             # flow encoder's normalisation: none | batch (the paper's) | group
     pose_disp_grad: bool = True         # sequential PoseNet: gradients flow into DispNet through its disp input
+    critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
 
     def __post_init__(self) -> None:
         self.size = tuple(int(v) for v in self.size)  # type: ignore[assignment]
@@ -76,6 +77,8 @@ class ModelConfig:
             raise ConfigError(f"scales must be 1..4, got {self.scales}.")
         if self.lstm_hidden < 1:
             raise ConfigError(f"lstm_hidden must be positive, got {self.lstm_hidden}.")
+        if not (0 < self.critic_width <= 4):
+            raise ConfigError(f"critic_width must be in (0, 4], got {self.critic_width}; use e.g. 1.0 or 0.25.")
         if self.flow_norm not in FEATURE_NORMS:
             raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
         if self.input_norm not in INPUT_NORMS:
@@ -213,10 +216,11 @@ class SavoSystem(nn.Module):
         self.context_dim = 0
         self.build_networks()
         self.discriminator: Optional[nn.Module] = None
+        critic_width = self.cfg.width_mult * self.cfg.critic_width
         if self.preset.gan == "wgan":
-            self.discriminator = WGANCritic(self.cfg.width_mult)
+            self.discriminator = WGANCritic(critic_width)
         elif self.preset.gan == "patchgan":
-            self.discriminator = PatchGAN(self.cfg.width_mult)
+            self.discriminator = PatchGAN(critic_width)
 
     # ----------------------------------------------------------------- what each kind provides
     def build_networks(self) -> None:

@@ -54,12 +54,16 @@ def test_every_preset_prediction_shapes(name, w, h):
         out = compute_losses(system, batch, LossWeights())
         every = compute_losses(system, batch, LossWeights(), all_disps=True)
     p = out.preds
-    # sfmlearner's loss needs the target's disparity only; the others are computed on request
-    frames = [n // 2] if name == "sfmlearner" else list(range(n))
+    # the loss needs the targets' disparities only (sfmlearner: the centre frame; the sequential model:
+    # frames 1..L−1, each warped from the one before); the others are computed on request
+    frames = [n // 2] if name == "sfmlearner" else list(range(1, n))
     assert p["disp_frames"] == frames and p["disp"].shape == (2, len(frames), 1, h, w)
     assert every.preds["disp_frames"] == list(range(n)) and every.preds["disp"].shape == (2, n, 1, h, w)
     torch.testing.assert_close(every.preds["disp"][:, frames], p["disp"])
     assert float(every.total) == float(out.total)
+    if name != "sfmlearner":  # the cycle term uses frame 0's disparity, so then the loss computes it
+        cycle = compute_losses(system, batch, LossWeights(cycle=0.1))
+        assert cycle.preds["disp_frames"] == list(range(n)) and "cycle" in cycle.terms
     assert p["T_src_tgt"].shape == (2, n - 1, 4, 4)
     assert p["warped"].shape == (2, n - 1, 3, h, w)
     assert p["valid"].shape == p["mask"].shape == (2, n - 1, 1, h, w)
@@ -105,11 +109,12 @@ def test_default_widths_are_the_papers():
     p = PoseNet().net
     assert [c[0].out_channels for c in p.encoder] == [16, 32, 64, 128, 256, 256, 256]
     assert p.encoder[0][0].in_channels == 7
-    f = FlowEncoder()
+    f = FlowEncoder(norm="batch")
     convs = [m for m in f.modules() if isinstance(m, nn.Conv2d)]
     assert [c.out_channels for c in convs[::2]] == [16, 32, 64, 128, 128, 128]
     assert [c.stride[0] for c in convs] == [2, 1] * 6 and f.code_dim == 128
     assert sum(isinstance(m, nn.BatchNorm2d) for m in f.modules()) == 12
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in FlowEncoder().modules())  # savo's default: none
     assert SequenceModel(128).lstm.hidden_size == 128
     assert [c[0].out_channels for c in DispNet(0.25).encoder[0]] == [8, 8]  # width multiplier
 

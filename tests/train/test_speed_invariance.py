@@ -20,11 +20,14 @@ from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_loss
 BEFORE = {  # compute_losses(...).terms of _system(preset, n) on _batch(n)
     "sfmlearner": {"photometric": 0.030856922268867493, "mask_reg": 0.6930994987487793,
                    "smooth": 0.14075332880020142, "total": 0.1272483766078949},
-    "full": {"photometric": 0.02960546500980854, "mask_reg": 0.6930241584777832, "smooth": 0.15047763288021088,
-             "trajectory": 3.0992578103905544e-06, "gan": 1.6665116548538208, "total": 0.14297375082969666},
+    # the sequential presets re-pinned on purpose (2026-12-16): the flow encoder lost its BatchNorm
+    # (model.flow_norm), frame 0, which is no target, left the smoothness term, and the discriminator
+    # is a quarter of the networks' width (model.critic_width)
+    "full": {"photometric": 0.029605483636260033, "mask_reg": 0.6930241584777832, "smooth": 0.15047918260097504,
+             "trajectory": 3.0992548545327736e-06, "gan": 0.8614919781684875, "total": 0.1349235475063324},
     "flow-lstm-wgan-tc": {"photometric": 0.026923857629299164, "mask_reg": 0.6930224299430847,
-                          "smooth": 0.15059542655944824, "trajectory": 5.3826975090487394e-06,
-                          "gan": -4.185458692518296e-06, "total": 0.12429757416248322},
+                          "smooth": 0.15062566101551056, "trajectory": 5.382698873290792e-06,
+                          "gan": -1.3513954399968497e-06, "total": 0.12429763376712799},
 }
 WINDOW = {"sfmlearner": 3, "full": 3, "flow-lstm-wgan-tc": 5}
 
