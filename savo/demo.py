@@ -39,7 +39,7 @@ from savo.tables import DEPTH_COLUMNS, POSE_COLUMNS, Row, markdown_table
 
 PRESETS = ("full", "sfmlearner")
 SFM_SNIPPET = 3  # SfMLearner's 3-frame snippet
-PLAN_VERSION = 2
+PLAN_VERSION = 3  # 3: the plan holds the learning rate
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,7 @@ class DemoPlan:
     width_mult: float
     batch_size: int
     seq_len: int
+    lr: float
     steps: Dict[str, int]
     seed: int = 0
     version: int = PLAN_VERSION
@@ -64,20 +65,25 @@ class DemoPlan:
         return (f"{self.train_drives} training drives of {self.train_frames} frames and a held-out sequence of "
                 f"{self.test_frames} frames rendered at {self.render_size[0]}x{self.render_size[1]}; trained at "
                 f"{self.size[0]}x{self.size[1]}, width x{self.width_mult}, batch {self.batch_size}, windows of "
-                f"{self.seq_len} frames ({SFM_SNIPPET} for sfmlearner), "
+                f"{self.seq_len} frames ({SFM_SNIPPET} for sfmlearner), lr {self.lr:g}, "
                 + ", ".join(f"{k} {v} steps" for k, v in self.steps.items()) + f", on {self.device}")
+
+
+#: Learning rate of the demo's narrow networks: at the paper's 2e-4, networks of width 0.25 pass through a phase
+#: of inverted depth longer than a demo's budget, which 1e-3 shortens (docs/learning.md "The regression test").
+DEMO_LR = 1e-3
 
 
 def _tier(minutes: float) -> dict:
     """Dataset and model sizes for a time budget (the smallest for CI-sized budgets)."""
     if minutes < 2:
         return dict(train_drives=2, train_frames=24, test_frames=20, render_size=(128, 40), size=(64, 32),
-                    width_mult=0.125, batch_size=2, seq_len=5)
+                    width_mult=0.125, batch_size=2, seq_len=5, lr=DEMO_LR)
     if minutes < 6:
         return dict(train_drives=3, train_frames=80, test_frames=60, render_size=(320, 96), size=(160, 48),
-                    width_mult=0.25, batch_size=4, seq_len=5)
+                    width_mult=0.25, batch_size=4, seq_len=5, lr=DEMO_LR)
     return dict(train_drives=4, train_frames=120, test_frames=100, render_size=(416, 128), size=(208, 64),
-                width_mult=0.25, batch_size=4, seq_len=5)
+                width_mult=0.25, batch_size=4, seq_len=5, lr=DEMO_LR)
 
 
 def _window(seq_len: int, preset: str) -> int:
@@ -133,7 +139,10 @@ def _load_or_make_plan(out: Path, minutes: float, device: str) -> DemoPlan:
     path = out / "plan.json"
     if path.is_file():
         saved = json.loads(path.read_text())
-        if saved.get("version") == PLAN_VERSION and saved.get("minutes") == float(minutes) \
+        if saved.get("version") != PLAN_VERSION:
+            raise ConfigError(f"{out} holds a demo planned by another savo version (plan version "
+                              f"{saved.get('version')!r}, this savo writes {PLAN_VERSION}); add --fresh to start over.")
+        if saved.get("minutes") == float(minutes) \
                 and saved.get("device") == device:
             saved["render_size"] = tuple(saved["render_size"])
             saved["size"] = tuple(saved["size"])
@@ -176,7 +185,7 @@ def _train(plan: DemoPlan, preset: str, cache: Path, run: Path, log):
 
     steps = plan.steps[preset]
     cli = dict(data=str(cache), out=str(run), ablation=preset, steps=steps, batch_size=plan.batch_size,
-               seq_len=_window(plan.seq_len, preset), width_mult=plan.width_mult,
+               seq_len=_window(plan.seq_len, preset), width_mult=plan.width_mult, lr=plan.lr,
                device=plan.device, seed=plan.seed, log_every=max(1, steps // 50), ckpt_every=max(1, steps // 4),
                val_every=max(1, steps // 4), val_batches=4, resume=(run / "config.json").is_file())
     overrides = [] if preset == "sfmlearner" else ["loss.intervals=[2,4]"]

@@ -63,3 +63,20 @@ def test_second_run_reuses_everything(demo_dir, capsys):
     out = capsys.readouterr().out
     assert "synth: reusing" in out
     assert re.search(r"shards: (\d+) \(\1 reused from an earlier run\)", out), out
+
+
+def test_a_plan_of_another_savo_version_asks_for_fresh(tmp_path, capsys):
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "plan.json").write_text(json.dumps({"version": 2, "minutes": 0.2, "device": "cpu"}))
+    with pytest.raises(SystemExit) as exit_info:
+        main(["demo", "--out", str(out), "--minutes", "0.2", "--device", "cpu"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "another savo version" in err and "--fresh" in err and str(out) in err
+
+
+def test_the_plan_records_the_demo_learning_rate(demo_dir):
+    plan = json.loads((demo_dir / "plan.json").read_text())
+    config = json.loads((demo_dir / "runs" / "full" / "config.json").read_text())
+    assert plan["lr"] == config["config"]["lr"] == 1e-3
