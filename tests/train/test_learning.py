@@ -15,8 +15,10 @@ all). Checked against the renderer's exact depth and poses:
 
 The learning rate is 1e-3 rather than the paper's 2e-4: networks this small
 go through an early phase of inverted depth at 2e-4 (``full``: ρ −0.33 after
-200 steps) that 1e-3 shortens (ρ +0.56). Measured on this drive with these
-settings: ``sfmlearner`` ρ +0.50, direction 13.0°; ``full`` ρ +0.56, 7.5°.
+200 steps) that 1e-3 shortens. Measured on this drive with these settings:
+``sfmlearner`` ρ +0.50, direction 13.0°; ``full`` ρ +0.66, 9.5° (+0.56, 7.5°
+before its flow encoder lost BatchNorm; after 100 steps it is still inverted,
+ρ −0.23, so the steps stay).
 The recipe before 2026-12-16 (edge-aware smoothness 0.1, SSIM at every valid
 pixel: :data:`OLD_RECIPE`) fails it (docs/learning.md, "The regression
 test").
