@@ -389,9 +389,10 @@ def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],
     batch: ``{"rgb": B×L×3×H×W [0,1], "flow": B×(L−1)×2×H×W px, "K": B×3×3}`` (flow unused by
     ``sfmlearner``). Terms: photometric, mask_reg, smooth, and trajectory / gan / cycle where the
     preset or weights turn them on; all detached, ``total`` carries the graph.
-    ``preds["disp"]`` is B×F×1×H×W for the frames ``preds["disp_frames"]``: every frame for the
-    sequential presets; for ``sfmlearner`` the target only (the loss uses no other), unless
-    ``all_disps`` asks for every frame (computed without gradients, for pictures and tests).
+    ``preds["disp"]`` is B×F×1×H×W for the frames ``preds["disp_frames"]``: the targets only, since
+    the loss uses no other (the sequential presets: frames 1..L−1, and frame 0 too when the cycle term
+    is on; ``sfmlearner``: the centre frame), unless ``all_disps`` asks for every frame (the others
+    computed without gradients, for pictures and tests).
     ``preds["target_frames"]`` names the window frame of each target (``preds["target"]`` B×T×3×H×W).
     """
     return system.losses(batch, weights, all_disps)

@@ -216,7 +216,9 @@ def test_streaming_equals_one_batched_forward(trained, stream01):
     system, _ = load_system(trained["ckpt"], "cpu")
     rgb, flow = _independent_inputs(trained, stream01)
     with torch.no_grad():
-        out = compute_losses(system, {"rgb": rgb, "flow": flow, "K": torch.eye(3)[None] * 30})
+        # every frame's disparity (the loss itself needs only the targets', frames 1..L−1)
+        out = compute_losses(system, {"rgb": rgb, "flow": flow, "K": torch.eye(3)[None] * 30}, all_disps=True)
+    assert out.preds["disp_frames"] == list(range(FRAMES))
     T = out.preds["T_src_tgt"][0].double().numpy()
     expected = [np.eye(4)]
     for step in T:
