@@ -11,7 +11,6 @@ process exits 1. ``--debug`` shows the traceback instead of either line.
 from __future__ import annotations
 
 import contextlib
-
 import sys
 import traceback
 from pathlib import Path

@@ -35,7 +35,7 @@ class SavoWarning(UserWarning):
     """Settings that run but cannot give a useful result (e.g. loss weights under which depth comes out flat).
 
     Issued with :func:`warnings.warn` when the work starts; the CLI prints each as one line
-    ``savo <command>: warning: ...`` on standard error.
+    ``savo: warning: ...`` on standard error.
     """
 
 

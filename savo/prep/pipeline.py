@@ -213,6 +213,27 @@ def _parallel(config: PrepConfig, tasks: List[Task], opts: WorkerOptions, distri
     yield from joblib.Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(calls)
 
 
+def _start_output(config: PrepConfig, record: Dict[str, Any], chash: str, tasks: List[Task]):
+    """Create ``config.out``, drop leftovers of killed runs and tasks of frames no longer in the tree, and write
+    the manifest as incomplete; return (out, manifest, the tasks still to run)."""
+    out = Path(config.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise file_error(out, f"cannot be created ({exc.strerror})", fix="choose a writable --out") from None
+    manifest = _start_manifest(config, record, chash)
+    _remove_temps(out)
+    for split in {t.split for t in tasks}:
+        (out / "shards" / split).mkdir(parents=True, exist_ok=True)
+    task_ids = {t.task_id for t in tasks}
+    manifest["tasks"] = {k: v for k, v in manifest["tasks"].items() if k in task_ids}
+    manifest["shards"] = [s for s in manifest["shards"] if s.get("task") in task_ids]
+    pending = [t for t in tasks if not _is_done(t, manifest, out)]
+    manifest["complete"] = False
+    write_manifest(out, manifest)
+    return out, manifest, pending
+
+
 def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     """Turn the KITTI tree of ``config`` into shards under ``config.out``; see the module docstring."""
     from tqdm import tqdm
@@ -231,33 +252,17 @@ def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     try:
         selection = select_streams(config)
         tasks = plan_tasks(config, selection)
-
-        out = Path(config.out)
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise file_error(out, f"cannot be created ({exc.strerror})", fix="choose a writable --out") from None
-        manifest = _start_manifest(config, record, chash)
-        _remove_temps(out)
-        for split in {t.split for t in tasks}:
-            (out / "shards" / split).mkdir(parents=True, exist_ok=True)
-        task_ids = {t.task_id for t in tasks}   # forget tasks of frames no longer in the tree
-        manifest["tasks"] = {k: v for k, v in manifest["tasks"].items() if k in task_ids}
-        manifest["shards"] = [s for s in manifest["shards"] if s.get("task") in task_ids]
-        pending = [t for t in tasks if not _is_done(t, manifest, out)]
-        reused = task_ids - {t.task_id for t in pending}
-        manifest["complete"] = False
-        write_manifest(out, manifest)
-
-        workers = config.workers or available_cores()
-        opts = WorkerOptions(size=tuple(config.size), flow=config.flow, flow_params=dict(backend.params),
-                             drop_static=config.split == "train", min_flow=config.min_flow, window=config.window,
-                             skip_bad_frames=config.skip_bad_frames, config_hash=chash, savo_version=__version__,
-                             single_thread=workers > 1 or config.backend == "dask")
-        by_id = {t.task_id: t for t in pending}
-        processed = 0
+        out, manifest, pending = _start_output(config, record, chash, tasks)
     finally:
         warmer.wait()
+    task_ids = {t.task_id for t in tasks}
+    reused = task_ids - {t.task_id for t in pending}
+    opts = WorkerOptions(size=tuple(config.size), flow=config.flow, flow_params=dict(backend.params),
+                         drop_static=config.split == "train", min_flow=config.min_flow, window=config.window,
+                         skip_bad_frames=config.skip_bad_frames, config_hash=chash, savo_version=__version__,
+                         single_thread=warmer.workers > 1 or config.backend == "dask")
+    by_id = {t.task_id: t for t in pending}
+    processed = 0
     with tqdm(total=sum(len(t.image_paths) for t in pending), unit="frame", desc="prep",
               disable=not progress) as bar:
         try:

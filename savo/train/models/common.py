@@ -35,13 +35,12 @@ def feature_norm(kind: str, channels: int) -> nn.Module | None:
     raise ValueError(f"feature norm must be one of {', '.join(FEATURE_NORMS)}, got {kind!r}")
 
 
-def conv(c_in: int, c_out: int, kernel: int, stride: int = 1, *, bn: bool = False,
-         act: nn.Module | None = None, norm: str | None = None) -> nn.Sequential:
-    """Conv2d with 'same'-style padding (kernel // 2), optional normalisation, then ``act`` (ReLU by default).
-
-    ``norm`` is one of FEATURE_NORMS; ``bn=True`` is ``norm="batch"``."""
+def conv(c_in: int, c_out: int, kernel: int, stride: int = 1, *, norm: str = "none",
+         act: nn.Module | None = None) -> nn.Sequential:
+    """Conv2d with 'same'-style padding (kernel // 2), the normalisation ``norm`` (one of FEATURE_NORMS),
+    then ``act`` (ReLU by default)."""
     layers: list[nn.Module] = [nn.Conv2d(c_in, c_out, kernel, stride, padding=kernel // 2)]
-    layer = feature_norm(norm or ("batch" if bn else "none"), c_out)
+    layer = feature_norm(norm, c_out)
     if layer is not None:
         layers.append(layer)
     layers.append(act if act is not None else nn.ReLU(inplace=True))
