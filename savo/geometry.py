@@ -216,6 +216,31 @@ def inverse_warp(src: torch.Tensor, tgt_depth: torch.Tensor, T_src_tgt: torch.Te
     return warped, valid[:, None].to(src.dtype)
 
 
+def subpixel_shift(images: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """Bilinear resampling of each image at its pixel centres moved by a sub-pixel shift.
+
+    Args:
+        images: N×C×H×W.
+        shift: N×2 ``(dx, dy)`` in pixels, each in [0, 1].
+
+    Returns:
+        N×C×H×W: ``out[y, x]`` is the bilinear sample at ``(x + dx, y + dy)``, the last
+        column and row repeated beyond the border. It carries the interpolation blur that
+        :func:`inverse_warp` puts on a view sampled at fractional positions.
+
+    Conventions: pixel centres at integer coordinates, as in :func:`inverse_warp`.
+    """
+    if images.dim() != 4 or shift.shape != (images.shape[0], 2):
+        raise ValueError(f"subpixel_shift needs N×C×H×W images and N×2 shifts, got {tuple(images.shape)} "
+                         f"and {tuple(shift.shape)}")
+    padded = F.pad(images, (0, 1, 0, 1), mode="replicate")
+    dx = shift[:, 0].to(images.dtype).view(-1, 1, 1, 1)
+    dy = shift[:, 1].to(images.dtype).view(-1, 1, 1, 1)
+    top = (1 - dx) * padded[..., :-1, :-1] + dx * padded[..., :-1, 1:]
+    bottom = (1 - dx) * padded[..., 1:, :-1] + dx * padded[..., 1:, 1:]
+    return (1 - dy) * top + dy * bottom
+
+
 def scale_intrinsics(K: Array, sx: float, sy: float) -> Array:
     """Intrinsics for an image resized by (sx, sy): fx, cx (and skew) × sx; fy, cy × sy.
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from savo.geometry import (backproject, compose, inverse_warp, invert_se3, mat_to_pose_vec, pose_vec_to_mat,
-                           project, scale_intrinsics)
+                           project, scale_intrinsics, subpixel_shift)
 
 
 def _K(fx=50.0, fy=30.0, cx=30.5, cy=14.0, batch=1, dtype=torch.float64):
@@ -240,3 +240,34 @@ def test_warp_stays_exact_under_bfloat16_autocast():
     ref = src.bfloat16().float()
     np.testing.assert_allclose(warped[0, :, :, :-1].numpy(), ref[0, :, :, 1:].numpy(), atol=1e-4)
     assert bool((valid[0, 0, :, :-1] == 1).all())
+
+
+def test_subpixel_shift_hand_values_and_grid_sample():
+    img = torch.tensor([[0.0, 1.0, 4.0], [2.0, 3.0, 8.0]]).view(1, 1, 2, 3)
+    half_x = subpixel_shift(img, torch.tensor([[0.5, 0.0]]))
+    assert torch.allclose(half_x[0, 0], torch.tensor([[0.5, 2.5, 4.0], [2.5, 5.5, 8.0]]))  # last column repeated
+    quarter_y = subpixel_shift(img, torch.tensor([[0.0, 0.25]]))
+    assert torch.allclose(quarter_y[0, 0], torch.tensor([[0.5, 1.5, 5.0], [2.0, 3.0, 8.0]]))
+    assert torch.equal(subpixel_shift(img, torch.zeros(1, 2)), img)
+    # a second implementation: grid_sample at (x + dx, y + dy) with the border repeated, asymmetric size
+    g = torch.Generator().manual_seed(0)
+    imgs = torch.rand(3, 2, 7, 11, generator=g, dtype=torch.float64)
+    shift = torch.rand(3, 2, generator=g, dtype=torch.float64)
+    ys, xs = torch.meshgrid(torch.arange(7, dtype=torch.float64), torch.arange(11, dtype=torch.float64), indexing="ij")
+    grid = torch.stack([(xs[None] + shift[:, 0, None, None]) / 10 * 2 - 1,
+                        (ys[None] + shift[:, 1, None, None]) / 6 * 2 - 1], -1)
+    ref = torch.nn.functional.grid_sample(imgs, grid, mode="bilinear", padding_mode="border", align_corners=True)
+    assert torch.allclose(subpixel_shift(imgs, shift), ref, atol=1e-12)
+    with pytest.raises(ValueError, match="N×2"):
+        subpixel_shift(imgs, shift[:2])
+
+
+def test_subpixel_shift_is_the_warp_of_a_sideways_step_past_a_plane():
+    # a plane 5 m ahead, the source camera 0.03 m to the right: inverse_warp samples 50·0.03/5 = 0.3 px right
+    src = _smooth_image(16, 24)
+    depth = torch.full((1, 1, 16, 24), 5.0, dtype=torch.float64)
+    warped, valid = inverse_warp(src, depth, _T(t=(0.03, 0, 0)), _K())
+    shifted = subpixel_shift(src, torch.tensor([[0.3, 0.0]], dtype=torch.float64))
+    inside = valid[0, 0].bool()
+    assert inside[:, :-1].all() and not inside[:, -1].any()
+    assert torch.allclose(warped[..., :-1], shifted[..., :-1], atol=1e-9)
