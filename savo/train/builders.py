@@ -100,9 +100,14 @@ def build_system(description: Dict[str, Any]) -> SavoSystem:
     return SavoSystem(description["preset"]["name"], model_cfg)
 
 
+#: LossWeights fields added after runs were written without them, with the value those runs used.
+LEGACY_LOSS_FIELDS = {"gan_real": "raw"}
+
+
 def loss_weights_from(description: Dict[str, Any]) -> LossWeights:
-    """The LossWeights a run description records."""
-    return _dataclass_from(LossWeights, description["loss_weights"], "loss weight", "w_")
+    """The LossWeights a run description records (fields of :data:`LEGACY_LOSS_FIELDS` it lacks: their old value)."""
+    values = {**LEGACY_LOSS_FIELDS, **description["loss_weights"]}
+    return _dataclass_from(LossWeights, values, "loss weight", "w_")
 
 
 # ---------------------------------------------------------------------- optimisation

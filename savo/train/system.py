@@ -42,6 +42,7 @@ import torch
 import torch.nn as nn
 
 from savo.errors import ConfigError
+from savo.geometry import subpixel_shift
 from savo.train import losses as L
 from savo.train.models import PatchGAN, WGANCritic
 from savo.train.models.common import FEATURE_NORMS, INPUT_NORMS
@@ -112,12 +113,14 @@ class LossWeights:
     smooth_kind: str = "edge_aware"     # edge_aware (monodepth2) | second_order (SfMLearner)
     smooth_target: str = "disp"         # disp | depth: the map the smoothness acts on
     smooth_decay: float = 2.0           # per-scale divisor of the smoothness (SfmLearner-Pytorch: 2.3)
+    gan_real: str = "resampled"         # resampled: real views get a random sub-pixel bilinear shift | raw (paper)
 
     def __post_init__(self) -> None:
         self.intervals = tuple(int(k) for k in self.intervals)
         for name, allowed in (("ssim_valid", ("window", "pixel")), ("photo_norm", ("valid", "all")),
                               ("ssim_kernel", ("gaussian", "box")),
-                              ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth"))):
+                              ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth")),
+                              ("gan_real", ("resampled", "raw"))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
                                   f"got {getattr(self, name)!r}.")
@@ -319,7 +322,7 @@ class SavoSystem(nn.Module):
         disc = self.discriminator
         if disc is None:
             raise ConfigError(f"preset {self.preset.name!r} has no discriminator; critic_loss needs a GAN preset.")
-        real = out.preds["target"].flatten(0, 1).detach()
+        real = gan_real(out.preds, weights.gan_real)
         fake = gan_fake(out.preds).detach()
         if self.preset.gan == "wgan":
             loss = L.wgan_critic_loss(disc(real), disc(fake))
@@ -380,6 +383,22 @@ def gan_fake(preds: Dict[str, Any]) -> torch.Tensor:
     """
     valid, warped, target = preds["valid"], preds["warped"], preds["target"]
     return (valid * warped + (1 - valid) * target).flatten(0, 1)
+
+
+def gan_real(preds: Dict[str, Any], kind: str = "resampled") -> torch.Tensor:
+    """The real views shown to the discriminator (N×3×H×W, detached): the targets, ``resampled`` or ``raw``.
+
+    ``resampled`` passes each target through the bilinear sampler at a random sub-pixel shift
+    (uniform in [0, 1)² px, :func:`savo.geometry.subpixel_shift`), so real views carry the same
+    interpolation blur as the warped fakes. With ``raw`` targets a discriminator learns to tell
+    fakes by that blur alone, and the generator answers by roughening depth until sampling
+    positions fall on whole pixels (docs/learning.md, "The discriminator's blur cue").
+    """
+    real = preds["target"].flatten(0, 1).detach()
+    if kind == "raw":
+        return real
+    shift = torch.rand(real.shape[0], 2, device=real.device)
+    return subpixel_shift(real, shift)
 
 
 def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],

@@ -7,9 +7,11 @@ import pytest
 import torch
 
 from savo.errors import ConfigError
-from savo.geometry import invert_se3, pose_vec_to_mat
+from savo.geometry import invert_se3, pose_vec_to_mat, subpixel_shift
+from savo.train import builders
+from savo.train import losses as L
 from savo.train.presets import PRESETS
-from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
+from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss, gan_fake, gan_real
 
 W, H = 64, 32
 
@@ -129,6 +131,32 @@ def test_wgan_clipping_and_gradient_penalty(plane):
     before = [p.detach().clone() for p in patch.discriminator.parameters()]
     patch.after_critic_step(LossWeights())  # no clipping for PatchGAN
     assert all(torch.equal(a, b.detach()) for a, b in zip(before, patch.discriminator.parameters()))
+
+
+def test_real_views_of_the_discriminator_carry_the_samplers_blur(plane):
+    batch = _plane_batch(plane, 3)
+    system = _system("full")
+    with torch.no_grad():
+        out = compute_losses(system, batch)
+        target = out.preds["target"].flatten(0, 1)
+        assert torch.equal(gan_real(out.preds, "raw"), target)
+        torch.manual_seed(5)
+        resampled = gan_real(out.preds)
+        torch.manual_seed(5)
+        shift = torch.rand(target.shape[0], 2)
+        assert torch.equal(resampled, subpixel_shift(target, shift))
+        assert not torch.allclose(resampled, target)
+        disc = system.discriminator
+        for kind, real in (("raw", target), ("resampled", resampled)):
+            torch.manual_seed(5)
+            loss = critic_loss(system, batch, out, LossWeights(gan_real=kind))
+            assert float(loss) == pytest.approx(float(L.lsgan_discriminator_loss(disc(real), disc(gan_fake(out.preds)))),
+                                                rel=1e-6), kind
+    with pytest.raises(ConfigError, match="gan_real"):
+        LossWeights(gan_real="blurred")
+    # runs written before the option keep the raw targets they were trained with
+    assert builders.loss_weights_from({"loss_weights": {}}).gan_real == "raw"
+    assert LossWeights().gan_real == "resampled"
 
 
 @pytest.mark.parametrize("name", ["flow-lstm", "flow-wgan", "sfmlearner"])
