@@ -15,19 +15,23 @@ all). Checked against the renderer's exact depth and poses:
 
 The learning rate is 1e-3 rather than the paper's 2e-4: networks this small
 go through an early phase of inverted depth at 2e-4 (``full``: ρ −0.33 after
-200 steps) that 1e-3 shortens. Measured on this drive with these settings:
-``sfmlearner`` ρ +0.50, direction 13.0°; ``full`` ρ +0.66, 9.5° (+0.56, 7.5°
-before its flow encoder lost BatchNorm; after 100 steps it is still inverted,
-ρ −0.23, so the steps stay).
+200 steps) that 1e-3 shortens. Measured on this drive with these settings
+(2026-12-16, the discriminator's real views resampled): ``sfmlearner`` ρ
++0.50, direction 13.0°; ``full`` ρ +0.77, 13.4° (+0.66, 9.5° with raw real
+views; after 100 steps it was still inverted, ρ −0.23, so the steps stay).
+The two presets train at once, a process and a thread each: 88 s in all on the
+2-core development machine (175 s one after the other).
 The recipe before 2026-12-16 (edge-aware smoothness 0.1, SSIM at every valid
 pixel: :data:`OLD_RECIPE`) fails it (docs/learning.md, "The regression
-test").
+test"); measured: ρ +0.20 (``sfmlearner``) and +0.22 (``full``).
 """
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Sequence, Tuple
+from typing import Dict, Sequence, Tuple
 
 import pytest
 
@@ -63,7 +67,7 @@ def drive(tmp_path_factory) -> Path:
 def learn(drive: Path, preset: str, out: Path, overrides: Sequence[str] = ()) -> Tuple[float, float, int]:
     """Train ``preset`` on the drive's shards; (depth ρ, direction error in degrees, steps) on the drive itself."""
     config = build_config(cli={"data": drive / "cache", "out": out, "ablation": preset, "steps": STEPS[preset],
-                               "seq_len": 3, "batch_size": 4, "width_mult": 0.25, "lr": 1e-3, "device": "cpu",
+                               "seq_len": 3, "batch_size": 4, "width_mult": 0.25, "lr": 1e-3, "device": "cpu", "threads": 1,
                                "seed": 0, "log_every": 50, "val_every": 10 ** 6, "ckpt_every": 10 ** 6},
                           overrides=([] if preset == "sfmlearner" else ["loss.intervals=[2]"]) + list(overrides))
     result = train(config, progress=False)
@@ -73,8 +77,17 @@ def learn(drive: Path, preset: str, out: Path, overrides: Sequence[str] = ()) ->
     return mean_rank_correlation(truth, depths), direction_error_deg(stream_poses(stream), poses), result.steps
 
 
+@pytest.fixture(scope="module")
+def learnt(drive) -> Dict[str, Tuple[float, float, int]]:
+    """Both presets trained at once, a process and a thread each (the suite's machine has 2 cores)."""
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=len(STEPS), mp_context=context) as pool:
+        runs = {preset: pool.submit(learn, drive, preset, drive / "runs" / preset) for preset in STEPS}
+        return {preset: run.result() for preset, run in runs.items()}
+
+
 @pytest.mark.parametrize("preset", list(STEPS))
-def test_a_tiny_run_learns_depth_and_the_direction_of_motion(drive, preset, tmp_path):
-    rho, direction, steps = learn(drive, preset, tmp_path / preset)
+def test_a_tiny_run_learns_depth_and_the_direction_of_motion(learnt, preset):
+    rho, direction, steps = learnt[preset]
     assert rho >= MIN_RHO, f"{preset}: depth rank correlation {rho:+.2f} after {steps} steps (want ≥ {MIN_RHO})"
     assert direction <= MAX_DIRECTION_DEG, f"{preset}: motion direction off by {direction:.1f}° after {steps} steps"
