@@ -16,9 +16,10 @@ all). Checked against the renderer's exact depth and poses:
 The learning rate is 1e-3 rather than the paper's 2e-4: networks this small
 go through an early phase of inverted depth at 2e-4 (``full``: ρ −0.33 after
 200 steps) that 1e-3 shortens. Measured on this drive with these settings
-(2026-12-16, the discriminator's real views resampled): ``sfmlearner`` ρ
-+0.50, direction 13.0°; ``full`` ρ +0.77, 13.4° (+0.66, 9.5° with raw real
-views; after 100 steps it was still inverted, ρ −0.23, so the steps stay).
+(2026-12-16, the discriminator's real views resampled, no PoseNet gradient
+into DispNet): ``sfmlearner`` ρ +0.50, direction 13.0°; ``full`` ρ +0.71,
+12.6° (+0.77, 13.4° with PoseNet's gradient; +0.66, 9.5° with raw real views
+too; after 100 steps it was still inverted, ρ −0.23, so the steps stay).
 The two presets train at once, a process and a thread each: 88 s in all on the
 2-core development machine (175 s one after the other).
 The recipe before 2026-12-16 (edge-aware smoothness 0.1, SSIM at every valid

@@ -77,7 +77,7 @@ class PoseNet(nn.Module):
     """
 
     def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none",
-                 disp_grad: bool = True) -> None:
+                 disp_grad: bool = False) -> None:
         super().__init__()
         self.input_norm = input_norm
         self.disp_grad = disp_grad
