@@ -39,7 +39,7 @@ from savo.tables import DEPTH_COLUMNS, POSE_COLUMNS, Row, markdown_table
 
 PRESETS = ("full", "sfmlearner")
 SFM_SNIPPET = 3  # SfMLearner's 3-frame snippet
-PLAN_VERSION = 3  # 3: the plan holds the learning rate
+PLAN_VERSION = 4  # 3: the plan holds the learning rate; 4: 3-frame windows
 
 
 @dataclass(frozen=True)
@@ -75,15 +75,19 @@ DEMO_LR = 1e-3
 
 
 def _tier(minutes: float) -> dict:
-    """Dataset and model sizes for a time budget (the smallest for CI-sized budgets)."""
+    """Dataset and model sizes for a time budget (the smallest for CI-sized budgets).
+
+    Windows of 3 frames: in the same minutes the sequential model gets about 1.7× the steps of
+    5-frame windows, and at 400 steps of 5 frames its depth was still a near-constant map.
+    """
     if minutes < 2:
         return dict(train_drives=2, train_frames=24, test_frames=20, render_size=(128, 40), size=(64, 32),
-                    width_mult=0.125, batch_size=2, seq_len=5, lr=DEMO_LR)
+                    width_mult=0.125, batch_size=2, seq_len=3, lr=DEMO_LR)
     if minutes < 6:
         return dict(train_drives=3, train_frames=80, test_frames=60, render_size=(320, 96), size=(160, 48),
-                    width_mult=0.25, batch_size=4, seq_len=5, lr=DEMO_LR)
+                    width_mult=0.25, batch_size=4, seq_len=3, lr=DEMO_LR)
     return dict(train_drives=4, train_frames=120, test_frames=100, render_size=(416, 128), size=(208, 64),
-                width_mult=0.25, batch_size=4, seq_len=5, lr=DEMO_LR)
+                width_mult=0.25, batch_size=4, seq_len=3, lr=DEMO_LR)
 
 
 def _window(seq_len: int, preset: str) -> int:
@@ -196,8 +200,11 @@ def _train(plan: DemoPlan, preset: str, cache: Path, run: Path, log):
 
 
 def _checkpoint(run: Path) -> Path:
+    """The run's last checkpoint (as bench/learn.py scores). The demo's validation split is one short
+    drive, and `full`'s loss on it rises while its held-out depth improves (its best.pt, at a quarter
+    of the steps, was still a constant map), so the lowest validation loss picks the wrong model."""
     ckpts = run / "checkpoints"
-    for name in ("best.pt", "last.pt"):
+    for name in ("last.pt", "best.pt"):
         if (ckpts / name).is_file():
             return ckpts / name
     raise ConfigError(f"{run} has no checkpoint; run the demo again with --fresh.")
