@@ -256,3 +256,13 @@ def test_flow_norm_is_checked_and_old_runs_rebuild_with_batch_norm():
                     if k != "flow_norm"}  # a run written before the option existed trained with BatchNorm
     old = build_system({"preset": {"name": "full"}, "model_config": model_config})
     assert sum(isinstance(m, nn.BatchNorm2d) for m in old.flow_encoder.modules()) == 12
+
+
+def test_posenet_reads_the_disparity_detached_unless_a_run_recorded_otherwise():
+    from savo.train.builders import build_system
+
+    assert SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).pose_net.disp_grad is False
+    recorded = vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_disp_grad=True))
+    assert build_system({"preset": {"name": "full"}, "model_config": recorded}).pose_net.disp_grad is True
+    unrecorded = {k: v for k, v in recorded.items() if k != "pose_disp_grad"}  # the coupling was the only behaviour
+    assert build_system({"preset": {"name": "full"}, "model_config": unrecorded}).pose_net.disp_grad is True
