@@ -67,7 +67,7 @@ def main() -> None:
             views = {"real": real, "fake": gan_fake(out.preds), "real, 0.5 px both ways": shifted(0.5, 0.5),
                      "real, 0.5 px sideways": shifted(0.5, 0.0), "real, random sub-pixel shift":
                      subpixel_shift(real, torch.rand(n, 2, generator=g)),
-                     "real, 1 px both ways": torch.nn.functional.pad(real, (0, 1, 0, 1), mode="replicate")[..., 1:, 1:]}
+                     "real, 1 px both ways": shifted(1.0, 1.0)}  # a whole pixel: moved, not blurred
             rows[mode] = {name: float(system.discriminator(v).mean()) for name, v in views.items()}
     print(f"| view | score, training mode | score, eval mode |\n|---|---|---|")
     for name in rows["eval"]:
