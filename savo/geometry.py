@@ -35,6 +35,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from savo.intrinsics import scale_intrinsics  # noqa: F401  (re-exported: part of savo.geometry's API)
+
 Array = TypeVar("Array", np.ndarray, torch.Tensor)
 
 _SMALL_ANGLE2 = 1e-6  # squared angle (rad²) below which Taylor series are used
@@ -239,17 +241,3 @@ def subpixel_shift(images: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     top = (1 - dx) * padded[..., :-1, :-1] + dx * padded[..., :-1, 1:]
     bottom = (1 - dx) * padded[..., 1:, :-1] + dx * padded[..., 1:, 1:]
     return (1 - dy) * top + dy * bottom
-
-
-def scale_intrinsics(K: Array, sx: float, sy: float) -> Array:
-    """Intrinsics for an image resized by (sx, sy): fx, cx (and skew) × sx; fy, cy × sy.
-
-    Works on numpy arrays or torch tensors of shape ...×3×3 and returns a new
-    array of the same kind. This is savo's rule (docs/conventions.md: plain scaling of the
-    principal point, as SfMLearner does), not the half-pixel-exact
-    ``(c + 0.5) s − 0.5``.
-    """
-    out = K.copy() if isinstance(K, np.ndarray) else K.clone()
-    out[..., 0, :] = out[..., 0, :] * sx
-    out[..., 1, :] = out[..., 1, :] * sy
-    return out

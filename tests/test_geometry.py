@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Tuple
+
 import cv2
 import numpy as np
 import pytest
@@ -217,14 +219,57 @@ def test_warp_is_batched_and_keeps_dtype():
 
 def test_scale_intrinsics_numpy_and_torch():
     K = np.array([[700.0, 0, 600], [0, 710, 180], [0, 0, 1]])
-    out = scale_intrinsics(K, 416 / 1242, 128 / 375)
-    np.testing.assert_allclose(out, [[700 * 416 / 1242, 0, 600 * 416 / 1242],
-                                     [0, 710 * 128 / 375, 180 * 128 / 375], [0, 0, 1]])
+    sx, sy = 416 / 1242, 128 / 375
+    out = scale_intrinsics(K, sx, sy)  # pixel-centre rule: c' = (c + 0.5) s - 0.5
+    np.testing.assert_allclose(out, [[700 * sx, 0, 600.5 * sx - 0.5], [0, 710 * sy, 180.5 * sy - 0.5], [0, 0, 1]])
+    np.testing.assert_allclose(scale_intrinsics(K, sx, sy, "plain"),
+                               [[700 * sx, 0, 600 * sx], [0, 710 * sy, 180 * sy], [0, 0, 1]])
     assert K[0, 0] == 700.0  # input untouched
     Kt = torch.from_numpy(K).expand(3, 3, 3)
     out_t = scale_intrinsics(Kt, 0.5, 0.25)
     assert isinstance(out_t, torch.Tensor) and out_t.shape == (3, 3, 3)
-    np.testing.assert_allclose(out_t[2].numpy(), [[350, 0, 300], [0, 177.5, 45], [0, 0, 1]])
+    np.testing.assert_allclose(out_t[2].numpy(), [[350, 0, 300.25 - 0.5], [0, 177.5, 45.125 - 0.5], [0, 0, 1]])
+    with pytest.raises(ValueError, match="centre, plain"):
+        scale_intrinsics(K, 0.5, 0.5, "corner")
+
+
+def _blob(w: int, h: int, u0: float, v0: float, sigma: float) -> np.ndarray:
+    """A Gaussian spot centred at pixel coordinate (u0, v0) (pixel centres at integers)."""
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    return np.exp(-((u - u0) ** 2 + (v - v0) ** 2) / (2 * sigma ** 2))
+
+
+def _centroid(img: np.ndarray) -> Tuple[float, float]:
+    u, v = np.meshgrid(np.arange(img.shape[1]), np.arange(img.shape[0]))
+    return float((img * u).sum() / img.sum()), float((img * v).sum() / img.sum())
+
+
+@pytest.mark.parametrize("resize", ["cv2_area_third", "cv2_area_uneven", "torch_area_half"])
+def test_resized_point_lands_where_scaled_intrinsics_project_it(resize):
+    # a 3-D point seen at (u0, v0) by K; after the image is resized, its spot's centroid (an independent
+    # measurement of where the resampling put it) is where the rescaled K projects the point
+    import cv2
+
+    W, H, X = 384, 192, np.array([1.7, -0.6, 9.0])
+    K = np.array([[0.58 * W, 0, 0.47 * W], [0, 1.9 * H, 0.53 * H], [0, 0, 1.0]])  # asymmetric on purpose
+    u0, v0 = (K @ X)[:2] / X[2]
+    img = _blob(W, H, u0, v0, 6.0).astype(np.float32)
+    if resize == "cv2_area_third":
+        small = cv2.resize(img, (W // 3, H // 3), interpolation=cv2.INTER_AREA)
+    elif resize == "cv2_area_uneven":
+        small = cv2.resize(img, (W // 2, H // 4), interpolation=cv2.INTER_AREA)
+    else:
+        small = torch.nn.functional.interpolate(torch.from_numpy(img)[None, None], scale_factor=0.5,
+                                                mode="area")[0, 0].numpy()
+    sx, sy = small.shape[1] / W, small.shape[0] / H
+    measured = np.array(_centroid(small))
+    for rule, expect_ok in (("centre", True), ("plain", False)):
+        Ks = scale_intrinsics(K, sx, sy, rule)
+        err = np.abs((Ks @ X)[:2] / X[2] - measured)
+        if expect_ok:
+            assert err.max() < 0.01, (rule, err)
+        else:  # the plain rule is off by 0.5 (1 - s) px on each axis
+            np.testing.assert_allclose(err, [0.5 * (1 - sx), 0.5 * (1 - sy)], atol=0.01)
 
 
 def test_warp_stays_exact_under_bfloat16_autocast():

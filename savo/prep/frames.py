@@ -22,11 +22,14 @@ def resize_frame(image: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
 
 
 def scale_intrinsics(K: np.ndarray, orig_size: Tuple[int, int], size: Tuple[int, int]) -> np.ndarray:
-    """K at ``orig_size`` (W, H) → K at ``size`` (W', H'): rows 0 and 1 scaled by W'/W and H'/H."""
-    K = np.array(K, dtype=np.float64)
-    K[0] *= size[0] / orig_size[0]
-    K[1] *= size[1] / orig_size[1]
-    return K
+    """K at ``orig_size`` (W, H) → K of the frame INTER_AREA-resized to ``size`` (W', H').
+
+    fx × W'/W, fy × H'/H, principal point by the pixel-centre rule ``(c + 0.5)·s − 0.5``
+    (:func:`savo.intrinsics.scale_intrinsics`; docs/conventions.md).
+    """
+    from savo.intrinsics import scale_intrinsics as rescale
+
+    return rescale(np.array(K, dtype=np.float64), size[0] / orig_size[0], size[1] / orig_size[1])
 
 
 def to_gray(rgb: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ from typing import Any, Dict
 
 from savo.errors import ShardError, file_error
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 
 

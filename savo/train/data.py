@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset, Sampler
 
 from savo.errors import ShardError, file_error
+from savo.intrinsics import scale_intrinsics
 from savo.prep.manifest import FORMAT_VERSION, read_manifest
 
 MAX_OPEN_FILES = 32
@@ -221,12 +222,7 @@ def resize_window(rgb: torch.Tensor, flow: torch.Tensor, K: torch.Tensor,
                         antialias=sx < 1 or sy < 1).clamp_(0.0, 1.0)
     flow = F.interpolate(flow, size=(h_new, w_new), mode="bilinear", align_corners=False)
     flow = flow * torch.tensor([sx, sy], dtype=flow.dtype).view(1, 2, 1, 1)
-    K = K.clone()
-    K[0, 0] *= sx
-    K[0, 2] *= sx
-    K[1, 1] *= sy
-    K[1, 2] *= sy
-    return rgb, flow, K
+    return rgb, flow, scale_intrinsics(K, sx, sy)  # pixel-centre rule, as the resampling
 
 
 def flip_window(rgb: torch.Tensor, flow: torch.Tensor,
@@ -249,7 +245,7 @@ def scale_crop_window(rgb: torch.Tensor, flow: torch.Tensor, K: torch.Tensor, sc
                       offset: Tuple[int, int]) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Enlarge a window by ``scale`` and crop it back to its size at ``offset`` = (ox, oy) px.
 
-    K: fx, cx scale by the actual width ratio, then cx -= ox (likewise y); flow scales.
+    K: scaled by the actual width ratio (pixel-centre rule), then cx -= ox (likewise y); flow scales.
     """
     h, w = rgb.shape[-2:]
     w_big, h_big = max(w, round(w * scale)), max(h, round(h * scale))

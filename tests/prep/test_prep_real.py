@@ -24,11 +24,13 @@ def test_frames_k_flow_and_poses_match_an_independent_computation(real_out, odom
     out, summary = real_out
     assert summary.counts["frames"] == summary.counts["kept"] == 42
     # hand-computed K: s1 fx=707.0912 cx=601.8873 fy=707.0912 cy=183.1104 at 1226x370;
-    # s2 fx=718.856 cx=607.1928 cy=185.2157 at 1241x376
-    expected_K = {"s1": np.array([[707.0912 * 96 / 1226, 0, 601.8873 * 96 / 1226],
-                                  [0, 707.0912 * 32 / 370, 183.1104 * 32 / 370], [0, 0, 1]]),
-                  "s2": np.array([[718.856 * 96 / 1241, 0, 607.1928 * 96 / 1241],
-                                  [0, 718.856 * 32 / 376, 185.2157 * 32 / 376], [0, 0, 1]])}
+    # s2 fx=718.856 cx=607.1928 cy=185.2157 at 1241x376; the principal point by the
+    # pixel-centre rule c' = (c + 0.5) s - 0.5
+    def k(f, cx, cy, w, h):
+        sx, sy = 96 / w, 32 / h
+        return np.array([[f * sx, 0, (cx + 0.5) * sx - 0.5], [0, f * sy, (cy + 0.5) * sy - 0.5], [0, 0, 1]])
+
+    expected_K = {"s1": k(707.0912, 601.8873, 183.1104, 1226, 370), "s2": k(718.856, 607.1928, 185.2157, 1241, 376)}
     shards = sorted((out / "shards" / "test").glob("*.h5"))
     # 21 frames a run in two near-equal parts of at most 12: frames 0-9 and 10-20 (10.5 rounds to even)
     assert [p.name for p in shards] == ["s1_image_0_000000.h5", "s1_image_0_000010.h5",

@@ -19,6 +19,13 @@ def _calib(path):
     return rows
 
 
+def _halved(K: np.ndarray) -> np.ndarray:
+    """K of the image halved on both axes, by hand: f / 2, principal point (c + 0.5) / 2 - 0.5."""
+    out = K * [[0.5], [0.5], [1]]
+    out[:2, 2] -= 0.25
+    return out
+
+
 def test_odometry_flow_agrees_with_exact_flow(tmp_path):
     root = tmp_path / "odo"
     synthesize(out=root, layout="odometry", drives=1, frames=10, size=(256, 80), seed=3, progress=False)
@@ -26,7 +33,7 @@ def test_odometry_flow_agrees_with_exact_flow(tmp_path):
                     workers=1), progress=False)
     sh = read_shard(tmp_path / "o" / "shards" / "test" / "00_image_2_000000.h5")
     K = np.array(_calib(root / "sequences" / "00" / "calib.txt")["P2"], float).reshape(3, 4)[:, :3]
-    np.testing.assert_allclose(sh["K"], K * [[0.5], [0.5], [1]], rtol=1e-6)
+    np.testing.assert_allclose(sh["K"], _halved(K), rtol=1e-6)
     T = np.tile(np.eye(4), (10, 1, 1))
     T[:, :3] = np.loadtxt(root / "poses" / "00.txt").reshape(-1, 3, 4)
     np.testing.assert_allclose(sh["poses"], T, atol=1e-9)
@@ -55,7 +62,7 @@ def test_raw_stereo_drives_split_by_drive(tmp_path):
             side.setdefault(fh.attrs["sequence"], set()).add(path.parent.name)
             date = root / fh.attrs["sequence"][:10]
             P = np.array(_calib(date / "calib_cam_to_cam.txt")[f"P_rect_0{fh.attrs['camera'][-1]}"], float)
-            np.testing.assert_allclose(fh["K"][()], P.reshape(3, 4)[:, :3] * [[0.5], [0.5], [1]], rtol=1e-6)
+            np.testing.assert_allclose(fh["K"][()], _halved(P.reshape(3, 4)[:, :3]), rtol=1e-6)
             assert fh["poses"].shape == (10, 4, 4) and np.isfinite(fh["timestamps"][()]).all()
     assert len(side) == 3 and all(len(v) == 1 for v in side.values())
     assert sorted(next(iter(v)) for v in side.values()) == ["train", "train", "val"]

@@ -3,7 +3,7 @@
 The scene is a textured slanted plane seen by a camera that moves forward and
 sideways and yaws a little, rendered analytically, so depth, poses and flow
 are exact and warping one frame into another with them is meaningful. Shards
-are written with h5py directly, following docs/conventions.md "Shard format" (version 1).
+are written with h5py directly, following docs/conventions.md "Shard format" (the version this savo reads).
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 import pytest
+
+from savo.prep.manifest import FORMAT_VERSION
 
 SIZE = (64, 32)  # W, H
 
@@ -77,7 +79,7 @@ def plane_sequence(frames: int, size: Tuple[int, int] = SIZE, seed: int = 0) -> 
 
 
 def write_shard_set(root: Path, shards: List[Tuple[str, int, int]], size: Tuple[int, int] = SIZE,
-                    fmt: int = 1) -> Path:
+                    fmt: int = FORMAT_VERSION) -> Path:
     """Write a shard set: ``shards`` = [(split, frames, seed), ...]; returns ``root``."""
     import h5py
 

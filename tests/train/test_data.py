@@ -129,8 +129,9 @@ def test_scale_crop_updates_intrinsics_and_flow(plane):
     scale, (ox, oy) = 1.25, (7, 3)
     rgb2, flow2, K2 = scale_crop_window(rgb, flow, K, scale, (ox, oy))
     assert rgb2.shape == rgb.shape and flow2.shape == flow.shape
-    assert torch.allclose(K2, torch.tensor([[K[0, 0] * 1.25, 0, K[0, 2] * 1.25 - 7],
-                                            [0, K[1, 1] * 1.25, K[1, 2] * 1.25 - 3], [0, 0, 1]]))
+    # pixel-centre rule: c' = (c + 0.5) s - 0.5, then the crop offset
+    assert torch.allclose(K2, torch.tensor([[K[0, 0] * 1.25, 0, (K[0, 2] + 0.5) * 1.25 - 0.5 - 7],
+                                            [0, K[1, 1] * 1.25, (K[1, 2] + 0.5) * 1.25 - 0.5 - 3], [0, 0, 1]]))
     depth2 = F.interpolate(depth, scale_factor=scale, mode="bilinear", align_corners=False)[..., 3:35, 7:71]
     e_ref = _pose_warp_error(rgb, depth[:, 0], T_w_c, K)
     e_new = _pose_warp_error(rgb2, depth2[:, 0], T_w_c, K2)
@@ -165,7 +166,10 @@ def test_served_size_resizes_frames_flow_and_intrinsics(shard_set):
     ds = ShardWindows(shard_set, "train", seq_len=3, size=(32, 16))
     item, ref = ds[0], ShardWindows(shard_set, "train", seq_len=3)[0]
     assert item["rgb"].shape == (3, 3, 16, 32)
-    assert torch.allclose(item["K"][:2], ref["K"][:2] * 0.5)
+    half = ref["K"].clone()
+    half[:2] *= 0.5
+    half[:2, 2] -= 0.25  # the pixel-centre rule: (c + 0.5) / 2 - 0.5
+    assert torch.allclose(item["K"], half)
     assert float(item["flow"][:, 0].mean()) == pytest.approx(0.5 * float(ref["flow"][:, 0].mean()), rel=0.05)
 
 
@@ -176,8 +180,9 @@ def test_folder_without_manifest_is_not_a_shard_set(tmp_path):
 
 
 def test_other_format_version_is_refused(tmp_path, make_shards):
-    make_shards(tmp_path, [("train", 5, 0)], fmt=2)
-    with pytest.raises(ShardError, match="version 2"):
+    # version 1 is what savo wrote before K followed the pixel-centre rule: its K would be off
+    make_shards(tmp_path, [("train", 5, 0)], fmt=1)
+    with pytest.raises(ShardError, match="version 1.*re-run `savo prep`"):
         ShardWindows(tmp_path, "train", seq_len=3)
 
 
