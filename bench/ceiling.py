@@ -30,8 +30,15 @@ bound on what photometric self-supervision can resolve at a resolution: a pose
 network trained on this loss cannot be expected to be more exact than the
 loss's own optimum, apart from what it learns as a prior.
 
+With ``--intrinsics plain`` the fit and the L1 rows use the K that ``savo prep``
+stored before shard format 2 (principal point scaled plainly, c·s, so off by
+(ss − 1) / (2 ss) px from the averaged image's), to measure what that rule
+costs; the table then also gives the signed mean yaw of the fitted directions
+against the true ones.
+
     python bench/ceiling.py [--size 128x64] [--supersample 3] [--frames 100] [--seed 1000] [--drive 0]
                             [--train-seed 0] [--train-drives 20] [--iters 150] [--turn 1] [--threads 2]
+                            [--intrinsics centre|plain]
 """
 
 from __future__ import annotations
@@ -157,6 +164,14 @@ def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: f
     return float(means[0]), [float(m) for m in means[1:]]
 
 
+def yaw_bias_deg(fitted_rel: np.ndarray, true_rel: np.ndarray, min_step: float = 0.1) -> float:
+    """Mean signed yaw (degrees, about the camera's y axis) of fitted minus true translation directions."""
+    t_f, t_g = fitted_rel[:, :3, 3], true_rel[:, :3, 3]
+    moving = np.linalg.norm(t_g, axis=1) > min_step
+    yaw = lambda t: np.degrees(np.arctan2(t[moving, 0], t[moving, 2]))  # noqa: E731
+    return float(np.mean(yaw(t_f) - yaw(t_g)))
+
+
 def direction_error_deg(fitted_rel: np.ndarray, true_rel: np.ndarray, min_step: float = 0.1) -> float:
     """Mean angle (degrees) between fitted and true translation directions over steps longer than min_step m."""
     t_f, t_g = fitted_rel[:, :3, 3], true_rel[:, :3, 3]
@@ -179,6 +194,8 @@ def main() -> None:
     ap.add_argument("--iters", type=int, default=150)
     ap.add_argument("--turn", type=float, default=1.0, help="degrees the translation is turned for the L1 row")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--intrinsics", choices=["centre", "plain"], default="centre",
+                    help="K of the fit: the averaged image's (centre) or prep's old plain scaling")
     args = ap.parse_args()
     if args.supersample < 1 or args.supersample % 2 == 0:
         ap.error("--supersample must be odd (1, 3, 5, ...)")
@@ -201,9 +218,12 @@ def main() -> None:
     depth_t = torch.from_numpy(np.where(depths > 0, depths, 1000.0)).float()[1:, None]
     static = _pair_masks(moving, depth_t, torch.from_numpy(drive.K).float().expand(len(true_rel), 3, 3),
                          torch.from_numpy(true_rel).float())
-    base, turns = turn_sensitivity(imgs, depths, drive.K, poses, static, args.turn)
+    K_fit = drive.K.copy()
+    if args.intrinsics == "plain":  # prep before shard format 2: c_fine / ss instead of (c_fine + 0.5) / ss - 0.5
+        K_fit[:2, 2] += (args.supersample - 1) / (2 * args.supersample)
+    base, turns = turn_sensitivity(imgs, depths, K_fit, poses, static, args.turn)
     raise_all, raise_side, raise_up = (100 * (np.mean(t) / base - 1) for t in (turns, turns[:2], turns[2:]))
-    fitted = fit_poses(imgs, depths, drive.K, poses, static, args.iters)
+    fitted = fit_poses(imgs, depths, K_fit, poses, static, args.iters)
     t2 = time.perf_counter()
     traj = [np.eye(4)]
     for T in fitted:
@@ -212,7 +232,9 @@ def main() -> None:
     mean = snippet_ate(poses, repeat_motion(T_mean, len(poses)), 5)[0]
     zero = snippet_ate(poses, repeat_motion(np.eye(4), len(poses)), 5)[0]
     print(f"drive {args.drive} of seed {args.seed}, {args.frames} frames at {size[0]}x{size[1]}, "
-          f"{args.supersample}x{args.supersample} samples a pixel (render {t1 - t0:.0f} s, fit {t2 - t1:.0f} s)")
+          f"{args.supersample}x{args.supersample} samples a pixel, {args.intrinsics} K "
+          f"(render {t1 - t0:.0f} s, fit {t2 - t1:.0f} s); signed yaw of the fitted directions "
+          f"{yaw_bias_deg(fitted, true_rel):+.2f}°")
     print("| size | translation direction error of the optimum (°) | 5-frame ATE: optimum | mean training motion "
           f"| zero motion | mean L1, true pose | mean L1, translation turned {args.turn:g}° | raise (left/right, "
           "up/down) |")

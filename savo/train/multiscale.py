@@ -1,8 +1,10 @@
 """The view-synthesis terms over the disparity pyramid, shared by both kinds of model.
 
 Scale s uses the disparity (and explainability mask) of scale s, with images
-area-downsampled to that size and K scaled to it (fx, cx by w_s/W, fy, cy by
-h_s/H; docs/conventions.md). Pairs are flattened: N = number of target/source
+area-downsampled to that size and K scaled to it (fx by w_s/W, fy by h_s/H, the
+principal point by ``LossWeights.pyramid_intrinsics``: the pixel-centre rule
+``(c + 0.5)·s − 0.5`` by default, SfMLearner's plain ``c·s`` as an option;
+docs/conventions.md). Pairs are flattened: N = number of target/source
 pairs of the batch.
 """
 
@@ -36,7 +38,7 @@ def appearance_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: 
     for s in range(n_scales):
         size = tuple(disps[s].shape[-2:])
         tgt_s, src_s = resize_area(targets, size), resize_area(sources, size)
-        K_s = scale_intrinsics(K, size[1] / w, size[0] / h)
+        K_s = scale_intrinsics(K, size[1] / w, size[0] / h, weights.pyramid_intrinsics)
         warped, valid = inverse_warp(src_s, 1.0 / disps[s], T_src_tgt, K_s)
         mask = masks[s] if masks is not None else None
         photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,

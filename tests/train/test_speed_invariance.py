@@ -45,7 +45,10 @@ def _system(preset, n):
 
 
 def _terms(system, batch):
-    return {k: float(v) for k, v in compute_losses(system, batch, LossWeights()).terms.items()}
+    # BEFORE was computed when the loss's coarser scales took K by the plain rule; the pixel-centre
+    # default (docs/design-decisions.md, "The principal point") moves the photometric term on purpose
+    weights = LossWeights(pyramid_intrinsics="plain")
+    return {k: float(v) for k, v in compute_losses(system, batch, weights).terms.items()}
 
 
 def _same(got, want):

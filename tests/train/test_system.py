@@ -192,3 +192,34 @@ def test_mixed_precision_keeps_geometry_in_float32(plane):
             out = compute_losses(system, batch)
     assert out.preds["T_src_tgt"].dtype == torch.float32 and out.preds["warped"].dtype == torch.float32
     assert float(out.terms["photometric"]) == pytest.approx(float(ref.terms["photometric"]), rel=0.05)
+
+
+def test_coarse_scales_warp_best_with_pixel_centre_intrinsics(plane):
+    # the true depth and pose of an analytic scene, area-downsampled as the loss's pyramid is:
+    # the pixel-centre K explains each coarse scale better than SfMLearner's plain c*s
+    import torch.nn.functional as F
+
+    from savo.geometry import inverse_warp
+    from savo.intrinsics import scale_intrinsics
+
+    seq = plane(2, size=(256, 128), seed=3)
+    rgb = torch.from_numpy(seq["rgb"]).permute(0, 3, 1, 2).float() / 255
+    depth = torch.from_numpy(seq["depth"]).float()[:, None]
+    T_w_c = torch.from_numpy(seq["T_w_c"]).float()
+    T_src_tgt = (torch.linalg.inv(T_w_c[0]) @ T_w_c[1])[None]  # target frame 1, source frame 0
+    K = torch.from_numpy(seq["K"])[None]
+    errors = {}
+    for s in (1, 2, 3):
+        size = (128 >> s, 256 >> s)
+        tgt, src = (F.interpolate(x, size=size, mode="area") for x in (rgb[1:], rgb[:1]))
+        disp = F.interpolate(1 / depth[1:], size=size, mode="area")
+        for rule in ("centre", "plain"):
+            warped, valid = inverse_warp(src, 1 / disp, T_src_tgt, scale_intrinsics(K, 2.0 ** -s, 2.0 ** -s, rule))
+            errors[s, rule] = float(((warped - tgt).abs() * valid).sum() / (3 * valid.sum()))
+    for s in (1, 2, 3):
+        assert errors[s, "centre"] < 0.95 * errors[s, "plain"], errors
+    with pytest.raises(ConfigError, match="pyramid_intrinsics"):
+        LossWeights(pyramid_intrinsics="corner")
+    # runs written before the option keep the plain rule they were trained with
+    assert builders.loss_weights_from({"loss_weights": {}}).pyramid_intrinsics == "plain"
+    assert LossWeights().pyramid_intrinsics == "centre"
