@@ -5,6 +5,7 @@
     python bench/model.py --sizes 128x64 --threads 1 --compile      # eager and torch.compile side by side
     python bench/model.py --sizes 128x64 --profile                  # torch.profiler top costs of one step
     git archive OLD savo | tar -x -C /tmp/old && python bench/model.py --before /tmp/old   # before / after rows
+    python bench/model.py --sizes 128x64 --threads 1 --rounds 5    # medians of 5 interleaved rounds, ratio per round
 
 One step = ``compute_losses`` + backward of the total, plus the critic's loss
 and backward for GAN presets (no optimiser update). Inputs are random images
@@ -17,7 +18,11 @@ one snippet of ``--sfm-seq-len`` frames (3 by default, as SfMLearner), the
 sequential presets windows of ``--seq-len`` frames (3 by default: the same
 frames per window, so the ratio to sfmlearner compares equal inputs). The
 machine's load average is printed before and after, since other work on a
-shared machine slows every row.
+shared machine slows every row. With ``--rounds N`` every preset is measured N
+times, the presets interleaved (sfmlearner, full, sfmlearner, full, ...), each
+row is the median over the rounds, and the ratio of each preset to the
+sfmlearner step of the same round is printed per round: a ratio between two
+presets moves less from round to round than either step does.
 """
 
 from __future__ import annotations
@@ -155,6 +160,39 @@ def table(rows: List[Dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
+def _row_key(r: Dict[str, object]):
+    return r["preset"], r["size"], r["threads"], r["compiled"], r.get("code", "this")
+
+
+def median_rows(rows: List[Dict[str, object]]) -> List[Dict[str, object]]:
+    """One row per preset, size, threads, compilation and code: the round with the median s/step
+    (of an even count, the faster middle one), its ``rounds`` field the number of rounds."""
+    groups: Dict[object, List[Dict[str, object]]] = {}
+    for r in rows:
+        groups.setdefault(_row_key(r), []).append(r)
+    out = []
+    for group in groups.values():
+        ranked = sorted(group, key=lambda r: r["s_per_step"])
+        out.append(dict(ranked[(len(ranked) - 1) // 2], rounds=len(group)))
+    return out
+
+
+def round_ratios(rows: List[Dict[str, object]]) -> str:
+    """Each preset's s/step over sfmlearner's in the same round, size, threads and code, round by round."""
+    base = {(r["round"], r["size"], r["threads"], r["compiled"], r.get("code", "this")): r["s_per_step"]
+            for r in rows if r["preset"] == "sfmlearner"}
+    ratios: Dict[object, List[float]] = {}
+    for r in rows:
+        ref = base.get((r["round"], r["size"], r["threads"], r["compiled"], r.get("code", "this")))
+        if ref and r["preset"] != "sfmlearner":
+            ratios.setdefault(_row_key(r), []).append(r["s_per_step"] / ref)
+    lines = ["ratio to the same round's sfmlearner step (preset, size, threads, code: per round; median):"]
+    for (preset, size, threads, compiled, code), vals in ratios.items():
+        lines.append(f"  {preset} {size} {threads} thr {code}{' compiled' if compiled else ''}: "
+                     + " ".join(f"{v:.2f}" for v in vals) + f"; median {sorted(vals)[(len(vals) - 1) // 2]:.2f}")
+    return "\n".join(lines)
+
+
 def profile_text(rows: List[Dict[str, object]]) -> str:
     """The profiled rows: top operators by self CPU time, and forward seconds per network."""
     lines = []
@@ -179,6 +217,8 @@ def main(argv: List[str] | None = None) -> None:
     p.add_argument("--width-mult", type=float, default=1.0)
     p.add_argument("--reps", type=int, default=2)
     p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--rounds", type=int, default=1, help="measure every preset this many times, interleaved; "
+                   "rows are medians")
     p.add_argument("--presets", default="sfmlearner,full", help="comma-separated, or all")
     p.add_argument("--compile", action="store_true", help="also measure torch.compile'd networks")
     p.add_argument("--profile", action="store_true", help="torch.profiler top costs of one step (first size, 1 thread)")
@@ -215,26 +255,33 @@ def main(argv: List[str] | None = None) -> None:
             for size in sizes:
                 rows.append(measure(name, "cuda", size, args.batch, seq_len, args.width_mult, args.reps, args.warmup))
     else:
-        for size in args.sizes.split(","):
-            for n in threads:
-                for name in presets:
-                    if args.before:
-                        rows.append(_run_subprocess(name, args, size, n, False, False, args.before))
-                        print(f"  {name} {size} {n} thread(s) before: {rows[-1]['s_per_step']:.3f} s/step",
-                              file=sys.stderr, flush=True)
-                    for compiled in ([False, True] if args.compile else [False]):
-                        profile = args.profile and n == 1 and size == args.sizes.split(",")[0] and not compiled
-                        rows.append(_run_subprocess(name, args, size, n, compiled, profile))
-                        print(f"  {name} {size} {n} thread(s){' compiled' if compiled else ''}: "
-                              f"{rows[-1]['s_per_step']:.3f} s/step", file=sys.stderr, flush=True)
+        for round_no in range(args.rounds):
+            for size in args.sizes.split(","):
+                for n in threads:
+                    for name in presets:
+                        if args.before:
+                            rows.append(dict(_run_subprocess(name, args, size, n, False, False, args.before),
+                                             round=round_no))
+                            print(f"  {name} {size} {n} thread(s) before: {rows[-1]['s_per_step']:.3f} s/step",
+                                  file=sys.stderr, flush=True)
+                        for compiled in ([False, True] if args.compile else [False]):
+                            profile = (args.profile and n == 1 and size == args.sizes.split(",")[0]
+                                       and not compiled and round_no == 0)
+                            rows.append(dict(_run_subprocess(name, args, size, n, compiled, profile), round=round_no))
+                            print(f"  {name} {size} {n} thread(s){' compiled' if compiled else ''}: "
+                                  f"{rows[-1]['s_per_step']:.3f} s/step", file=sys.stderr, flush=True)
     import torch
 
     print(f"batch {args.batch}, width {args.width_mult}, reps {args.reps} after {args.warmup} warm-up, "
           f"torch {torch.__version__}, {os.cpu_count()} CPUs; load average before "
           f"{', '.join(f'{v:.2f}' for v in load_before)}, after {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    profiles = profile_text(rows) if args.profile else ""
+    if args.rounds > 1:
+        print(round_ratios(rows))
+        rows = median_rows(rows)
     print(table(rows))
-    if args.profile:
-        print(profile_text(rows))
+    if profiles:
+        print(profiles)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "load_before": load_before, "load_after": os.getloadavg()}, f, indent=1)
