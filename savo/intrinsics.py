@@ -24,7 +24,7 @@ def scale_intrinsics(K: Any, sx: float, sy: float, rule: str = "centre") -> Any:
     """
     if rule not in INTRINSICS_RULES:
         raise ValueError(f"intrinsics rule must be one of {', '.join(INTRINSICS_RULES)}, got {rule!r}")
-    out = K.copy() if hasattr(K, "copy") and not hasattr(K, "clone") else K.clone()
+    out = K.clone() if hasattr(K, "clone") else K.copy()  # torch tensor or numpy array
     out[..., 0, :] = out[..., 0, :] * sx
     out[..., 1, :] = out[..., 1, :] * sy
     if rule == "centre":
