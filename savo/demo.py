@@ -39,7 +39,7 @@ from savo.tables import DEPTH_COLUMNS, POSE_COLUMNS, Row, markdown_table
 
 PRESETS = ("full", "sfmlearner")
 SFM_SNIPPET = 3  # SfMLearner's 3-frame snippet
-PLAN_VERSION = 4  # 3: the plan holds the learning rate; 4: 3-frame windows
+PLAN_VERSION = 5  # 3: the plan holds the learning rate; 4: 3-frame windows; 5: shard format 2 (pixel-centre K)
 
 
 @dataclass(frozen=True)
