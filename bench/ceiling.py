@@ -61,14 +61,11 @@ def render_supersampled(drive, size, ss: int):
     """
     import cv2
 
+    from savo.intrinsics import scale_intrinsics
     from savo.synth.drive import render_frame
 
     W, H = size
-    K = drive.K.copy()
-    K[0, 0] *= ss
-    K[1, 1] *= ss
-    K[0, 2] = K[0, 2] * ss + (ss - 1) / 2
-    K[1, 2] = K[1, 2] * ss + (ss - 1) / 2
+    K = scale_intrinsics(drive.K, ss, ss)  # the pixel-centre rule: c·ss + (ss − 1) / 2
     imgs, depths, moving = [], [], []
     for i, T in enumerate(tqdm(drive.poses(2), desc="render", unit="frame", leave=False)):
         fine, fine_depth, fine_moving = render_frame(drive, i, T, 2, noise=True, K=K, size=(W * ss, H * ss))
@@ -204,6 +201,7 @@ def main() -> None:
     from learn import mean_motion, repeat_motion
 
     from savo.eval.pose import snippet_ate
+    from savo.intrinsics import scale_intrinsics
     from savo.synth.drive import make_drive, plan_drive
 
     torch.set_num_threads(args.threads)
@@ -218,9 +216,10 @@ def main() -> None:
     depth_t = torch.from_numpy(np.where(depths > 0, depths, 1000.0)).float()[1:, None]
     static = _pair_masks(moving, depth_t, torch.from_numpy(drive.K).float().expand(len(true_rel), 3, 3),
                          torch.from_numpy(true_rel).float())
-    K_fit = drive.K.copy()
-    if args.intrinsics == "plain":  # prep before shard format 2: c_fine / ss instead of (c_fine + 0.5) / ss - 0.5
-        K_fit[:2, 2] += (args.supersample - 1) / (2 * args.supersample)
+    K_fit = drive.K
+    if args.intrinsics == "plain":  # what prep stored before shard format 2: the fine K scaled by 1/ss plainly
+        ss = args.supersample
+        K_fit = scale_intrinsics(scale_intrinsics(drive.K, ss, ss), 1 / ss, 1 / ss, "plain")
     base, turns = turn_sensitivity(imgs, depths, K_fit, poses, static, args.turn)
     raise_all, raise_side, raise_up = (100 * (np.mean(t) / base - 1) for t in (turns, turns[:2], turns[2:]))
     fitted = fit_poses(imgs, depths, K_fit, poses, static, args.iters)
