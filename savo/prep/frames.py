@@ -1,8 +1,9 @@
 """Frame preparation: resize to the stored size and scale the intrinsics to match.
 
 Conventions: sizes are (W, H) pixels; K is 3×3 in pixels of the image it
-belongs to. Resizing W×H → W'×H' scales fx, cx by W'/W and fy, cy by H'/H
-(docs/conventions.md), with no half-pixel shift.
+belongs to. Resizing W×H → W'×H' scales fx by W'/W and fy by H'/H and moves
+the principal point by the pixel-centre rule ``(c + 0.5)·s − 0.5``
+(docs/conventions.md, "Intrinsics and resizing").
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from typing import Tuple
 
 import numpy as np
+
+from savo.intrinsics import scale_intrinsics as rescale
 
 
 def resize_frame(image: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
@@ -27,8 +30,6 @@ def scale_intrinsics(K: np.ndarray, orig_size: Tuple[int, int], size: Tuple[int,
     fx × W'/W, fy × H'/H, principal point by the pixel-centre rule ``(c + 0.5)·s − 0.5``
     (:func:`savo.intrinsics.scale_intrinsics`; docs/conventions.md).
     """
-    from savo.intrinsics import scale_intrinsics as rescale
-
     return rescale(np.array(K, dtype=np.float64), size[0] / orig_size[0], size[1] / orig_size[1])
 
 

@@ -19,7 +19,8 @@ augments differently, yet a batch's content depends only on (seed, epoch,
 position), which makes resumed runs and any number of workers reproducible.
 
 Conventions: pixel centres sit at integer coordinates 0..W-1; resizing W×H to
-W'×H' scales fx, cx by W'/W and fy, cy by H'/H (docs/conventions.md); ``flow[i]`` moves
+W'×H' scales fx by W'/W, fy by H'/H and moves the principal point by the pixel-centre rule
+``(c + 0.5)·s − 0.5`` (docs/conventions.md); ``flow[i]`` moves
 a pixel of frame i to its place in frame i+1, in pixels of the served size.
 """
 
