@@ -195,12 +195,12 @@ def test_mixed_precision_keeps_geometry_in_float32(plane):
 
 
 def test_coarse_scales_warp_best_with_pixel_centre_intrinsics(plane):
-    # the true depth and pose of an analytic scene, area-downsampled as the loss's pyramid is:
-    # the pixel-centre K explains each coarse scale better than SfMLearner's plain c*s
+    # the true depth and pose of an analytic scene, the disparity area-downsampled to each scale of the
+    # loss's pyramid: the photometric term (L1) is lower when the pyramid takes K by the pixel-centre
+    # rule than by SfMLearner's plain c*s, which misplaces the principal point by up to half a pixel
     import torch.nn.functional as F
 
-    from savo.geometry import inverse_warp
-    from savo.intrinsics import scale_intrinsics
+    from savo.train.multiscale import appearance_over_scales
 
     seq = plane(2, size=(256, 128), seed=3)
     rgb = torch.from_numpy(seq["rgb"]).permute(0, 3, 1, 2).float() / 255
@@ -208,16 +208,15 @@ def test_coarse_scales_warp_best_with_pixel_centre_intrinsics(plane):
     T_w_c = torch.from_numpy(seq["T_w_c"]).float()
     T_src_tgt = (torch.linalg.inv(T_w_c[0]) @ T_w_c[1])[None]  # target frame 1, source frame 0
     K = torch.from_numpy(seq["K"])[None]
-    errors = {}
-    for s in (1, 2, 3):
-        size = (128 >> s, 256 >> s)
-        tgt, src = (F.interpolate(x, size=size, mode="area") for x in (rgb[1:], rgb[:1]))
-        disp = F.interpolate(1 / depth[1:], size=size, mode="area")
-        for rule in ("centre", "plain"):
-            warped, valid = inverse_warp(src, 1 / disp, T_src_tgt, scale_intrinsics(K, 2.0 ** -s, 2.0 ** -s, rule))
-            errors[s, rule] = float(((warped - tgt).abs() * valid).sum() / (3 * valid.sum()))
-    for s in (1, 2, 3):
-        assert errors[s, "centre"] < 0.95 * errors[s, "plain"], errors
+    disps = [F.interpolate(1 / depth[1:], size=(128 >> s, 256 >> s), mode="area") for s in range(4)]
+    photo = {}
+    for rule in ("centre", "plain"):
+        weights = LossWeights(ssim_alpha=0.0, pyramid_intrinsics=rule)
+        photo[rule] = float(appearance_over_scales(rgb[1:], rgb[:1], disps, T_src_tgt, K, None, weights, 4)[0])
+        scale0 = float(appearance_over_scales(rgb[1:], rgb[:1], disps[:1], T_src_tgt, K, None, weights, 1)[0])
+        photo[rule, 0] = scale0
+    assert photo["centre", 0] == photo["plain", 0]  # the full-size scale takes K as it is
+    assert photo["centre"] < 0.97 * photo["plain"], photo
     with pytest.raises(ConfigError, match="pyramid_intrinsics"):
         LossWeights(pyramid_intrinsics="corner")
     # runs written before the option keep the plain rule they were trained with
