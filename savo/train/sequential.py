@@ -54,7 +54,8 @@ class SequentialSystem(SavoSystem):
             ctx_dim = self.cfg.lstm_hidden
         self.context_dim = ctx_dim
         self.disp_net = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm)
-        self.pose_net = PoseNet(w, self.cfg.explainability, self.cfg.input_norm, self.cfg.pose_disp_grad)
+        self.pose_net = PoseNet(w, self.cfg.explainability, self.cfg.input_norm, self.cfg.pose_disp_grad,
+                                self.cfg.pose_disp_input)
 
     @property
     def history_frames(self) -> int:

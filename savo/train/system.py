@@ -65,6 +65,7 @@ class ModelConfig:
     input_norm: str = "centered"        # centered: (x − 0.5) / 0.5 as SfMLearner | none: images in [0, 1]
     flow_norm: str = "none"             # flow encoder's normalisation: none | batch (the paper's) | group
     pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
+    pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
     critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
 
     def __post_init__(self) -> None:

@@ -205,6 +205,20 @@ def test_posenet_disparity_input_gradient_switch(disp_grad):
     assert net.net.pose_head.weight.grad is not None  # the pose net itself still learns
 
 
+def test_posenet_without_disparity_input_reads_the_two_frames_only():
+    torch.manual_seed(0)
+    net = PoseNet(0.25, explainability=False, disp_input=False)
+    assert net.net.encoder[0][0].in_channels == 6  # 2 RGB frames, no disparity channel
+    prev, cur = torch.rand(2, 3, 32, 64), torch.rand(2, 3, 32, 64)
+    a, _ = net(prev, cur, torch.rand(2, 1, 32, 64) + 0.5, with_mask=False)
+    b, _ = net(prev, cur, torch.rand(2, 1, 32, 64) * 10 + 0.1, with_mask=False)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    with_disp = PoseNet(0.25, explainability=False)
+    c, _ = with_disp(prev, cur, torch.rand(2, 1, 32, 64) + 0.5, with_mask=False)
+    d, _ = with_disp(prev, cur, torch.rand(2, 1, 32, 64) * 10 + 0.1, with_mask=False)
+    assert float((c - d).abs().max()) > 0  # the default network does read it
+
+
 def test_centered_input_normalisation_maps_to_minus_one_one():
     from savo.train.models.common import normalise_input
 

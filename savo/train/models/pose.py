@@ -73,22 +73,28 @@ class PoseNet(nn.Module):
     None. The disparity is divided by its per-image mean before it enters the
     network, so the pose does not depend on the (arbitrary) depth scale; with
     ``disp_grad=False`` it is detached there, so DispNet learns only from the
-    warp and the smoothness, never from what helps PoseNet.
+    warp and the smoothness, never from what helps PoseNet. With
+    ``disp_input=False`` the network sees the two frames only (6 channels) and
+    ``disp`` is ignored.
     """
 
     def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none",
-                 disp_grad: bool = False) -> None:
+                 disp_grad: bool = False, disp_input: bool = True) -> None:
         super().__init__()
         self.input_norm = input_norm
         self.disp_grad = disp_grad
-        self.net = _PoseExpBackbone(7, 1, width_mult, explainability)
+        self.disp_input = disp_input
+        self.net = _PoseExpBackbone(7 if disp_input else 6, 1, width_mult, explainability)
 
     def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
+        prev, cur = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
+        if not self.disp_input:
+            pose, masks = self.net(torch.cat([prev, cur], 1), with_mask)
+            return pose[:, 0], masks
         if not self.disp_grad:  # depth enters as an input only; no pose gradient reaches DispNet through it
             disp = disp.detach()
         disp_n = disp / disp.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
-        prev, cur = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
         pose, masks = self.net(torch.cat([prev, cur, disp_n], 1), with_mask)
         return pose[:, 0], masks
 
