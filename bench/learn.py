@@ -14,7 +14,8 @@
 3. On the held-out drives: depth errors after per-image median scaling
    (dense synthetic depth at the rendered size, KITTI's Garg crop by default
    as ``savo eval`` scores it, ``--crop none`` for every pixel, cap 80 m) and the
-   5-frame snippet ATE (SfMLearner protocol) of the composed trajectory, from
+   5-frame snippet ATE (SfMLearner protocol) of the composed trajectory, the
+   direction error and the yaw gain of each step (savo.eval.pose), from
    the last checkpoint (the end of the budget). The held-out drives are
    rendered from another seed (other streets) and are longer
    (``--test-frames``, default 400), so that they hold curves and stops as
@@ -109,7 +110,7 @@ def plot_curves(budgets, rows, path: Path) -> None:
 
 
 class Scorer:
-    """Scores methods on the held-out drives: 5-frame ATE, direction error, depth errors, depth rank correlation."""
+    """Scores methods on the held-out drives: 5-frame ATE, direction error, yaw gain, depth errors and rank correlation."""
 
     def __init__(self, test_streams: dict, crop: str) -> None:
         from savo.eval import infer
@@ -126,13 +127,14 @@ class Scorer:
     def score(self, label: str, predict) -> dict:
         """``predict(stream) -> (T_w_c N×4×4, depths or None)``; returns the table row."""
         from savo.eval.depth import evaluate_depth_maps, mean_rank_correlation
-        from savo.eval.pose import direction_error_deg, snippet_ate
+        from savo.eval.pose import direction_error_deg, rotation_gain, snippet_ate
 
-        ates, dirs, gts_all, preds_all = [], [], [], []
+        ates, dirs, gains, gts_all, preds_all = [], [], [], [], []
         for name in self.names:
             poses, depths = predict(self.streams[name])
             ates.append(snippet_ate(self.gt_poses[name], poses, 5)[0])
             dirs.append(direction_error_deg(self.gt_poses[name], poses))
+            gains.append(rotation_gain(self.gt_poses[name], poses)["gain"])
             if depths is not None:
                 gts_all += self.gt_depths[name]
                 preds_all += list(depths)
@@ -141,7 +143,7 @@ class Scorer:
             depth = evaluate_depth_maps(gts_all, preds_all, crop=self.crop, max_depth=80.0)
             depth["spearman"] = mean_rank_correlation(gts_all, preds_all, crop=self.crop)
         return {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates],
-                "dir_err_deg": float(np.nanmean(dirs)), "depth": depth}
+                "dir_err_deg": float(np.nanmean(dirs)), "yaw_gain_drives": [float(g) for g in gains], "depth": depth}
 
 
 def reference_frames(stream, size):
@@ -308,10 +310,12 @@ def main() -> None:
         for steps, seconds, row in slices:
             d = row["depth"]
             curve.append({"steps": steps, "train_seconds": seconds, "ate5": row["ate5"], "abs_rel": d["abs_rel"],
-                          "a1": d["a1"], "spearman": d["spearman"], "dir_err_deg": row["dir_err_deg"]})
+                          "a1": d["a1"], "spearman": d["spearman"], "dir_err_deg": row["dir_err_deg"],
+                          "yaw_gain_drives": row["yaw_gain_drives"]})
             print(f"{preset}: {steps} steps in {seconds:.0f} s, 5-frame ATE {row['ate5']:.4f}, "
                   f"Abs Rel {d['abs_rel']:.3f}, δ<1.25 {d['a1']:.3f}, ρ {d['spearman']:+.2f}, "
-                  f"direction {row['dir_err_deg']:.2f}°", flush=True)
+                  f"direction {row['dir_err_deg']:.2f}°, yaw gain "
+                  f"{', '.join(f'{g:.2f}' for g in row['yaw_gain_drives'])}", flush=True)
         rows.append(row)
         budgets[preset] = {"steps": steps, "seconds": seconds, "curve": curve}
 
@@ -326,14 +330,18 @@ def main() -> None:
              "",
              f"Depth: {args.crop} crop, cap 80 m, per-image median scaling; ATE per held-out drive in brackets.",
              "",
-             "| method | 5-frame ATE (m) | direction (°) | Abs Rel | Sq Rel | RMSE | δ<1.25 | depth ρ |",
-             "|---|---|---|---|---|---|---|---|"]
+             "Yaw gain: slope of the predicted on the true yaw of each step (1 = turns learned in full), per drive.",
+             "",
+             "| method | 5-frame ATE (m) | direction (°) | yaw gain | Abs Rel | Sq Rel | RMSE | δ<1.25 | depth ρ |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         d = r["depth"]
         cells = ([f"{d[k]:.3f}" for k in ("abs_rel", "sq_rel", "rmse", "a1")] + [f"{d['spearman']:+.2f}"]
                  if d else [""] * 5)
         per_drive = ", ".join(f"{a:.4f}" for a in r["ate5_drives"])
-        lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | " + " | ".join(cells) + " |")
+        gain = ", ".join("" if np.isnan(g) else f"{g:.2f}" for g in r["yaw_gain_drives"])
+        lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | {gain} | "
+                     + " | ".join(cells) + " |")
     table = "\n".join(lines)
     print(table)
     atomic_write_text(out / "learn.md", table + "\n")

@@ -278,3 +278,41 @@ def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1)
     tg, tp = tg[keep], tp[keep]
     cos = (tg * tp).sum(1) / np.maximum(np.linalg.norm(tg, axis=1) * np.linalg.norm(tp, axis=1), 1e-12)
     return float(np.degrees(np.median(np.arccos(np.clip(cos, -1.0, 1.0)))))
+
+
+def _rotation_vectors(rot: np.ndarray) -> np.ndarray:
+    """Axis-angle vectors (…, 3), radians, of (…, 3, 3) rotations with angles below π."""
+    skew = rot - np.swapaxes(rot, -1, -2)
+    vee = 0.5 * np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], axis=-1)  # sin(θ)·axis
+    angle = _rotation_angle(rot)
+    sin = np.sin(angle)
+    ratio = np.where(sin > 1e-12, angle / np.where(sin > 1e-12, sin, 1.0), 1.0)
+    return vee * ratio[..., None]
+
+
+def rotation_gain(gt: np.ndarray, pred: np.ndarray, axis: int = 1) -> Dict[str, float]:
+    """How much of each step's true rotation about one camera axis the prediction carries.
+
+    Per step t−1 → t (``inv(T_w_c[t−1]) @ T_w_c[t]``, in the camera frame of
+    frame t−1), the axis-angle component about ``axis`` (KITTI camera: x right,
+    y down, z forward, so axis 1 is yaw) of prediction and ground truth, in
+    degrees per frame, and the least-squares line ``pred = gain · true + offset``:
+    a gain of 1 and an offset of 0 for a rotation learned without bias, 0 for a
+    prediction that ignores the turns. Returns ``gain``, ``offset_deg``
+    (°/frame) and ``corr`` (Pearson); NaN for ``gain`` and ``corr`` when the true
+    rotation does not vary.
+    """
+    if axis not in (0, 1, 2):
+        raise ValueError(f"axis must be 0, 1 or 2, got {axis}")
+    gt, pred = check_pair(gt, pred)
+    rg = np.degrees(_rotation_vectors((np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, :3])[:, axis])
+    rp = np.degrees(_rotation_vectors((np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, :3])[:, axis])
+    var = float(np.var(rg))
+    if len(rg) < 2 or var < 1e-18:
+        return {"gain": float("nan"), "offset_deg": float(np.mean(rp - rg)) if len(rg) else float("nan"),
+                "corr": float("nan")}
+    gain = float(np.mean((rg - rg.mean()) * (rp - rp.mean())) / var)
+    offset = float(rp.mean() - gain * rg.mean())
+    sd_p = float(np.std(rp))
+    corr = float(np.mean((rg - rg.mean()) * (rp - rp.mean())) / (np.sqrt(var) * sd_p)) if sd_p > 0 else float("nan")
+    return {"gain": gain, "offset_deg": offset, "corr": corr}

@@ -221,3 +221,33 @@ def test_direction_error_by_hand():
     assert direction_error_deg(gt, drive([0.0, 0.0, -1.0])) == pytest.approx(180.0)
     assert direction_error_deg(gt, drive([0.0, 0.0, 0.0])) == pytest.approx(90.0)
     assert np.isnan(direction_error_deg(drive([0.0, 0.0, 0.01]), gt))  # every true step is a stop
+
+
+def test_rotation_gain_by_hand():
+    """Steps turning about the camera's y axis by known angles: gain, offset and correlation come back exactly."""
+
+    def drive(yaw_deg, pitch_deg=0.0):
+        poses = [np.eye(4)]
+        for a in yaw_deg:
+            c, s = math.cos(math.radians(pitch_deg)), math.sin(math.radians(pitch_deg))
+            pitch = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+            poses.append(poses[-1] @ se3(rot_y(math.radians(a)) @ pitch, (0.1, 0.0, 1.0)))
+        return np.stack(poses)
+
+    true = np.array([0.0, 2.0, -1.0, 5.0, 3.0, -4.0, 0.5, 10.0])
+    gt = drive(true)
+    exact = P.rotation_gain(gt, gt)
+    assert exact["gain"] == pytest.approx(1.0) and exact["offset_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert exact["corr"] == pytest.approx(1.0)
+    half = P.rotation_gain(gt, drive(0.5 * true - 0.3))  # half of every turn, 0.3°/frame to the other side
+    assert half["gain"] == pytest.approx(0.5) and half["offset_deg"] == pytest.approx(-0.3)
+    assert half["corr"] == pytest.approx(1.0)
+    none = P.rotation_gain(gt, drive(np.zeros_like(true)))
+    assert none["gain"] == pytest.approx(0.0, abs=1e-12) and np.isnan(none["corr"])
+    # a pitch about x leaves the yaw gain alone and is measured on axis 0
+    pitched = drive(true, pitch_deg=0.0)
+    assert P.rotation_gain(pitched, drive(true, pitch_deg=1.0))["gain"] == pytest.approx(1.0, abs=1e-3)
+    assert P.rotation_gain(drive(true, 0.0), drive(true, 1.0), axis=0)["offset_deg"] == pytest.approx(1.0, abs=1e-3)
+    assert np.isnan(P.rotation_gain(straight(5), straight(5))["gain"])  # no turn: no gain to measure
+    with pytest.raises(ValueError):
+        P.rotation_gain(gt, gt, axis=3)
