@@ -339,7 +339,7 @@ def main() -> None:
         cells = ([f"{d[k]:.3f}" for k in ("abs_rel", "sq_rel", "rmse", "a1")] + [f"{d['spearman']:+.2f}"]
                  if d else [""] * 5)
         per_drive = ", ".join(f"{a:.4f}" for a in r["ate5_drives"])
-        gain = ", ".join("" if np.isnan(g) else f"{g:.2f}" for g in r["yaw_gain_drives"])
+        gain = ", ".join("" if np.isnan(g) else f"{round(g, 2) + 0.0:.2f}" for g in r["yaw_gain_drives"])  # no "-0.00"
         lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | {gain} | "
                      + " | ".join(cells) + " |")
     table = "\n".join(lines)
