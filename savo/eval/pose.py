@@ -281,13 +281,16 @@ def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1)
 
 
 def _rotation_vectors(rot: np.ndarray) -> np.ndarray:
-    """Axis-angle vectors (…, 3), radians, of (…, 3, 3) rotations with angles below π."""
+    """Axis-angle vectors (…, 3), radians, of (…, 3, 3) rotations with angles below π.
+
+    numpy twin of ``savo.geometry.rotation_to_axis_angle`` (torch), so that this module needs no torch.
+    """
     skew = rot - np.swapaxes(rot, -1, -2)
-    vee = 0.5 * np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], axis=-1)  # sin(θ)·axis
+    sin_axis = 0.5 * np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], axis=-1)
     angle = _rotation_angle(rot)
     sin = np.sin(angle)
-    ratio = np.where(sin > 1e-12, angle / np.where(sin > 1e-12, sin, 1.0), 1.0)
-    return vee * ratio[..., None]
+    ratio = np.divide(angle, sin, out=np.ones_like(angle), where=sin > 1e-12)  # θ / sin θ → 1 as θ → 0
+    return sin_axis * ratio[..., None]
 
 
 def rotation_gain(gt: np.ndarray, pred: np.ndarray, axis: int = 1) -> Dict[str, float]:
@@ -299,20 +302,19 @@ def rotation_gain(gt: np.ndarray, pred: np.ndarray, axis: int = 1) -> Dict[str, 
     degrees per frame, and the least-squares line ``pred = gain · true + offset``:
     a gain of 1 and an offset of 0 for a rotation learned without bias, 0 for a
     prediction that ignores the turns. Returns ``gain``, ``offset_deg``
-    (°/frame) and ``corr`` (Pearson); NaN for ``gain`` and ``corr`` when the true
-    rotation does not vary.
+    (°/frame) and ``corr`` (Pearson). When the true rotation does not vary,
+    ``gain`` and ``corr`` are NaN and ``offset_deg`` is the mean difference.
     """
     if axis not in (0, 1, 2):
         raise ValueError(f"axis must be 0, 1 or 2, got {axis}")
     gt, pred = check_pair(gt, pred)
     rg = np.degrees(_rotation_vectors((np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, :3])[:, axis])
     rp = np.degrees(_rotation_vectors((np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, :3])[:, axis])
-    var = float(np.var(rg))
-    if len(rg) < 2 or var < 1e-18:
+    var_g, var_p = float(np.var(rg)), float(np.var(rp))
+    if len(rg) < 2 or var_g < 1e-18:
         return {"gain": float("nan"), "offset_deg": float(np.mean(rp - rg)) if len(rg) else float("nan"),
                 "corr": float("nan")}
-    gain = float(np.mean((rg - rg.mean()) * (rp - rp.mean())) / var)
-    offset = float(rp.mean() - gain * rg.mean())
-    sd_p = float(np.std(rp))
-    corr = float(np.mean((rg - rg.mean()) * (rp - rp.mean())) / (np.sqrt(var) * sd_p)) if sd_p > 0 else float("nan")
-    return {"gain": gain, "offset_deg": offset, "corr": corr}
+    cov = float(np.mean((rg - rg.mean()) * (rp - rp.mean())))
+    gain = cov / var_g
+    corr = cov / np.sqrt(var_g * var_p) if var_p > 0 else float("nan")
+    return {"gain": gain, "offset_deg": float(rp.mean() - gain * rg.mean()), "corr": float(corr)}

@@ -245,9 +245,20 @@ def test_rotation_gain_by_hand():
     none = P.rotation_gain(gt, drive(np.zeros_like(true)))
     assert none["gain"] == pytest.approx(0.0, abs=1e-12) and np.isnan(none["corr"])
     # a pitch about x leaves the yaw gain alone and is measured on axis 0
-    pitched = drive(true, pitch_deg=0.0)
-    assert P.rotation_gain(pitched, drive(true, pitch_deg=1.0))["gain"] == pytest.approx(1.0, abs=1e-3)
-    assert P.rotation_gain(drive(true, 0.0), drive(true, 1.0), axis=0)["offset_deg"] == pytest.approx(1.0, abs=1e-3)
+    assert P.rotation_gain(gt, drive(true, pitch_deg=1.0))["gain"] == pytest.approx(1.0, abs=1e-3)
+    assert P.rotation_gain(gt, drive(true, pitch_deg=1.0), axis=0)["offset_deg"] == pytest.approx(1.0, abs=1e-3)
     assert np.isnan(P.rotation_gain(straight(5), straight(5))["gain"])  # no turn: no gain to measure
     with pytest.raises(ValueError):
         P.rotation_gain(gt, gt, axis=3)
+
+
+def test_rotation_vectors_agree_with_the_torch_log_map():
+    """The numpy axis-angle map of rotation_gain against savo.geometry's torch one, on random rotations."""
+    torch = pytest.importorskip("torch")
+    from savo.geometry import axis_angle_to_rotation, rotation_to_axis_angle
+
+    w = torch.randn(50, 3, dtype=torch.float64)
+    w = w / w.norm(dim=1, keepdim=True) * torch.linspace(1e-9, 3.0, 50, dtype=torch.float64)[:, None]
+    R = axis_angle_to_rotation(w)
+    np.testing.assert_allclose(P._rotation_vectors(R.numpy()), rotation_to_axis_angle(R).numpy(), atol=1e-9)
+    np.testing.assert_allclose(P._rotation_vectors(R.numpy()), w.numpy(), atol=1e-9)
