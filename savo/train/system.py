@@ -305,7 +305,7 @@ class SavoSystem(nn.Module):
         weights = weights or LossWeights()
         self.check_batch(batch)
         terms, preds = self.terms_and_preds(batch, weights, all_disps)
-        if self.discriminator is not None:
+        if self.discriminator is not None and weights.gan > 0:  # w_gan = 0: no adversarial term at all
             with _frozen(self.discriminator):
                 scores = self.discriminator(gan_fake(preds))
             terms["gan"] = (L.wgan_generator_loss(scores) if self.preset.gan == "wgan"

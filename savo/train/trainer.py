@@ -14,7 +14,9 @@ DispNet, PoseNet) takes an Adam step on ``compute_losses(...).total``; then,
 for GAN presets, the critic takes ``critic_steps`` steps on ``critic_loss``
 with the generator's predictions detached (:meth:`Trainer.critic_step`;
 RMSprop with weight clipping for WGAN, Adam for PatchGAN, unless
-``critic_optimizer`` says otherwise). The batch order depends only on (seed,
+``critic_optimizer`` says otherwise). With ``w_gan=0`` a GAN preset runs no
+adversarial part at all: no generator GAN term, no critic step (the
+discriminator keeps its initial weights). The batch order depends only on (seed,
 step): epoch ``e`` is a permutation seeded by ``seed + e``, and a resumed run
 (:meth:`Trainer.resume`) skips the batches of the current epoch it already
 used, then restores every RNG state, so its losses continue the uninterrupted
@@ -346,7 +348,7 @@ class Trainer:
             self.scaler.update()
             order = ["total"] + [k for k in values if k != "total"]
             logged = {k: float(values[k].detach()) for k in order}
-            if self.critic_opt is not None:
+            if self.critic_opt is not None and self.weights.gan > 0:  # w_gan = 0: the critic rests
                 logged["critic"] = self.critic_step(batch, res)
             for k, v in logged.items():
                 self.state.sums[k] = self.state.sums.get(k, 0.0) + v

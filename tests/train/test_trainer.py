@@ -274,3 +274,19 @@ def test_a_loss_that_cannot_learn_is_warned_about_at_the_start(one_window, tmp_p
     with warnings.catch_warnings():
         warnings.simplefilter("error", SavoWarning)
         train(_config(one_window, tmp_path / "sane", "sfmlearner", 1), progress=False)
+
+
+def test_gan_weight_zero_runs_no_critic(one_window, tmp_path):
+    # w_gan = 0: the discriminator is never stepped (its weights after 3 steps are those after 1) and no
+    # adversarial column is logged, while the generator does learn
+    for steps in (1, 3):
+        train(_config(one_window, tmp_path / f"run{steps}", "full", steps, ["w_gan=0", "flip=0", "jitter=0"],
+                      lr=1e-3), progress=False)
+    a, b = (torch.load(tmp_path / f"run{s}" / "checkpoints" / "last.pt", weights_only=True)["models"]
+            for s in (1, 3))
+    disc = [k for k in a if k.startswith("discriminator.")]
+    gen = [k for k in a if k.startswith("disp_net.")]
+    assert disc and gen
+    assert all(torch.equal(a[k], b[k]) for k in disc)
+    assert not all(torch.equal(a[k], b[k]) for k in gen)
+    assert not {"gan", "critic"} & set(_rows(tmp_path / "run3")[0])
