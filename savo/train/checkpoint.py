@@ -12,11 +12,13 @@ strings, lists and dicts. Its keys are the constants of :class:`Keys`
      "optimizers": {"generator": ..., "critic": ...}, "schedulers": {"generator": ..., "critic": ...},
      "scaler": GradScaler state,
      "rng": {"python": list, "numpy": list, "torch": uint8 tensor, "cuda": [uint8 tensors]},
-     "loop": {"sums", "count", "best", "skipped"}}   # the trainer's bookkeeping (savo.train.trainer.LoopState)
+     "loop": {"sums", "count", "best", "skipped"},   # the trainer's bookkeeping (savo.train.trainer.LoopState)
+     "ema": the weights' moving average, a state_dict like "models"}   # runs with TrainConfig.ema > 0 only
 
 ``critic`` entries exist for GAN presets only, ``cuda`` where CUDA was used.
 The trainer fills and reads these (``Trainer.state_dict`` / ``load_state_dict``);
-:func:`load_system` needs only ``config`` and ``models``. A file of another
+:func:`load_system` needs only ``config`` and ``models`` (and takes ``ema`` instead of ``models``
+where it exists: savo.train.ema). A file of another
 ``format`` or ``version`` is refused with a CheckpointError. Files are written
 to a temporary name in the same folder and renamed, so a checkpoint under its
 final name is always whole.
@@ -55,6 +57,7 @@ class Keys:
     SCALER = "scaler"
     RNG = "rng"
     LOOP = "loop"
+    EMA = "ema"
     # inside OPTIMIZERS and SCHEDULERS
     GENERATOR = "generator"
     CRITIC = "critic"
@@ -138,7 +141,7 @@ def load_system(checkpoint_path: Path, device: Any = "cpu") -> Tuple[torch.nn.Mo
     description = checkpoint_description(data)
     system = build_system(description)
     try:
-        system.load_state_dict(data[Keys.MODELS])
+        system.load_state_dict(data.get(Keys.EMA, data[Keys.MODELS]))
     except (RuntimeError, KeyError) as exc:
         raise file_error(checkpoint_path, f"does not fit the networks of its own configuration ({exc})",
                          fix="use the savo version that wrote it", cls=CheckpointError) from exc

@@ -61,6 +61,7 @@ class TrainConfig:
     lr_schedule: str = "constant"       # constant | step | cosine
     lr_step: int = 0                    # step schedule: period in steps (0 = steps // 3)
     lr_gamma: float = 0.5               # step schedule: factor per period
+    ema: float = 0.0                    # decay of the weights' moving average (savo.train.ema); 0 = off
     # schedule
     steps: int = 1000                   # generator steps
     epochs: Optional[int] = None        # if set: steps = epochs × batches per epoch
@@ -117,6 +118,7 @@ class TrainConfig:
             v = getattr(self, key)
             need(key, _is_number(v) and 0 <= v < 1 or (key == "flip" and v == 1), "in [0, 1)")
         need("jitter", self.jitter < 1, "below 1")
+        need("ema", _is_number(self.ema) and 0 <= self.ema < 1, "in [0, 1) (0 = off, e.g. 0.999)")
         need("max_scale", _is_number(self.max_scale) and self.max_scale >= 1, "a number >= 1")
         need("critic_optimizer", self.critic_optimizer in CRITIC_OPTIMIZERS, f"one of {', '.join(CRITIC_OPTIMIZERS)}")
         need("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}")

@@ -31,6 +31,7 @@ import json
 import math
 import os
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple
@@ -47,6 +48,7 @@ from savo.train.config import TrainConfig
 from savo.train.data import Augment, ShardWindows, WindowSampler, available_splits, collate_windows
 from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_buffers,
                                     broadcast_module, broadcast_object, cleanup, mean_values, setup)
+from savo.train.ema import WeightAverage
 from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
 from savo.train.system import StepOutput, compute_losses, critic_loss
 
@@ -58,7 +60,8 @@ class NonFiniteLossError(SavoError):
 @dataclass
 class TrainResult:
     """What a run produced. ``steps`` is the step reached, ``first_step`` the one this call started from
-    (0, or the resumed checkpoint's); ``system`` is the trained module (in memory, on its device)."""
+    (0, or the resumed checkpoint's); ``system`` is the trained module (in memory, on its device; with
+    ``ema`` it holds the averaged weights)."""
 
     out: Path
     preset: str
@@ -233,6 +236,7 @@ class Trainer:
         self.gen_sched = builders.make_scheduler(config, self.gen_opt, self.total_steps)
         self.critic_sched = (builders.make_scheduler(config, self.critic_opt, self.total_steps)
                              if self.critic_opt is not None else None)
+        self.ema = WeightAverage(self.system, config.ema) if config.ema > 0 else None
         self.use_amp = config.amp and self.device.type == "cuda"
         self.amp_dtype = torch.bfloat16 if self.use_amp and torch.cuda.is_bf16_supported() else torch.float16
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
@@ -259,11 +263,15 @@ class Trainer:
         if self.critic_opt is not None:
             data[Keys.OPTIMIZERS][Keys.CRITIC] = self.critic_opt.state_dict()
             data[Keys.SCHEDULERS][Keys.CRITIC] = self.critic_sched.state_dict()
+        if self.ema is not None:
+            data[Keys.EMA] = self.ema.state_dict()
         return data
 
     def load_state_dict(self, data: Dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` saved, except the RNG states (restored when the loop starts)."""
         self.system.load_state_dict(data[Keys.MODELS])
+        if self.ema is not None:  # a run that starts averaging on resume starts from the saved weights
+            self.ema.load_state_dict(data.get(Keys.EMA, data[Keys.MODELS]))
         self.gen_opt.load_state_dict(data[Keys.OPTIMIZERS][Keys.GENERATOR])
         self.gen_sched.load_state_dict(data[Keys.SCHEDULERS][Keys.GENERATOR])
         if self.critic_opt is not None:
@@ -350,6 +358,8 @@ class Trainer:
             logged = {k: float(values[k].detach()) for k in order}
             if self.critic_opt is not None and self.weights.gan > 0:  # w_gan = 0: the critic rests
                 logged["critic"] = self.critic_step(batch, res)
+            if self.ema is not None:
+                self.ema.update(self.state.step)
             for k, v in logged.items():
                 self.state.sums[k] = self.state.sums.get(k, 0.0) + v
             self.state.count += 1
@@ -378,6 +388,14 @@ class Trainer:
         """Mean of every loss term over up to ``val_batches`` validation batches, as ``val_*`` (empty: no val split)."""
         if self.val_set is None:
             return {}
+        with self._averaged():
+            return self._validate()
+
+    def _averaged(self):
+        """The weights that are evaluated: the moving average with ``ema``, else the trained ones."""
+        return self.ema.applied() if self.ema is not None else nullcontext()
+
+    def _validate(self) -> Dict[str, float]:
         self.system.eval()
         sums: Dict[str, float] = {}
         n = 0
@@ -493,6 +511,8 @@ class Trainer:
             self.tb.close()
             plot_loss_curves(self.metrics.rows, self.out / "loss_curves.png")
             self._sample_picture(self.out / "samples.png")
+        if self.ema is not None:  # what the run hands back is what its checkpoints evaluate
+            self.system.load_state_dict(self.ema.state_dict())
         ran = self.state.step - self.first_step
         best = self.state.best
         return TrainResult(out=self.out, preset=self.system.preset.name, steps=self.state.step, last=self.last_row,
@@ -509,7 +529,7 @@ class Trainer:
         batch = _to_device(collate_windows(items), self.device)
         was_training = self.system.training
         self.system.eval()
-        with torch.no_grad():
+        with torch.no_grad(), self._averaged():
             preds = compute_losses(self.system, batch, self.weights).preds
         self.system.train(was_training)
         frame = preds["target_frames"][0]
