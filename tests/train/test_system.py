@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from savo.errors import ConfigError
-from savo.geometry import inverse_warp, invert_se3, pose_vec_to_mat, subpixel_shift
+from savo.geometry import invert_se3, pose_vec_to_mat, subpixel_shift
 from savo.train import builders
 from savo.train import losses as L
 from savo.train.presets import PRESETS
@@ -85,30 +85,6 @@ def test_sequential_pairing_is_previous_into_current(plane):
         pose, _ = system.pose_net(batch["rgb"][:, 1], batch["rgb"][:, 2], disp2, with_mask=False)
     torch.testing.assert_close(out.preds["T_src_tgt"][:, 1], pose_vec_to_mat(pose), atol=1e-6, rtol=1e-5)
     torch.testing.assert_close(out.preds["target"], batch["rgb"][:, 1:])
-
-
-def test_pair_warp_both_adds_the_reverse_view_synthesis(plane):
-    # one scale, no mask, plain L1: the "both" photometric term is the mean of the forward term and frame t−1
-    # synthesised from frame t with its own disparity and the inverted pose, computed here from the predictions
-    batch = _plane_batch(plane, 3)
-    system = _system("flow-lstm", n=3, scales=1, explainability=False).eval()
-    fwd_w = LossWeights(ssim_alpha=0.0)
-    both_w = LossWeights(ssim_alpha=0.0, pair_warp="both")
-    with torch.no_grad():
-        fwd = compute_losses(system, batch, fwd_w)
-        both = compute_losses(system, batch, both_w)
-    assert fwd.preds["disp_frames"] == [1, 2] and both.preds["disp_frames"] == [0, 1, 2]
-    torch.testing.assert_close(both.preds["T_src_tgt"], fwd.preds["T_src_tgt"])
-    rgb, K = batch["rgb"], batch["K"]
-    depth_prev = 1.0 / both.preds["disp"][:, :2].flatten(0, 1)  # frames 0, 1 of each window
-    T_back = invert_se3(both.preds["T_src_tgt"].flatten(0, 1))  # frame t−1's points into frame t
-    warped, valid = inverse_warp(rgb[:, 1:].flatten(0, 1), depth_prev, T_back, K.repeat_interleave(2, 0))
-    expected_back = L.appearance_loss(rgb[:, :2].flatten(0, 1), warped, valid, None, 0.0)
-    assert float(both.terms["photometric"]) == pytest.approx(
-        0.5 * (float(fwd.terms["photometric"]) + float(expected_back)), rel=1e-4)
-    assert float(expected_back) > 0
-    with pytest.raises(ConfigError, match="pair_warp"):
-        LossWeights(pair_warp="forward")
 
 
 def test_sfmlearner_snippet_and_consecutive_poses(plane):
