@@ -30,8 +30,10 @@ def probe(checkpoint: Path, seq: Path, frames: int, shift: int) -> dict:
     system, source = infer.load(checkpoint, "cpu")
     if getattr(system, "flow_encoder", None) is None:
         raise SystemExit(f"{checkpoint} is not a sequential preset (it has no flow encoder).")
-    stream = find_odometry_sequences(seq.parent.parent)
-    stream = next(s for s in stream if s.sequence == seq.name)
+    streams = [s for s in find_odometry_sequences(seq.parent.parent) if s.sequence == seq.name]
+    if not streams:
+        raise SystemExit(f"{seq} holds no odometry image stream; pass --seq ROOT/sequences/NN.")
+    stream = streams[0]
     items = list(source.sequence(stream.image_paths[:frames + 1], "probe", False))[1:]
     rgb = torch.cat([x for x, _ in items], 0)
     flows = torch.cat([f for _, f in items], 0)

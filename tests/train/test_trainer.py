@@ -278,7 +278,7 @@ def test_a_loss_that_cannot_learn_is_warned_about_at_the_start(one_window, tmp_p
 
 def test_gan_weight_zero_runs_no_critic(one_window, tmp_path):
     # w_gan = 0: the discriminator is never stepped (its weights after 3 steps are those after 1) and no
-    # adversarial column is logged, while the generator does learn
+    # adversarial column is logged, while the generator's weights are updated
     for steps in (1, 3):
         train(_config(one_window, tmp_path / f"run{steps}", "full", steps, ["w_gan=0", "flip=0", "jitter=0"],
                       lr=1e-3), progress=False)
