@@ -3,12 +3,15 @@
 The bound: the same frames through decode + area resize + flow alone (each
 frame decoded as stored, a gray frame resized on its one channel; no HDF5,
 no checksums, no RGB copies), split over one process per core in a pool
-started before the clock. `savo prep` is timed two ways (``--split test``, so
+started before the clock. `savo prep` is timed three ways (``--split test``, so
 every frame is stored), with 1 worker and with all cores: in this process
 (``prep()``; its worker start-up included), and as a whole ``savo prep``
 command (interpreter start-up, imports, scanning, workers, manifest: the wall
-time a user sees). Figures are frames per second of source frames; each is the
-median of ``--trials`` runs.
+time a user sees) with the default backend (``auto``: forked workers on
+Linux) and with ``--backend loky``. Figures are frames per second of source
+frames, each the median of ``--trials`` runs; the ratios are wall time over
+the bound's, the median of each trial's ratio (the four runs of a trial are
+made in turn, so a change of machine speed hits them alike).
 
 Data: by default the real KITTI odometry snippets in tests/data (two runs of
 21 frames, 1226x370 and 1241x376 gray), or any odometry tree of gray
@@ -107,12 +110,12 @@ def prep_fps(root: Path, size, flow: str, workers: int, out: Path) -> float:
     return summary.counts["frames"] / (time.perf_counter() - start)
 
 
-def command_fps(root: Path, size, flow: str, workers: int, out: Path, frames: int) -> float:
-    """Frames/s of a whole `savo prep` command (a new Python process), wall time."""
+def command_fps(root: Path, size, flow: str, workers: int, out: Path, frames: int, backend: str = "auto") -> float:
+    """Frames/s of a whole `savo prep --backend BACKEND` command (a new Python process), wall time."""
     shutil.rmtree(out, ignore_errors=True)
     cmd = [sys.executable, "-m", "savo.cli", "prep", "--data-root", str(root), "--layout", "odometry",
            "--out", str(out), "--split", "test", "--size", f"{size[0]}x{size[1]}", "--flow", flow,
-           "--workers", str(workers)]
+           "--workers", str(workers), "--backend", backend]
     env = dict(os.environ, SAVO_CONFIG=os.devnull)
     start = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True, env=env)
@@ -135,20 +138,23 @@ def main() -> None:
         print(f"{n} frames ({args.data.name} x{args.repeat}) -> {size[0]}x{size[1]}, "
               f"{os.cpu_count()} cores, {args.workers} workers; medians of {args.trials} runs")
         print(f"{'flow':12s} {'workers':>7s} {'bound f/s':>10s} {'prep() f/s':>10s} {'command f/s':>11s} "
-              f"{'bound/prep()':>12s} {'bound/command':>13s}")
+              f"{'loky cmd f/s':>12s} {'prep()/bound':>12s} {'command/bound':>13s} {'loky cmd/bound':>14s}")
         for flow in args.flows.split(","):
             rows = {}
             for w in sorted({1, args.workers}):
-                b = statistics.median(bound_fps(root, size, flow, w) for _ in range(args.trials))
-                p = statistics.median(prep_fps(root, size, flow, w, Path(tmp) / "out") for _ in range(args.trials))
-                c = statistics.median(command_fps(root, size, flow, w, Path(tmp) / "out", n)
-                                      for _ in range(args.trials))
+                trials = []   # the four figures measured in turn, so a change of machine speed hits them alike
+                for _ in range(args.trials):
+                    trials.append((bound_fps(root, size, flow, w), prep_fps(root, size, flow, w, Path(tmp) / "out"),
+                                   command_fps(root, size, flow, w, Path(tmp) / "out", n),
+                                   command_fps(root, size, flow, w, Path(tmp) / "out", n, "loky")))
+                b, p, c, lk = (statistics.median(col) for col in zip(*trials))
+                ratio = [statistics.median(t[0] / t[k] for t in trials) for k in (1, 2, 3)]  # time over bound time
                 rows[w] = c
-                print(f"{flow:12s} {w:7d} {b:10.1f} {p:10.1f} {c:11.1f} {b / p:11.2f}x {b / c:12.2f}x")
+                print(f"{flow:12s} {w:7d} {b:10.1f} {p:10.1f} {c:11.1f} {lk:12.1f} {ratio[0]:11.2f}x "
+                      f"{ratio[1]:12.2f}x {ratio[2]:13.2f}x")
             if len(rows) > 1:
                 print(f"{flow:12s} speed-up 1 -> {args.workers} workers (command): "
                       f"{rows[args.workers] / rows[1]:.2f}x")
-
 
 if __name__ == "__main__":
     main()

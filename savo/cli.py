@@ -146,8 +146,9 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, m
 @click.option("--val-fraction", type=float, default=0.1, show_default=True, help="Share of drives for validation.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the validation split.")
 @click.option("--skip-bad-frames", is_flag=True, help="Cut a run at an unreadable frame instead of failing.")
-@click.option("--backend", type=click.Choice(["loky", "dask"]), default="loky", show_default=True,
-              help="joblib backend; dask runs the tasks on a dask.distributed cluster.")
+@click.option("--backend", type=click.Choice(["auto", "fork", "loky", "dask"]), default="auto", show_default=True,
+              help="Worker processes: forked from savo (fork), joblib's loky, or a dask.distributed cluster; "
+                   "auto = fork on Linux, loky elsewhere.")
 @click.option("--scheduler", default=None, help="dask scheduler address, e.g. tcp://10.0.0.1:8786.")
 @click.option("--overwrite", is_flag=True, help="Replace shards written with another configuration.")
 @click.option("--verify", "verify_dir", type=click.Path(file_okay=False, path_type=Path),

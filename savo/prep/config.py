@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple
@@ -53,7 +54,7 @@ class PrepConfig:
     include_test_drives: bool = False
     skip_bad_frames: bool = False
     workers: Optional[int] = None
-    backend: str = "loky"
+    backend: str = "auto"
     scheduler: Optional[str] = None
     overwrite: bool = False
 
@@ -70,8 +71,11 @@ class PrepConfig:
             raise ConfigError(f"--shard-frames {self.shard_frames} is below 2; use e.g. 1000.")
         if self.min_flow < 0:
             raise ConfigError(f"--min-flow {self.min_flow} is negative; use e.g. 1.0 (pixels).")
-        if self.backend not in ("loky", "dask"):
-            raise ConfigError(f"--backend must be loky or dask, not {self.backend!r}.")
+        if self.backend not in ("auto", "fork", "loky", "dask"):
+            raise ConfigError(f"--backend must be auto, fork, loky or dask, not {self.backend!r}.")
+        if self.backend == "fork" and "fork" not in multiprocessing.get_all_start_methods():
+            raise ConfigError("--backend fork needs a platform that forks processes (Linux, macOS); "
+                              "use --backend loky here.")
         if self.backend == "dask" and not self.scheduler:
             raise ConfigError("--backend dask needs --scheduler ADDRESS, e.g. tcp://10.0.0.1:8786.")
         if self.workers is not None and self.workers < 1:

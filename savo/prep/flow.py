@@ -11,6 +11,7 @@ savo's own backends are registered in its pyproject like any plugin's:
 
 from __future__ import annotations
 
+import functools
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Dict
 
@@ -113,18 +114,25 @@ def available_backends() -> Dict[str, EntryPoint]:
     return {ep.name: ep for ep in entry_points(group=GROUP)}
 
 
+@functools.lru_cache(maxsize=None)
+def _backend_class(name: str):
+    """The class registered as ``name``, looked up once a process (a prep worker loads it for every task);
+    a name not found is looked up again next time (exceptions are not cached)."""
+    known = available_backends()
+    if name not in known:
+        listed = ", ".join(sorted(known)) or "none"
+        raise ConfigError(f"flow backend {name!r} is not installed; the known ones are {listed} "
+                          "(see `savo prep --list-flows`).")
+    return known[name].load()
+
+
 def load_backend(name: str, **params: Any):
     """Instantiate the backend registered as ``name`` with ``params``.
 
     Raises ConfigError naming the known backends when ``name`` is not
     installed, and the accepted parameters when one is not.
     """
-    known = available_backends()
-    if name not in known:
-        listed = ", ".join(sorted(known)) or "none"
-        raise ConfigError(f"flow backend {name!r} is not installed; the known ones are {listed} "
-                          "(see `savo prep --list-flows`).")
-    cls = known[name].load()
+    cls = _backend_class(name)
     try:
         backend = cls(**params)
     except TypeError as exc:

@@ -1,8 +1,9 @@
 """The prep pipeline: plan tasks, skip finished ones, run the rest in parallel, keep the manifest.
 
-Tasks are ranges of at most ``shard_frames`` frames of one stream; joblib
-runs them (loky processes, or a dask.distributed cluster through joblib's
-dask backend) and each returns only shard records and counts. The manifest
+Tasks are ranges of at most ``shard_frames`` frames of one stream; worker
+processes run them (:mod:`savo.prep.parallel`: forked from this process,
+loky processes through joblib, or a dask.distributed cluster) and each
+returns only shard records and counts. The manifest
 is rewritten atomically after every finished task, so a killed run keeps
 what it finished and a re-run with the same configuration does the rest.
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Dict, List
 
@@ -23,7 +24,8 @@ from savo.errors import SavoError, ShardError, file_error
 from savo.prep.config import PrepConfig, config_hash
 from savo.prep.manifest import FORMAT_VERSION, MANIFEST, read_manifest, write_manifest
 from savo.prep.shards import TEMP_MARK
-from savo.prep.worker import Task, WorkerOptions, run_task, warm_up
+from savo.prep.parallel import TaskRunner, resolve_backend
+from savo.prep.worker import Task, WorkerOptions
 
 COUNT_KEYS = ("frames", "kept", "static", "short_run", "bad_frame")
 
@@ -152,67 +154,6 @@ def _record(manifest: Dict[str, Any], task: Task, result: Dict[str, Any], out: P
     manifest["tasks"][task.task_id] = {"shards": rels, "counts": result["counts"]}
 
 
-def available_cores() -> int:
-    """CPU cores this process may run on (the affinity mask where the OS has one)."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
-
-
-class PoolWarmer:
-    """Start the loky worker processes (and their imports) in a background thread while prep scans the tree.
-
-    joblib reuses one loky executor per process, so the ``Parallel`` call that runs the tasks finds the
-    workers started; :meth:`wait` joins the thread first. Nothing is started for one worker (joblib runs
-    in-process then) or for the dask backend.
-    """
-
-    def __init__(self, config: PrepConfig) -> None:
-        import threading
-
-        self.workers = config.workers or available_cores()
-        self.pids: List[int] = []   # the started workers' process ids
-        self.thread = None
-        if config.backend == "loky" and self.workers > 1:
-            self.thread = threading.Thread(target=self._start, name="savo-prep-warm-up", daemon=True)
-            self.thread.start()
-
-    def _start(self) -> None:
-        import joblib
-
-        try:
-            self.pids = joblib.Parallel(n_jobs=self.workers, backend="loky")(
-                joblib.delayed(warm_up)() for _ in range(self.workers))
-        except Exception:  # a failed warm-up only costs the time it saves; the real run reports errors
-            pass
-
-    def wait(self) -> None:
-        if self.thread is not None:
-            self.thread.join()
-            self.thread = None
-
-
-def _parallel(config: PrepConfig, tasks: List[Task], opts: WorkerOptions, distributed=None):
-    """Yield task results as they finish (joblib; loky processes, or a dask cluster through ``distributed``)."""
-    import joblib
-
-    calls = (joblib.delayed(run_task)(t, opts) for t in tasks)
-    if config.backend == "dask":
-        try:
-            client = distributed.Client(config.scheduler, timeout=20)
-        except (OSError, TimeoutError) as exc:
-            raise SavoError(f"cannot reach the dask scheduler at {config.scheduler} ({exc}); "
-                            "check --scheduler.") from None
-        try:
-            with joblib.parallel_config(backend="dask"):
-                yield from joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
-        finally:
-            client.close()
-        return
-    n_jobs = min(config.workers or available_cores(), max(len(tasks), 1))
-    yield from joblib.Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")(calls)
-
-
 def _start_output(config: PrepConfig, record: Dict[str, Any], chash: str, tasks: List[Task]):
     """Create ``config.out``, drop leftovers of killed runs and tasks of frames no longer in the tree, and write
     the manifest as incomplete; return (out, manifest, the tasks still to run)."""
@@ -236,37 +177,46 @@ def _start_output(config: PrepConfig, record: Dict[str, Any], chash: str, tasks:
 
 def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     """Turn the KITTI tree of ``config`` into shards under ``config.out``; see the module docstring."""
-    from tqdm import tqdm
-
     from savo.extras import import_extra
-    from savo.prep.flow import load_backend
-    from savo.prep.select import drive_name, select_streams
 
     start = time.perf_counter()
     # before anything is written: the dask backend's optional dependency
     distributed = import_extra("distributed", "dask", "--backend dask") if config.backend == "dask" else None
+    config = replace(config, backend=resolve_backend(config.backend))
+    runner = TaskRunner(config)  # workers start now: their start-up overlaps the scan and the manifest below
+    try:
+        return _prep(config, runner, distributed, progress, start)
+    finally:
+        runner.close()
+
+
+def _prep(config: PrepConfig, runner: TaskRunner, distributed, progress: bool, start: float) -> PrepSummary:
+    from tqdm import tqdm
+
+    from savo.prep.flow import load_backend
+    from savo.prep.select import drive_name, select_streams
+
     backend = load_backend(config.flow, **config.flow_params)
     record = config.record(backend.params)
     chash = config_hash(record)
-    warmer = PoolWarmer(config)  # worker start-up overlaps the scan and the manifest below
     try:
         selection = select_streams(config)
         tasks = plan_tasks(config, selection)
         out, manifest, pending = _start_output(config, record, chash, tasks)
     finally:
-        warmer.wait()
+        runner.ready()
     task_ids = {t.task_id for t in tasks}
     reused = task_ids - {t.task_id for t in pending}
     opts = WorkerOptions(size=tuple(config.size), flow=config.flow, flow_params=dict(backend.params),
                          drop_static=config.split == "train", min_flow=config.min_flow, window=config.window,
                          skip_bad_frames=config.skip_bad_frames, config_hash=chash, savo_version=__version__,
-                         single_thread=warmer.workers > 1 or config.backend == "dask")
+                         single_thread=runner.separate_processes)
     by_id = {t.task_id: t for t in pending}
     processed = 0
     with tqdm(total=sum(len(t.image_paths) for t in pending), unit="frame", desc="prep",
               disable=not progress) as bar:
         try:
-            for result in _parallel(config, pending, opts, distributed):
+            for result in runner.run(pending, opts, distributed):
                 _record(manifest, by_id[result["task_id"]], result, out)
                 write_manifest(out, manifest)
                 processed += result["counts"]["frames"]

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import joblib
 
-from savo.prep.pipeline import PoolWarmer
+from savo.prep.parallel import PoolWarmer
 
 
 def test_the_warmed_workers_are_the_ones_that_run_the_tasks():
