@@ -142,3 +142,36 @@ def test_busy_forked_workers_die_with_a_killed_prep():
     while any(_alive(p) for p in pids) and time.time() < deadline:
         time.sleep(0.05)
     assert not any(_alive(p) for p in pids)
+
+
+@linux_only
+def test_ctrl_c_stops_a_forked_run_at_once_without_half_written_shards(odometry_snippet, tmp_path):
+    out = tmp_path / "o"
+    # 64 runs of the snippet's frames: long enough to be inside the tasks when Ctrl-C comes
+    root = tmp_path / "odo"
+    for seq in sorted((odometry_snippet / "sequences").iterdir()):
+        for r in range(32):
+            dst = root / "sequences" / f"{seq.name}r{r}"
+            (dst / "image_0").mkdir(parents=True)
+            (dst / "calib.txt").symlink_to(seq / "calib.txt")
+            for png in sorted((seq / "image_0").glob("*.png")):
+                (dst / "image_0" / png.name).symlink_to(png)
+    proc = subprocess.Popen([sys.executable, "-m", "savo.cli", "prep", "--data-root", str(root), "--layout", "odometry",
+                             "--out", str(out), "--split", "test", "--size", "416x128", "--workers", "2",
+                             "--backend", "fork"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env=dict(os.environ, SAVO_CONFIG=os.devnull))
+    deadline = time.time() + 60
+    while not list(out.glob("shards/test/*.h5")) and time.time() < deadline:   # the first shard is done
+        time.sleep(0.05)
+    workers = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
+                                              text=True).stdout.split()]
+    os.killpg(proc.pid, signal.SIGINT)          # what a terminal's Ctrl-C sends: the whole process group
+    start = time.time()
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and time.time() - start < 5
+    assert err.strip().splitlines()[-1] == "savo: interrupted."
+    assert not [p for p in out.rglob("*") if TEMP_MARK in p.name]
+    assert 0 < len(list(out.glob("shards/test/*.h5"))) < 64
+    assert len(workers) == 2
+    time.sleep(0.5)
+    assert not any(_alive(p) for p in workers)
