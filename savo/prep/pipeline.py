@@ -20,7 +20,7 @@ from typing import Any, Dict, List
 import numpy as np
 
 from savo import __version__
-from savo.errors import SavoError, ShardError, file_error
+from savo.errors import ShardError, file_error
 from savo.prep.config import PrepConfig, config_hash
 from savo.prep.manifest import FORMAT_VERSION, MANIFEST, read_manifest, write_manifest
 from savo.prep.shards import TEMP_MARK

@@ -109,7 +109,7 @@ def test_an_unknown_backend_is_refused(tmp_path):
 
 
 _BUSY_WORKERS = """
-import multiprocessing, os, time
+import os, time
 from types import SimpleNamespace
 from savo.prep import parallel
 def task(t, opts):      # a long task: an idle worker would end on the closed queue anyway
