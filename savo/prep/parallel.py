@@ -12,8 +12,9 @@ Backends (``PrepConfig.backend``, ``savo prep --backend``):
   (:class:`PoolWarmer`).
 - ``dask``: the tasks go to a dask.distributed cluster through joblib.
 - ``auto`` (the default): ``fork`` on Linux when this process runs no other
-  thread (forking a threaded process can deadlock the child), ``loky``
-  elsewhere.
+  Python thread (forking a threaded process can deadlock the child),
+  ``loky`` elsewhere. OpenCV's own worker threads, which Python does not
+  see, are stopped while the pool forks (:func:`_fork_pool`).
 
 With one worker every backend but dask runs the tasks in this process. The
 shards do not depend on the backend (tests/prep/test_prep_backends.py).
@@ -65,6 +66,26 @@ def _fork_worker_init() -> None:
     warm_up()
 
 
+def _fork_pool(workers: int):
+    """A pool of ``workers`` processes forked from this one, with OpenCV's thread pool stopped meanwhile.
+
+    A child forked while OpenCV's worker threads exist inherits their pool without the threads and hangs in
+    its first parallel OpenCV call; ``cv2.setNumThreads(1)`` stops the pool first (it restarts, with the
+    old thread count, at the next parallel call here).
+    """
+    import multiprocessing
+
+    cv2 = sys.modules.get("cv2")
+    threads = cv2.getNumThreads() if cv2 is not None else None
+    if cv2 is not None:
+        cv2.setNumThreads(1)
+    try:
+        return multiprocessing.get_context("fork").Pool(workers, initializer=_fork_worker_init)
+    finally:
+        if cv2 is not None:
+            cv2.setNumThreads(threads)
+
+
 def _run_task_args(args) -> Dict[str, Any]:
     return run_task(*args)
 
@@ -114,9 +135,7 @@ class TaskRunner:
         self.pool = None
         self.warmer: Optional[PoolWarmer] = None
         if self.backend == "fork" and self.workers > 1:
-            import multiprocessing
-
-            self.pool = multiprocessing.get_context("fork").Pool(self.workers, initializer=_fork_worker_init)
+            self.pool = _fork_pool(self.workers)
         elif self.backend == "loky":
             self.warmer = PoolWarmer(config)
 

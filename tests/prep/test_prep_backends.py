@@ -130,10 +130,13 @@ def _alive(pid: int) -> bool:
 
 
 @linux_only
-def test_busy_forked_workers_die_with_a_killed_prep():
-    proc = subprocess.Popen([sys.executable, "-c", _BUSY_WORKERS], stdout=subprocess.PIPE, text=True)
+def test_busy_forked_workers_die_with_a_killed_prep(tmp_path):
+    errors = (tmp_path / "stderr").open("w+")
+    proc = subprocess.Popen([sys.executable, "-c", _BUSY_WORKERS], stdout=subprocess.PIPE, stderr=errors, text=True)
     try:
-        pids = [int(proc.stdout.readline()) for _ in range(2)]    # both workers are inside a task
+        lines = [proc.stdout.readline() for _ in range(2)]    # both workers are inside a task
+        assert all(line.strip().isdigit() for line in lines), (lines, errors.seek(0) or errors.read())
+        pids = [int(line) for line in lines]
         assert len(set(pids)) == 2 and all(_alive(p) for p in pids)
     finally:
         proc.send_signal(signal.SIGKILL)
@@ -175,3 +178,27 @@ def test_ctrl_c_stops_a_forked_run_at_once_without_half_written_shards(odometry_
     assert len(workers) == 2
     time.sleep(0.5)
     assert not any(_alive(p) for p in workers)
+
+
+_AFTER_OPENCV_THREADS = """
+import numpy as np, cv2
+cv2.setNumThreads(2)
+cv2.resize(np.random.rand(2000, 2000).astype(np.float32), (1000, 1000))   # OpenCV's thread pool now runs
+from types import SimpleNamespace
+from savo.prep import parallel
+def task(t, opts):
+    cv2.setNumThreads(1)
+    return float(cv2.resize(np.ones((800, 800), np.float32), (100, 100)).sum())
+parallel.run_task = task
+runner = parallel.TaskRunner(SimpleNamespace(backend="fork", workers=2, scheduler=None))
+print(sorted(runner.run(list(range(4)), None)), cv2.getNumThreads())
+runner.close()
+"""
+
+
+@linux_only
+def test_workers_forked_after_opencv_ran_its_threads_do_not_hang():
+    # a child forked beside OpenCV's worker threads would hang in its first OpenCV call (here: the timeout)
+    done = subprocess.run([sys.executable, "-c", _AFTER_OPENCV_THREADS], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["[10000.0,", "10000.0,", "10000.0,", "10000.0]", "2"]   # thread count restored
