@@ -7,7 +7,11 @@ to frame t); frame 0 gets the initial (zero) state. Without the LSTM
 Every frame t ≥ 1 is a target, warped from its previous frame only (frame 0
 is no target, so in training DispNet runs on frames 1..L−1 unless the cycle
 term, which uses frame 0's disparity, is on; ``all_disps`` adds frame 0
-without gradients for pictures):
+without gradients for pictures). With ``LossWeights.pair_warp = "both"``
+every frame t ≤ L−2 is also warped from frame t+1 through the inverse of
+``T_{t,t+1}`` (no mask; the photometric term is the mean of the two
+directions), so each pose is explained from both sides as SfMLearner's
+target is:
 ``PoseNet(frame t−1, frame t, disp t) → T_{t−1,t}`` (= ``T_src_tgt``), with the
 explainability mask on frame t. Backward warping under forward motion keeps
 nearly every target pixel inside the source.
@@ -33,7 +37,7 @@ from typing import Any, Dict, Optional, Tuple
 import torch
 
 from savo.errors import ConfigError
-from savo.geometry import pose_vec_to_mat
+from savo.geometry import invert_se3, pose_vec_to_mat
 from savo.train import losses as L
 from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
@@ -81,8 +85,10 @@ class SequentialSystem(SavoSystem):
         b, n, _, h, w = rgb.shape
         ns = self.cfg.scales
         ctx = self.contexts(flow)
-        # frame 0 is no target: its disparity enters a loss only through the cycle term
-        first = 0 if weights.cycle > 0 else 1
+        # frame 0 is no target of the forward warps: its disparity enters a loss only through the cycle term
+        # or the backward warps (pair_warp=both)
+        both = weights.pair_warp == "both"
+        first = 0 if weights.cycle > 0 or both else 1
         m = n - first
         disps = self.disp_net(rgb[:, first:].flatten(0, 1), ctx[:, first:].flatten(0, 1))  # per scale (B·m)×1×h×w
         disps_bl = [d.reshape(b, m, *d.shape[1:]) for d in disps]  # frames first..n−1
@@ -92,6 +98,10 @@ class SequentialSystem(SavoSystem):
         T = pose_vec_to_mat(pose)  # (B·(L−1))×4×4
         K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
         photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
+        if both:  # frame t also from frame t+1, through the same pose inverted (no mask: it is frame t+1's)
+            disp_prev = [d[:, :-1].flatten(0, 1) for d in disps_bl]
+            photo_back, _, _ = appearance_over_scales(prev, cur, disp_prev, invert_se3(T), K_rep, None, weights, ns)
+            photo = 0.5 * (photo + photo_back)
         terms = {"photometric": photo, "mask_reg": reg,
                  "smooth": smoothness_over_scales(disps, rgb[:, first:].flatten(0, 1), ns, weights)}
         T_bl = T.reshape(b, n - 1, 4, 4)

@@ -117,13 +117,15 @@ class LossWeights:
     smooth_decay: float = 2.0           # per-scale divisor of the smoothness (SfmLearner-Pytorch: 2.3)
     gan_real: str = "resampled"         # resampled: real views get a random sub-pixel bilinear shift | raw (paper)
     pyramid_intrinsics: str = "centre"  # K of the loss's coarser scales: centre (c+0.5)s-0.5 | plain c*s (SfMLearner)
+    pair_warp: str = "previous"         # sequential presets: a target is warped from previous | both neighbours
 
     def __post_init__(self) -> None:
         self.intervals = tuple(int(k) for k in self.intervals)
         for name, allowed in (("ssim_valid", ("window", "pixel")), ("photo_norm", ("valid", "all")),
                               ("ssim_kernel", ("gaussian", "box")),
                               ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth")),
-                              ("gan_real", ("resampled", "raw")), ("pyramid_intrinsics", INTRINSICS_RULES)):
+                              ("gan_real", ("resampled", "raw")), ("pyramid_intrinsics", INTRINSICS_RULES),
+                              ("pair_warp", ("previous", "both"))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
                                   f"got {getattr(self, name)!r}.")

@@ -103,3 +103,15 @@ def test_true_depth_and_pose_reach_the_noise_floor_and_pose_errors_do_not(pair, 
                   T_w[FRAME] @ np.linalg.inv(T_w[FRAME - 1]),      # the relative pose in the world frame
                   np.linalg.inv(true)):                            # T_tgt_src instead of T_src_tgt
         assert _loss(pair, preset, wrong, weights)[0] > 2.0 * loss
+
+
+def test_warping_from_both_neighbours_inverts_the_pose_for_the_backward_warp(pair):
+    # pair_warp=both also warps frame t−1 from frame t through inv(T_src_tgt), with frame t−1's true depth: the
+    # truth explains that direction as well, and a pose error shows in both
+    T_w = pair["T_w"]
+    true = np.linalg.inv(T_w[FRAME - 1]) @ T_w[FRAME]
+    forward, _ = _loss(pair, "flow-lstm", true, LossWeights())
+    both, _ = _loss(pair, "flow-lstm", true, LossWeights(pair_warp="both"))
+    assert both < 1.3 * forward, (both, forward)
+    for wrong in (true @ _yaw(1.0), np.linalg.inv(true)):
+        assert _loss(pair, "flow-lstm", wrong, LossWeights(pair_warp="both"))[0] > 2.0 * both
