@@ -182,16 +182,17 @@ def test_ctrl_c_stops_a_forked_run_at_once_without_half_written_shards(odometry_
 
 _AFTER_OPENCV_THREADS = """
 import numpy as np, cv2
-cv2.setNumThreads(2)
-cv2.resize(np.random.rand(2000, 2000).astype(np.float32), (1000, 1000))   # OpenCV's thread pool now runs
+image = (np.random.default_rng(0).random((376, 1241)) * 255).astype(np.uint8)
+cv2.ORB_create(2000).detectAndCompute(image, None)     # OpenCV's thread pool now runs (its default size)
+threads = cv2.getNumThreads()
 from types import SimpleNamespace
 from savo.prep import parallel
-def task(t, opts):
+def task(t, opts):                                     # as run_task in a separate process
     cv2.setNumThreads(1)
-    return float(cv2.resize(np.ones((800, 800), np.float32), (100, 100)).sum())
+    return cv2.resize(image, (416, 128), interpolation=cv2.INTER_AREA).shape
 parallel.run_task = task
 runner = parallel.TaskRunner(SimpleNamespace(backend="fork", workers=2, scheduler=None))
-print(sorted(runner.run(list(range(4)), None)), cv2.getNumThreads())
+print(sorted(runner.run(list(range(4)), None)), cv2.getNumThreads() == threads)
 runner.close()
 """
 
@@ -201,4 +202,5 @@ def test_workers_forked_after_opencv_ran_its_threads_do_not_hang():
     # a child forked beside OpenCV's worker threads would hang in its first OpenCV call (here: the timeout)
     done = subprocess.run([sys.executable, "-c", _AFTER_OPENCV_THREADS], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["[10000.0,", "10000.0,", "10000.0,", "10000.0]", "2"]   # thread count restored
+    assert done.stdout.split() == ["[(128,", "416),", "(128,", "416),", "(128,", "416),", "(128,", "416)]",
+                                   "True"]   # and OpenCV's thread count is restored
