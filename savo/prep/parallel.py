@@ -70,8 +70,9 @@ def _fork_pool(workers: int):
     """A pool of ``workers`` processes forked from this one, with OpenCV's thread pool stopped meanwhile.
 
     A child forked while OpenCV's worker threads exist inherits their pool without the threads and hangs in
-    its first parallel OpenCV call; ``cv2.setNumThreads(1)`` stops the pool first (it restarts, with the
-    old thread count, at the next parallel call here).
+    its first call that touches the pool (``cv2.setNumThreads``, which a separate worker calls first, or a
+    parallel function); ``cv2.setNumThreads(1)`` stops the pool first (it restarts, with the old thread
+    count, at the next parallel call here).
     """
     import multiprocessing
 
