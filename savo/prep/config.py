@@ -20,6 +20,8 @@ TEST_DRIVES_RAW = ("2011_09_30_drive_0033", "2011_09_30_drive_0034")
 #: Odometry sequences used for pose evaluation: left out of training by default.
 TEST_SEQUENCES_ODOMETRY = ("09", "10")
 
+#: How the tasks run (savo.prep.parallel).
+BACKENDS = ("auto", "fork", "loky", "dask")
 #: Fields that say how the work is run, not what is written: not recorded.
 _RUNTIME = ("out", "workers", "backend", "scheduler", "overwrite")
 #: Fields that are recorded in the manifest but do not change any shard byte.
@@ -71,7 +73,7 @@ class PrepConfig:
             raise ConfigError(f"--shard-frames {self.shard_frames} is below 2; use e.g. 1000.")
         if self.min_flow < 0:
             raise ConfigError(f"--min-flow {self.min_flow} is negative; use e.g. 1.0 (pixels).")
-        if self.backend not in ("auto", "fork", "loky", "dask"):
+        if self.backend not in BACKENDS:
             raise ConfigError(f"--backend must be auto, fork, loky or dask, not {self.backend!r}.")
         if self.backend == "fork" and "fork" not in multiprocessing.get_all_start_methods():
             raise ConfigError("--backend fork needs a platform that forks processes (Linux, macOS); "

@@ -30,8 +30,6 @@ from typing import Any, Dict, Iterator, List, Optional
 from savo.errors import SavoError
 from savo.prep.worker import Task, WorkerOptions, run_task, warm_up
 
-BACKENDS = ("auto", "fork", "loky", "dask")
-
 
 def available_cores() -> int:
     """CPU cores this process may run on (the affinity mask where the OS has one)."""
@@ -154,6 +152,9 @@ class TaskRunner:
         """Yield task results as they finish."""
         if self.backend == "dask":
             yield from self._dask(tasks, opts, distributed)
+        elif not self.separate_processes:  # one worker: in this process, in order
+            for task in tasks:
+                yield run_task(task, opts)
         elif self.pool is not None:
             try:
                 yield from self.pool.imap_unordered(_run_task_args, [(t, opts) for t in tasks], chunksize=1)
