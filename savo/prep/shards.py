@@ -70,8 +70,13 @@ class ShardWriter:
         self.tmp = temp_path(self.final)
         self.n = 0
         self._written = 0
-        self._pending: list = []
         w, h = size
+        # one block of frames waits here between writes: rgb and flow in preallocated buffers (no stacking, the
+        # flow converted to float16 straight into its slot), the rest as (frame, time, pose) per frame
+        self._rgb_block = np.empty((self.BLOCK, h, w, 3), np.uint8)
+        self._flow_block = np.empty((self.BLOCK, h, w, 2), np.float16)
+        self._flows_pending = 0
+        self._pending: list = []
         self.file = h5py.File(self.tmp, "w", track_order=True)
         for key, value in attrs.items():
             self.file.attrs[key] = value
@@ -93,7 +98,15 @@ class ShardWriter:
         """
         if (flow is None) != (self.n == 0):
             raise ValueError("flow is given for every frame but the first of a shard")
-        self._pending.append((rgb, None if flow is None else flow.astype(np.float16), frame, time, pose))
+        k = len(self._pending)
+        if rgb.shape != self._rgb_block.shape[1:] or (flow is not None and flow.shape != self._flow_block.shape[1:]):
+            raise ValueError(f"frame {frame}: rgb {rgb.shape} / flow {None if flow is None else flow.shape} do not "
+                             f"match the shard's {self._rgb_block.shape[1:]} / {self._flow_block.shape[1:]}")
+        self._rgb_block[k] = rgb
+        if flow is not None:
+            np.copyto(self._flow_block[self._flows_pending], flow, casting="same_kind")
+            self._flows_pending += 1
+        self._pending.append((frame, time, pose))
         self.n += 1
         if len(self._pending) >= self.BLOCK:
             self._flush()
@@ -102,14 +115,14 @@ class ShardWriter:
         if not self._pending:
             return
         start, k = self._written, len(self._pending)
-        rgb, flow, frame, time, pose = zip(*self._pending)
+        frame, time, pose = zip(*self._pending)
         end = start + k
         self.rgb.resize(end, axis=0)
-        self.rgb[start:end] = np.stack(rgb)
-        flows = [f for f in flow if f is not None]
-        if flows:
+        self.rgb[start:end] = self._rgb_block[:k]
+        nf = self._flows_pending
+        if nf:
             self.flow.resize(end - 1, axis=0)
-            self.flow[end - 1 - len(flows):end - 1] = np.stack(flows)
+            self.flow[end - 1 - nf:end - 1] = self._flow_block[:nf]
         self.index.resize(end, axis=0)
         self.index[start:end] = np.asarray(frame, np.int32)
         self.times.resize(end, axis=0)
@@ -117,7 +130,7 @@ class ShardWriter:
         if self.poses is not None:
             self.poses.resize(end, axis=0)
             self.poses[start:end] = np.stack(pose)
-        self._written, self._pending = end, []
+        self._written, self._pending, self._flows_pending = end, [], 0
 
     def commit(self) -> Dict[str, Any]:
         """Close, rename to the final name, and return ``{"path", "frames", "sha256", "bytes"}``."""
