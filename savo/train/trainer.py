@@ -6,7 +6,8 @@ writes the run folder::
     <out>/config.json          the run description (savo.train.builders)
     <out>/metrics.csv          step, one column per loss term, val_* columns, lr
     <out>/checkpoints/last.pt  every ckpt_every steps and at the end
-    <out>/checkpoints/best.pt  lowest validation total (training total when there is no val split)
+    <out>/checkpoints/best.pt  lowest validation total without the adversarial term (:func:`selection_loss`;
+                               the training total's when there is no val split)
     <out>/loss_curves.png, <out>/samples.png, <out>/tb/ (TensorBoard: see TrainConfig.tensorboard)
 
 One step (:meth:`Trainer.train_step`): the generator (flow encoder, LSTM,
@@ -50,7 +51,7 @@ from savo.train.distributed import (DistContext, all_true, average_gradients, br
                                     broadcast_module, broadcast_object, cleanup, mean_values, setup)
 from savo.train.ema import WeightAverage
 from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
-from savo.train.system import StepOutput, compute_losses, critic_loss
+from savo.train.system import LossWeights, StepOutput, compute_losses, critic_loss
 
 
 class NonFiniteLossError(SavoError):
@@ -93,7 +94,8 @@ class TrainResult:
                  f"({self.steps_per_s:.2f} steps/s) into {self.out}.",
                  f"Last logged losses: {losses or 'none'}."]
         if self.best_val is not None:
-            lines.append(f"Best validation loss {self.best_val:.4g}: {self.best_checkpoint}.")
+            lines.append(f"Best validation loss (without the adversarial term) {self.best_val:.4g}: "
+                         f"{self.best_checkpoint}.")
         if self.skipped:
             lines.append(f"Skipped {self.skipped} batches with non-finite losses.")
         lines.append(f"Checkpoint: {self.last_checkpoint}; metrics: {self.out / 'metrics.csv'}.")
@@ -127,6 +129,19 @@ class LoopState:
         means = {k: v / self.count for k, v in self.sums.items()} if self.count else {}
         self.sums, self.count = {}, 0
         return means
+
+
+def selection_loss(values: Dict[str, float], weights: LossWeights, prefix: str = "") -> Optional[float]:
+    """The loss that picks ``best.pt``: ``total`` minus the weighted adversarial term, or None without ``total``.
+
+    The generator's GAN term is measured against the critic of the moment, which learns as well, so its
+    value is not comparable from one step to the next (it rises as the critic gets better while the views
+    improve); every other term has a fixed meaning. ``prefix`` is ``"val_"`` for validation values.
+    """
+    total = values.get(prefix + "total")
+    if total is None:
+        return None
+    return float(total) - weights.gan * float(values.get(prefix + "gan", 0.0))
 
 
 def check_writable(out: Path) -> None:
@@ -484,9 +499,9 @@ class Trainer:
         if step % config.val_every == 0 or last:
             val = self.validate() if ctx.is_main else {}
             row.update(val)
-            watched = val.get("val_total")
-            if watched is None and self.val_set is None and "total" in row:
-                watched = row["total"]
+            watched = selection_loss(val, self.weights, "val_")
+            if watched is None and self.val_set is None:
+                watched = selection_loss(row, self.weights)
             if ctx.is_main and watched is not None and watched < self.state.best:
                 self.state.best = watched
                 self.best_path = self.save("best.pt")

@@ -93,6 +93,19 @@ def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
     assert not list(run.rglob("*.tmp"))
 
 
+def test_best_checkpoint_is_chosen_without_the_adversarial_term(shard_set, tmp_path):
+    # the GAN term is scored against a critic that learns too, so best.pt must not follow it; a large
+    # weight makes it a big part of the total, so a choice that counted it would pick another minimum
+    run = tmp_path / "run"
+    result = train(_config(shard_set, run, "full", 6, ["w_gan=1.0"], val_every=1, ckpt_every=100), progress=False)
+    rows = [r for r in _rows(run) if r["val_total"]]
+    chosen = [float(r["val_total"]) - 1.0 * float(r["val_gan"]) for r in rows]
+    assert all(float(r["val_gan"]) > 0 for r in rows)
+    best = min(range(len(rows)), key=chosen.__getitem__)
+    assert result.best_val == pytest.approx(chosen[best], rel=1e-9)
+    assert torch.load(run / "checkpoints" / "best.pt", weights_only=True)["step"] == int(rows[best]["step"])
+
+
 def _nan_flows(path):
     with h5py.File(path, "r+") as f:
         f["flow"][...] = np.nan
