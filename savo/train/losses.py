@@ -196,10 +196,18 @@ def gradient_penalty(critic: nn.Module, real: torch.Tensor, fake: torch.Tensor) 
 
 
 def clip_weights(module: nn.Module, clip: float = 0.01) -> None:
-    """Clamp every parameter of ``module`` to [−clip, clip] in place (original WGAN)."""
+    """Clamp the weights and biases of every conv and linear layer of ``module`` to [−clip, clip] in place
+    (original WGAN's weight clipping).
+
+    The scale and shift of normalisation layers are left free: clamped to 0.01 as well (the original
+    code clamps every parameter of its 4-layer critic), each of the 14 normalised convs of savo's critic
+    would shrink its activations about 20-fold and the scores would end near 1e-13, too small to learn.
+    """
     with torch.no_grad():
-        for p in module.parameters():
-            p.clamp_(-clip, clip)
+        for m in module.modules():
+            if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)):
+                for p in m.parameters(recurse=False):
+                    p.clamp_(-clip, clip)
 
 
 def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tensor) -> torch.Tensor:

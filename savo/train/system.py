@@ -67,6 +67,7 @@ class ModelConfig:
     pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
     pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
     critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
+    critic_norm: str = "batch"          # the WGAN critic's normalisation: batch | group | none (docs/model.md)
 
     def __post_init__(self) -> None:
         self.size = tuple(int(v) for v in self.size)  # type: ignore[assignment]
@@ -82,6 +83,8 @@ class ModelConfig:
             raise ConfigError(f"lstm_hidden must be positive, got {self.lstm_hidden}.")
         if not (0 < self.critic_width <= 4):
             raise ConfigError(f"critic_width must be in (0, 4], got {self.critic_width}; use e.g. 1.0 or 0.25.")
+        if self.critic_norm not in FEATURE_NORMS:
+            raise ConfigError(f"critic_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.critic_norm!r}.")
         if self.flow_norm not in FEATURE_NORMS:
             raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
         if self.input_norm not in INPUT_NORMS:
@@ -226,7 +229,7 @@ class SavoSystem(nn.Module):
         self.discriminator: Optional[nn.Module] = None
         critic_width = self.cfg.width_mult * self.cfg.critic_width
         if self.preset.gan == "wgan":
-            self.discriminator = WGANCritic(critic_width)
+            self.discriminator = WGANCritic(critic_width, self.cfg.critic_norm)
         elif self.preset.gan == "patchgan":
             self.discriminator = PatchGAN(critic_width)
 

@@ -196,6 +196,47 @@ def test_gradient_penalty_of_linear_critics_and_weight_clipping():
     assert float(lin[1].weight.detach().abs().max()) <= 0.01
 
 
+def test_weight_clipping_clamps_convs_and_linears_and_leaves_normalisation_free():
+    net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.BatchNorm2d(4), nn.Flatten(), nn.Linear(4, 1))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.fill_(0.5)
+    L.clip_weights(net, 0.01)
+    for layer in (net[0], net[3]):
+        assert float(layer.weight.detach().abs().max()) == pytest.approx(0.01)
+        assert float(layer.bias.detach().abs().max()) == pytest.approx(0.01)
+    assert torch.all(net[1].weight == 0.5) and torch.all(net[1].bias == 0.5)
+
+
+def test_a_weight_clipped_wgan_critic_learns_to_tell_sharp_from_blurred_views():
+    # with every conv followed by batch norm (the default) and only the linear maps clipped, the critic's
+    # Wasserstein estimate grows; without normalisation its scores stay near 1e-18 and it learns nothing
+    from savo.train.models import WGANCritic
+
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(1)
+    critic = WGANCritic(0.125)
+    L.clip_weights(critic, 0.01)
+    opt = torch.optim.RMSprop(critic.parameters(), lr=5e-5)
+
+    def views():
+        real = torch.rand(4, 3, 32, 64, generator=gen)
+        return real, torch.nn.functional.avg_pool2d(real, 3, 1, 1)
+
+    for _ in range(40):
+        real, fake = views()
+        loss = L.wgan_critic_loss(critic(real), critic(fake))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        L.clip_weights(critic, 0.01)
+    critic.eval()
+    real, fake = views()
+    with torch.no_grad():
+        estimate = float(critic(real).mean() - critic(fake).mean())
+    assert estimate > 1e-3, estimate
+
+
 @pytest.mark.parametrize("window", [3, 5, 7])
 def test_fused_gaussian_ssim_is_kornias(window):
     import kornia

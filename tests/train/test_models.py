@@ -216,7 +216,7 @@ def test_posenet_without_disparity_input_reads_the_two_frames_only():
     with_disp = PoseNet(0.25, explainability=False)
     c, _ = with_disp(prev, cur, torch.rand(2, 1, 32, 64) + 0.5, with_mask=False)
     d, _ = with_disp(prev, cur, torch.rand(2, 1, 32, 64) * 10 + 0.1, with_mask=False)
-    assert float((c - d).abs().max()) > 0  # the default network does read it
+    assert float((c - d).detach().abs().max()) > 0  # the default network does read it
 
 
 def test_centered_input_normalisation_maps_to_minus_one_one():

@@ -40,8 +40,12 @@ def _batch(n, plane):
 
 
 def _system(preset, n):
+    # BEFORE's WGAN critic had no normalisation; the default since (model.critic_norm=batch, with the
+    # normalisation's scale and shift free of the weight clipping) moves the WGAN presets' gan term on
+    # purpose (tests/train/test_losses.py: a clipped critic without it cannot learn), so the speed
+    # check keeps the network BEFORE was computed with
     torch.manual_seed(0)
-    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n)).train()
+    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none")).train()
 
 
 def _terms(system, batch):

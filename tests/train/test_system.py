@@ -120,7 +120,10 @@ def test_wgan_clipping_and_gradient_penalty(plane):
     batch = _plane_batch(plane, 3)
     system = _system("flow-wgan")
     system.after_critic_step(LossWeights(wgan_clip=0.005))
-    assert max(float(p.detach().abs().max()) for p in system.discriminator.parameters()) <= 0.005
+    linear = [m for m in system.discriminator.modules() if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear))]
+    assert max(float(p.detach().abs().max()) for m in linear for p in m.parameters()) <= 0.005
+    norms = [m for m in system.discriminator.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert len(norms) == 14 and all(torch.all(m.weight.detach() == 1) for m in norms)  # left free: clip_weights
     out = compute_losses(system, batch)
     torch.manual_seed(3)
     plain = float(critic_loss(system, batch, out, LossWeights()).detach())

@@ -15,12 +15,19 @@ class _LeakyReLU(nn.LeakyReLU):
 
 
 class WGANCritic(nn.Module):
-    """WGAN critic: DispNet's 7-block encoder (LeakyReLU 0.2, no batch norm, as WGAN critics usually are),
-    global average pooling and a linear layer to one unbounded score per image: B×3×H×W → B."""
+    """WGAN critic: DispNet's 7-block encoder (LeakyReLU 0.2), global average pooling and a linear layer to
+    one unbounded score per image: B×3×H×W → B.
 
-    def __init__(self, width_mult: float = 1.0) -> None:
+    ``norm`` follows every conv (one of FEATURE_NORMS). ``batch`` (the default) is what the seed report's
+    DispNet encoder blocks carry and what the original WGAN's DCGAN critic uses: with weight clipping at
+    0.01 its batch norm rescales each layer, where the 14 convs without it shrink the scores to about
+    1e-18 (a critic that cannot learn). ``group`` normalises per image (for WGAN-GP, whose penalty is per
+    sample); ``none`` is the critic of runs before this option.
+    """
+
+    def __init__(self, width_mult: float = 1.0, norm: str = "batch") -> None:
         super().__init__()
-        self.encoder = nn.Sequential(*down_blocks(3, width_mult, act=_LeakyReLU))
+        self.encoder = nn.Sequential(*down_blocks(3, width_mult, act=_LeakyReLU, norm=norm))
         self.head = nn.Linear(scaled(512, width_mult), 1)
         init_weights(self)
 

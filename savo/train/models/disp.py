@@ -24,14 +24,15 @@ UP_CHANNELS = (512, 512, 256, 128, 64, 32, 16)
 DISP_ALPHA, DISP_BETA = 10.0, 0.01
 
 
-def down_blocks(c_in: int, width_mult: float, act: Optional[type] = None) -> nn.ModuleList:
-    """DispNet's encoder: 7 blocks of two convs (the first with stride 2)."""
+def down_blocks(c_in: int, width_mult: float, act: Optional[type] = None, norm: str = "none") -> nn.ModuleList:
+    """DispNet's encoder: 7 blocks of two convs (the first with stride 2), each conv followed by the
+    normalisation ``norm`` (one of FEATURE_NORMS; SfMLearner's DispNet has none) and ``act`` (ReLU)."""
     blocks, c_prev = [], c_in
     for c, k in zip(DISP_CHANNELS, DISP_KERNELS):
         c = scaled(c, width_mult)
         a1 = act() if act else None
         a2 = act() if act else None
-        blocks.append(nn.Sequential(conv(c_prev, c, k, 2, act=a1), conv(c, c, k, 1, act=a2)))
+        blocks.append(nn.Sequential(conv(c_prev, c, k, 2, norm=norm, act=a1), conv(c, c, k, 1, norm=norm, act=a2)))
         c_prev = c
     return nn.ModuleList(blocks)
 
