@@ -151,9 +151,14 @@ class LossWeights:
 SMOOTH_RATIO_LIMIT = {"edge_aware": 0.02, "second_order": 1.0}
 
 
-def loss_warnings(weights: LossWeights) -> List[str]:
-    """Sentences describing loss settings under which depth and pose cannot learn (empty when sane)."""
+def loss_warnings(weights: LossWeights, model_cfg: Optional[ModelConfig] = None,
+                  gan: Optional[str] = None) -> List[str]:
+    """Sentences describing loss settings under which depth and pose cannot learn, or a critic cannot be
+    what its loss assumes (with the preset's ``gan`` and its ``model_cfg``); empty when sane."""
     found = []
+    if gan == "wgan" and weights.gradient_penalty > 0 and model_cfg is not None and model_cfg.critic_norm == "batch":
+        found.append("the gradient penalty is computed per view, but the WGAN critic's batch norm mixes the views "
+                     "of a batch; set model.critic_norm=group for WGAN-GP.")
     if weights.appearance == 0:
         found.append("the appearance weight is 0, so nothing photometric trains depth or pose; "
                      "set w_appearance to e.g. 0.75.")

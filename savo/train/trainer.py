@@ -479,7 +479,7 @@ class Trainer:
         from savo.errors import SavoWarning
         from savo.train.system import loss_warnings
 
-        found = loss_warnings(self.weights)
+        found = loss_warnings(self.weights, self.system.cfg, self.system.preset.gan)
         for sentence in found:
             warnings.warn(f"{self.out}: {sentence}", SavoWarning, stacklevel=2)
         self.notes = tuple(self.notes) + tuple(f"Warning: {s}" for s in found)

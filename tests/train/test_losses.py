@@ -328,3 +328,14 @@ def test_loss_configurations_that_cannot_learn_are_named():
     assert "0.133× the appearance weight" in flat and "w_smooth" in flat
     (none,) = loss_warnings(LossWeights(appearance=0))
     assert "appearance weight is 0" in none
+
+
+def test_wgan_gp_with_a_batch_normalised_critic_is_named():
+    from savo.train.system import LossWeights, ModelConfig, loss_warnings
+
+    gp = LossWeights(gradient_penalty=10.0)
+    (mixed,) = loss_warnings(gp, ModelConfig(), "wgan")
+    assert "model.critic_norm=group" in mixed
+    assert loss_warnings(gp, ModelConfig(critic_norm="group"), "wgan") == []
+    assert loss_warnings(LossWeights(), ModelConfig(), "wgan") == []   # weight clipping: batch norm is the default
+    assert loss_warnings(gp, ModelConfig(), "patchgan") == []
