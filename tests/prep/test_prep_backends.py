@@ -147,6 +147,13 @@ def test_busy_forked_workers_die_with_a_killed_prep(tmp_path):
     assert not any(_alive(p) for p in pids)
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """In the child before exec: SIGINT at its default, as a terminal's foreground command has it. A test
+    run started in the background of a non-interactive shell inherits SIGINT ignored, and Python then
+    installs no KeyboardInterrupt handler, so the command would run on to the end."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @linux_only
 def test_ctrl_c_stops_a_forked_run_at_once_without_half_written_shards(odometry_snippet, tmp_path):
     out = tmp_path / "o"
@@ -162,7 +169,8 @@ def test_ctrl_c_stops_a_forked_run_at_once_without_half_written_shards(odometry_
     proc = subprocess.Popen([sys.executable, "-m", "savo.cli", "prep", "--data-root", str(root), "--layout", "odometry",
                              "--out", str(out), "--split", "test", "--size", "416x128", "--workers", "2",
                              "--backend", "fork"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=dict(os.environ, SAVO_CONFIG=os.devnull))
+                            start_new_session=True, env=dict(os.environ, SAVO_CONFIG=os.devnull),
+                            preexec_fn=_sigint_as_in_a_terminal)
     deadline = time.time() + 60
     while not list(out.glob("shards/test/*.h5")) and time.time() < deadline:   # the first shard is done
         time.sleep(0.05)
