@@ -104,3 +104,13 @@ def test_png_round_trip(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["depth.png", "rgb.png"]  # no temp files left
     with pytest.raises(ValueError):
         kitti.write_png(tmp_path / "bad.png", np.zeros((4, 4, 3), np.float32))
+
+
+def test_a_gray_frame_becomes_three_equal_channels_and_rgb_passes_through():
+    gray = np.arange(7 * 9, dtype=np.uint8).reshape(9, 7).T   # not C-contiguous, asymmetric
+    rgb = kitti.as_rgb(gray)
+    assert rgb.shape == (7, 9, 3) and rgb.dtype == np.uint8
+    for c in range(3):
+        np.testing.assert_array_equal(rgb[..., c], gray)
+    colour = np.random.default_rng(0).integers(0, 256, (4, 5, 3), dtype=np.uint8)
+    assert kitti.as_rgb(colour) is colour
