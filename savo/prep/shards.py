@@ -12,10 +12,11 @@ final name is whole.
 from __future__ import annotations
 
 import errno
+import functools
 import hashlib
 import os
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
@@ -43,6 +44,57 @@ def disk_full_error(path: Path) -> DiskFullError:
 def temp_path(final: Path) -> Path:
     """Temporary name beside ``final`` that no reader mistakes for a shard."""
     return final.with_name(f".{final.name}{TEMP_MARK}{os.getpid()}")
+
+
+def half_candidates() -> Dict[str, Callable[[np.ndarray, np.ndarray], None]]:
+    """OpenCV's float32 → float16 conversions that this build may have, fastest first, as ``convert(src, dst)``.
+
+    OpenCV 4 has ``cv2.convertFp16`` (F16C; about 25x numpy's cast at 416x128x2; half floats as int16 bits).
+    OpenCV 5 dropped it, but its arithmetic writes ``CV_16F`` (``multiply`` by 1; about 3x numpy).
+    """
+    import cv2
+
+    def convert_fp16(src, dst):
+        cv2.convertFp16(src, dst=dst.view(np.int16))
+
+    def multiply(src, dst):
+        cv2.multiply(src, 1.0, dst=dst, dtype=cv2.CV_16F)
+
+    found = {"convertFp16": convert_fp16} if hasattr(cv2, "convertFp16") else {}
+    found["multiply"] = multiply
+    return found
+
+
+@functools.lru_cache(maxsize=1)
+def half_converter() -> Callable[[np.ndarray, np.ndarray], None]:
+    """The first of :func:`half_candidates` that runs here and rounds a probe exactly as numpy does
+    (nearest even; signed zeros, subnormals, overflow to infinity, NaN), else numpy's own cast."""
+    import cv2
+
+    probe = np.array([[1.0, -0.0, 1e-7, 0.1, 65519.0, 65520.0, -np.inf, np.nan]], np.float32)
+    with np.errstate(over="ignore"):
+        want = probe.astype(np.float16).view(np.uint16)
+    for convert in half_candidates().values():
+        out = np.zeros(probe.shape, np.float16)
+        try:
+            convert(probe, out)
+        except cv2.error:  # e.g. OpenCV 4's arithmetic has no CV_16F
+            continue
+        if np.array_equal(out.view(np.uint16), want):
+            return convert
+    return lambda src, dst: np.copyto(dst, src, casting="same_kind")
+
+
+def to_float16(src: np.ndarray, dst: np.ndarray) -> None:
+    """Write float32 ``src`` into the float16 array ``dst`` of the same shape, bit for bit as
+    ``src.astype(np.float16)`` (OpenCV's F16C conversion where it has one: the prep worker's flow)."""
+    if src.shape != dst.shape or dst.dtype != np.float16:
+        raise ValueError(f"cannot convert {src.shape} into a float16 array of {dst.shape} ({dst.dtype})")
+    src = np.ascontiguousarray(src, np.float32)
+    if src.ndim in (2, 3) and dst.flags.c_contiguous:  # one OpenCV image (H x W x C): converted in place
+        half_converter()(src, dst)
+    else:
+        np.copyto(dst, src, casting="same_kind")
 
 
 def sha256_file(path: Path) -> str:
@@ -104,7 +156,7 @@ class ShardWriter:
                              f"match the shard's {self._rgb_block.shape[1:]} / {self._flow_block.shape[1:]}")
         self._rgb_block[k] = rgb
         if flow is not None:
-            np.copyto(self._flow_block[self._flows_pending], flow, casting="same_kind")
+            to_float16(flow, self._flow_block[self._flows_pending])
             self._flows_pending += 1
         self._pending.append((frame, time, pose))
         self.n += 1
