@@ -178,25 +178,26 @@ def _start_output(config: PrepConfig, record: Dict[str, Any], chash: str, tasks:
 def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     """Turn the KITTI tree of ``config`` into shards under ``config.out``; see the module docstring."""
     from savo.extras import import_extra
+    from savo.prep.flow import load_backend
 
     start = time.perf_counter()
     # before anything is written: the dask backend's optional dependency
     distributed = import_extra("distributed", "dask", "--backend dask") if config.backend == "dask" else None
     config = replace(config, backend=resolve_backend(config.backend))
+    # the flow backend is looked up (entry points) before the workers fork, so that they inherit it found
+    backend = load_backend(config.flow, **config.flow_params)
     runner = TaskRunner(config)  # workers start now: their start-up overlaps the scan and the manifest below
     try:
-        return _prep(config, runner, distributed, progress, start)
+        return _prep(config, runner, backend, distributed, progress, start)
     finally:
         runner.close()
 
 
-def _prep(config: PrepConfig, runner: TaskRunner, distributed, progress: bool, start: float) -> PrepSummary:
+def _prep(config: PrepConfig, runner: TaskRunner, backend, distributed, progress: bool, start: float) -> PrepSummary:
     from tqdm import tqdm
 
-    from savo.prep.flow import load_backend
     from savo.prep.select import drive_name, select_streams
 
-    backend = load_backend(config.flow, **config.flow_params)
     record = config.record(backend.params)
     chash = config_hash(record)
     try:
