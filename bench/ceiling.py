@@ -23,7 +23,8 @@ translation turned by ``--turn`` degrees (rotation kept; four turns, left,
 right, up and down of the direction of motion, averaged; also the sideways
 and the vertical pair alone), over the pixels valid in all five warps; the
 table gives how much the turn raises the error (pairs that move at least
-0.1 m).
+0.1 m), and by bands of the target pixel's true depth, the share of the floor
+and of the raise that each band holds.
 
 This is not a method (it is given the true depth and starts at the truth) but a
 bound on what photometric self-supervision can resolve at a resolution: a pose
@@ -134,10 +135,16 @@ def turned(T: np.ndarray, degrees: float) -> list[np.ndarray]:
     return out
 
 
-def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: float = 0.1) -> tuple[float, list]:
+DEPTH_BANDS = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)   # m; sky (depth 0) counts as 1000 m
+
+
+def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: float = 0.1,
+                     by_depth: dict | None = None) -> tuple[float, list]:
     """(mean L1 with the true pose, [mean L1 with the translation turned left, right, up, down by
     ``degrees``]), grey levels (of 255), over the pixels that are valid, static and inside in all five
-    warps, pooled over the pairs that move at least ``min_step`` m."""
+    warps, pooled over the pairs that move at least ``min_step`` m. With ``by_depth`` (a dict), it is
+    filled per band of DEPTH_BANDS (the target pixel's true depth) with ``{"pixels", "floor", "turned"}``
+    sums, to show where the floor and the raise come from."""
     import torch
 
     from savo.geometry import inverse_warp
@@ -157,6 +164,14 @@ def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: f
             mask = mask * valid
         sums += [float((e * mask).sum()) for e in errs]
         count += float(mask.sum())
+        if by_depth is not None:
+            z = depth[i + 1:i + 2]
+            for lo, hi in zip(DEPTH_BANDS[:-1], DEPTH_BANDS[1:]):
+                m = mask * ((z >= lo) & (z < hi)).float()
+                band = by_depth.setdefault((lo, hi), {"pixels": 0.0, "floor": 0.0, "turned": 0.0})
+                band["pixels"] += float(m.sum())
+                band["floor"] += float((errs[0] * m).sum())
+                band["turned"] += float(sum((e * m).sum() for e in errs[1:])) / 4
     means = sums / max(count, 1.0)
     return float(means[0]), [float(m) for m in means[1:]]
 
@@ -220,7 +235,8 @@ def main() -> None:
     if args.intrinsics == "plain":  # what prep stored before shard format 2: the fine K scaled by 1/ss plainly
         ss = args.supersample
         K_fit = scale_intrinsics(scale_intrinsics(drive.K, ss, ss), 1 / ss, 1 / ss, "plain")
-    base, turns = turn_sensitivity(imgs, depths, K_fit, poses, static, args.turn)
+    bands: dict = {}
+    base, turns = turn_sensitivity(imgs, depths, K_fit, poses, static, args.turn, by_depth=bands)
     raise_all, raise_side, raise_up = (100 * (np.mean(t) / base - 1) for t in (turns, turns[:2], turns[2:]))
     fitted = fit_poses(imgs, depths, K_fit, poses, static, args.iters)
     t2 = time.perf_counter()
@@ -240,6 +256,22 @@ def main() -> None:
     print(f"| {size[0]}x{size[1]} | {direction_error_deg(fitted, true_rel):.2f} | {ceiling:.4f} | {mean:.4f} "
           f"| {zero:.4f} | {base:.3f} | {np.mean(turns):.3f} | {raise_all:+.1f} % ({raise_side:+.1f} %, "
           f"{raise_up:+.1f} %) |")
+    print_depth_bands(bands)
+
+
+def print_depth_bands(bands: dict) -> None:
+    """Where the L1 floor and the raise of the turned warps come from, by the target pixel's true depth."""
+    pix = sum(b["pixels"] for b in bands.values())
+    floor = sum(b["floor"] for b in bands.values())
+    rise = sum(b["turned"] - b["floor"] for b in bands.values())
+    print("| true depth (m) | pixels | share of the floor | share of the raise | raise within the band |")
+    print("|---|---|---|---|---|")
+    for (lo, hi), b in bands.items():
+        if b["pixels"] == 0:
+            continue
+        name = f"{lo:g}–{hi:g}" if np.isfinite(hi) else f"over {lo:g} (sky included)"
+        print(f"| {name} | {100 * b['pixels'] / pix:.1f} % | {100 * b['floor'] / floor:.1f} % "
+              f"| {100 * (b['turned'] - b['floor']) / rise:.1f} % | {100 * (b['turned'] / b['floor'] - 1):+.1f} % |")
 
 
 if __name__ == "__main__":
