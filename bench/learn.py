@@ -15,7 +15,7 @@
    (dense synthetic depth at the rendered size, KITTI's Garg crop by default
    as ``savo eval`` scores it, ``--crop none`` for every pixel, cap 80 m) and the
    5-frame snippet ATE (SfMLearner protocol) of the composed trajectory, the
-   direction error and the yaw gain of each step (savo.eval.pose), from
+   direction error, the yaw gain and the step-length jitter (savo.eval.pose), from
    the last checkpoint (the end of the budget). The held-out drives are
    rendered from another seed (other streets) and are longer
    (``--test-frames``, default 400), so that they hold curves and stops as
@@ -127,14 +127,15 @@ class Scorer:
     def score(self, label: str, predict) -> dict:
         """``predict(stream) -> (T_w_c N×4×4, depths or None)``; returns the table row."""
         from savo.eval.depth import evaluate_depth_maps, mean_rank_correlation
-        from savo.eval.pose import direction_error_deg, rotation_gain, snippet_ate
+        from savo.eval.pose import direction_error_deg, rotation_gain, snippet_ate, step_length_noise
 
-        ates, dirs, gains, gts_all, preds_all = [], [], [], [], []
+        ates, dirs, gains, jitters, gts_all, preds_all = [], [], [], [], [], []
         for name in self.names:
             poses, depths = predict(self.streams[name])
             ates.append(snippet_ate(self.gt_poses[name], poses, 5)[0])
             dirs.append(direction_error_deg(self.gt_poses[name], poses))
             gains.append(rotation_gain(self.gt_poses[name], poses)["gain"])
+            jitters.append(step_length_noise(self.gt_poses[name], poses))
             if depths is not None:
                 gts_all += self.gt_depths[name]
                 preds_all += list(depths)
@@ -143,7 +144,8 @@ class Scorer:
             depth = evaluate_depth_maps(gts_all, preds_all, crop=self.crop, max_depth=80.0)
             depth["spearman"] = mean_rank_correlation(gts_all, preds_all, crop=self.crop)
         return {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates],
-                "dir_err_deg": float(np.nanmean(dirs)), "yaw_gain_drives": [float(g) for g in gains], "depth": depth}
+                "dir_err_deg": float(np.nanmean(dirs)), "yaw_gain_drives": [float(g) for g in gains],
+                "length_noise_drives": [float(j) for j in jitters], "depth": depth}
 
 
 def reference_frames(stream, size):
@@ -311,11 +313,12 @@ def main() -> None:
             d = row["depth"]
             curve.append({"steps": steps, "train_seconds": seconds, "ate5": row["ate5"], "abs_rel": d["abs_rel"],
                           "a1": d["a1"], "spearman": d["spearman"], "dir_err_deg": row["dir_err_deg"],
-                          "yaw_gain_drives": row["yaw_gain_drives"]})
+                          "yaw_gain_drives": row["yaw_gain_drives"], "length_noise_drives": row["length_noise_drives"]})
             print(f"{preset}: {steps} steps in {seconds:.0f} s, 5-frame ATE {row['ate5']:.4f}, "
                   f"Abs Rel {d['abs_rel']:.3f}, δ<1.25 {d['a1']:.3f}, ρ {d['spearman']:+.2f}, "
                   f"direction {row['dir_err_deg']:.2f}°, yaw gain "
-                  f"{', '.join(f'{g:.2f}' for g in row['yaw_gain_drives'])}", flush=True)
+                  f"{', '.join(f'{g:.2f}' for g in row['yaw_gain_drives'])}, step-length jitter "
+                  f"{', '.join(f'{j:.3f}' for j in row['length_noise_drives'])}", flush=True)
         rows.append(row)
         budgets[preset] = {"steps": steps, "seconds": seconds, "curve": curve}
 
@@ -330,17 +333,21 @@ def main() -> None:
              "",
              f"Depth: {args.crop} crop, cap 80 m, per-image median scaling; ATE per held-out drive in brackets.",
              "",
-             "Yaw gain: slope of the predicted on the true yaw of each step (1 = turns learned in full), per drive.",
+             "Yaw gain: slope of the predicted on the true yaw of each step (1 = turns learned in full), per drive. "
+             "Step-length jitter: std of the step-to-step change of log(predicted / true step length), per drive "
+             "(0 = lengths right up to a slowly varying scale).",
              "",
-             "| method | 5-frame ATE (m) | direction (°) | yaw gain | Abs Rel | Sq Rel | RMSE | δ<1.25 | depth ρ |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| method | 5-frame ATE (m) | direction (°) | yaw gain | step-length jitter | Abs Rel | Sq Rel | RMSE | δ<1.25 "
+             "| depth ρ |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         d = r["depth"]
         cells = ([f"{d[k]:.3f}" for k in ("abs_rel", "sq_rel", "rmse", "a1")] + [f"{d['spearman']:+.2f}"]
                  if d else [""] * 5)
         per_drive = ", ".join(f"{a:.4f}" for a in r["ate5_drives"])
         gain = ", ".join("" if np.isnan(g) else f"{round(g, 2) + 0.0:.2f}" for g in r["yaw_gain_drives"])  # no "-0.00"
-        lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | {gain} | "
+        jitter = ", ".join("" if np.isnan(j) else f"{j:.3f}" for j in r["length_noise_drives"])
+        lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | {gain} | {jitter} | "
                      + " | ".join(cells) + " |")
     table = "\n".join(lines)
     print(table)

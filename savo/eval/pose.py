@@ -280,6 +280,29 @@ def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1)
     return float(np.degrees(np.median(np.arccos(np.clip(cos, -1.0, 1.0)))))
 
 
+def step_length_noise(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -> float:
+    """How much the predicted step lengths jump from one step to the next, relative to the true ones.
+
+    For each step t−1 → t (as in :func:`direction_error_deg`) the log ratio
+    ``r_t = log(|t_pred| / |t_true|)``; returns the standard deviation of
+    ``r_t − r_{t−1}`` over pairs of consecutive steps that both move more than
+    ``min_step`` metres. Scale-free and blind to a slowly drifting scale: 0 when
+    the predicted lengths are the true ones times any constant; 0.1 means the
+    length ratio jumps by about 10 % a step. Short-snippet ATE (5 frames) aligns
+    one scale per snippet, so this jitter is what it sees of the lengths.
+    NaN when fewer than two such pairs exist (or a predicted step has zero length).
+    """
+    gt, pred = check_pair(gt, pred)
+    lg = np.linalg.norm((np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, 3], axis=1)
+    lp = np.linalg.norm((np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, 3], axis=1)
+    moving = lg > min_step
+    pairs = moving[1:] & moving[:-1]
+    if pairs.sum() < 2 or np.any(lp[moving] <= 0):
+        return float("nan")
+    r = np.log(np.where(moving, lp, 1.0) / np.where(moving, lg, 1.0))
+    return float(np.std(np.diff(r)[pairs]))
+
+
 def _rotation_vectors(rot: np.ndarray) -> np.ndarray:
     """Axis-angle vectors (…, 3), radians, of (…, 3, 3) rotations with angles below π.
 

@@ -223,6 +223,29 @@ def test_direction_error_by_hand():
     assert np.isnan(direction_error_deg(drive([0.0, 0.0, 0.01]), gt))  # every true step is a stop
 
 
+def test_step_length_noise_by_hand():
+    """Known step lengths: a constant scale gives 0, alternating ±10 % gives the std of the jumps, stops are skipped."""
+    from savo.eval.pose import step_length_noise
+
+    def drive(lengths):
+        poses = [np.eye(4)]
+        for length in lengths:
+            poses.append(poses[-1] @ se3(rot_y(0.01), (0.0, 0.0, length)))
+        return np.stack(poses)
+
+    true = np.array([1.0, 1.2, 0.9, 1.1, 1.0, 0.8])
+    assert step_length_noise(drive(true), drive(0.37 * true)) == pytest.approx(0.0, abs=1e-12)
+    wobble = np.array([1.1, 0.9, 1.1, 0.9, 1.1, 0.9])  # log ratio alternates: jumps of ±log(1.1/0.9)
+    jumps = np.diff(np.log(wobble))
+    assert step_length_noise(drive(true), drive(true * wobble)) == pytest.approx(np.std(jumps))
+    stopped = true.copy()
+    stopped[3] = 0.0  # a stop: the pairs (2, 3) and (3, 4) are left out, whatever is predicted there
+    pred = true * wobble
+    pred[3] = 5.0
+    assert step_length_noise(drive(stopped), drive(pred)) == pytest.approx(np.std(jumps[[0, 1, 4]]))
+    assert np.isnan(step_length_noise(drive([0.0] * 6), drive(true)))
+
+
 def test_rotation_gain_by_hand():
     """Steps turning about the camera's y axis by known angles: gain, offset and correlation come back exactly."""
 
