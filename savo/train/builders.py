@@ -87,7 +87,8 @@ def seed_everything(seed: int) -> None:
 
 
 #: ModelConfig fields added after runs were written without them, with the value those runs used.
-LEGACY_MODEL_FIELDS = {"flow_norm": "batch", "critic_width": 1.0, "pose_disp_grad": True, "critic_norm": "none"}
+LEGACY_MODEL_FIELDS = {"flow_norm": "batch", "critic_width": 1.0, "pose_disp_grad": True, "critic_norm": "none",
+                       "pose_scale": "free"}
 
 
 def build_system(description: Dict[str, Any]) -> SavoSystem:

@@ -29,7 +29,7 @@ import torch
 
 from savo.errors import ConfigError
 from savo.geometry import compose, invert_se3, pose_vec_to_mat
-from savo.train.models import SfMDispNet, SfMPoseNet
+from savo.train.models import SfMDispNet, SfMPoseNet, scale_translation
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
 from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, chunks
 
@@ -47,13 +47,19 @@ class SnippetSystem(SavoSystem):
             raise ConfigError(f"the sfmlearner PoseNet was built for snippets of {self.cfg.seq_len} frames, "
                               f"got {n}; set seq_len to {n} or feed {self.cfg.seq_len}-frame windows.")
 
-    def snippet_poses(self, rgb: torch.Tensor, with_mask: bool = False
+    def snippet_poses(self, rgb: torch.Tensor, with_mask: bool = False, disp_c: Optional[torch.Tensor] = None
                       ) -> Tuple[torch.Tensor, torch.Tensor, Optional[List[torch.Tensor]]]:
-        """(consecutive ``T_{t−1,t}`` B×(L−1)×4×4, ``T_{s,c}`` B×S×4×4, masks or None) of a snippet B×L×3×H×W."""
+        """(consecutive ``T_{t−1,t}`` B×(L−1)×4×4, ``T_{s,c}`` B×S×4×4, masks or None) of a snippet B×L×3×H×W.
+
+        With ``ModelConfig.pose_scale = "depth"`` the translations are in units of the centre frame's
+        mean depth (:func:`savo.train.models.scale_translation`), from ``disp_c`` (B×1×H×W) or, when
+        not given, from a DispNet pass over the centre frame."""
         n = rgb.shape[1]
         c = n // 2
         src_idx = [i for i in range(n) if i != c]
         pose, masks = self.pose_net(rgb[:, c], rgb[:, src_idx], with_mask=with_mask)
+        if self.cfg.pose_scale == "depth":
+            pose = scale_translation(pose, disp_c if disp_c is not None else self.disp_net(rgb[:, c])[0])
         T_sc = pose_vec_to_mat(pose)  # B×S×4×4, T_{s,c}
         eye = torch.eye(4, dtype=T_sc.dtype, device=T_sc.device).expand(rgb.shape[0], 1, 4, 4)
         T_ic = torch.cat([T_sc[:, :c], eye, T_sc[:, c:]], 1)  # T_{i,c} for every frame i
@@ -75,7 +81,7 @@ class SnippetSystem(SavoSystem):
             disp_all = torch.cat([others[:, :c], disps[0][:, None], others[:, c:]], 1)
         else:
             disp_all = disps[0][:, None]
-        T_cons, T_sc, masks = self.snippet_poses(rgb, with_mask=True)
+        T_cons, T_sc, masks = self.snippet_poses(rgb, with_mask=True, disp_c=disps[0])
         targets = rgb[:, c:c + 1].expand(b, s, 3, h, w)
         rep = [d[:, None].expand(b, s, *d.shape[1:]).flatten(0, 1) for d in disps]
         masks_flat = [m.flatten(0, 1)[:, None] for m in masks] if masks is not None else None
@@ -107,13 +113,21 @@ class SnippetSystem(SavoSystem):
     def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16) -> StreamPrediction:
         """Centred snippets over the whole stream (module docstring); every frame's disparity on its own.
 
-        ``batch`` snippets go through PoseNet, and ``batch`` frames through DispNet, per pass.
+        ``batch`` snippets go through PoseNet, and ``batch`` frames through DispNet, per pass. With
+        ``pose_scale="depth"`` each snippet's translations take the centre frame's disparity of that pass.
         """
         images = [rgb for rgb, _ in frames]
         n, length = len(images), self.cfg.seq_len
         if n == 0:
             raise ValueError("predict_stream needs at least one frame")
         b = images[0].shape[0]
+        disp = None
+        if want_depth or self.cfg.pose_scale == "depth":
+            parts = []
+            for group in chunks([(x, None) for x in images], batch):
+                x = torch.stack([img for img, _ in group], 1)  # B×k×3×H×W
+                parts.append(self.disp_net(x.flatten(0, 1))[0].reshape(b, len(group), 1, *x.shape[-2:]))
+            disp = torch.cat(parts, 1)  # B×N×1×H×W
         padded = images + [images[-1]] * max(0, length - n)
         c = length // 2
         steps = []
@@ -121,18 +135,13 @@ class SnippetSystem(SavoSystem):
             targets = [t for t, _ in group]
             starts = [min(max(t - c, 0), len(padded) - length) for t in targets]
             snippets = torch.cat([torch.stack(padded[s:s + length], 1) for s in starts], 0)  # (k·B)×L×3×H×W
-            T_cons = self.snippet_poses(snippets)[0].reshape(len(targets), b, length - 1, 4, 4)
+            disp_c = (torch.cat([disp[:, min(s + c, n - 1)] for s in starts], 0)
+                      if self.cfg.pose_scale == "depth" else None)
+            T_cons = self.snippet_poses(snippets, disp_c=disp_c)[0].reshape(len(targets), b, length - 1, 4, 4)
             picked = [T_cons[i, :, t - 1 - s] for i, (t, s) in enumerate(zip(targets, starts))]
             steps.append(torch.stack(picked, 1).float().cpu())
         T_all = torch.cat(steps, 1) if steps else torch.zeros(b, 0, 4, 4)
-        disp = None
-        if want_depth:
-            parts = []
-            for group in chunks([(x, None) for x in images], batch):
-                x = torch.stack([img for img, _ in group], 1)  # B×k×3×H×W
-                parts.append(self.disp_net(x.flatten(0, 1))[0].reshape(b, len(group), *x.shape[-2:]).float().cpu())
-            disp = torch.cat(parts, 1)
-        return StreamPrediction(T_all, disp)
+        return StreamPrediction(T_all, disp[:, :, 0].float().cpu() if want_depth else None)
 
     @torch.no_grad()
     def first_frame_disparity(self, rgb: torch.Tensor) -> torch.Tensor:

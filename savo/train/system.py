@@ -45,7 +45,7 @@ from savo.errors import ConfigError
 from savo.geometry import subpixel_shift
 from savo.intrinsics import INTRINSICS_RULES
 from savo.train import losses as L
-from savo.train.models import PatchGAN, WGANCritic
+from savo.train.models import POSE_SCALINGS, PatchGAN, WGANCritic
 from savo.train.models.common import FEATURE_NORMS, INPUT_NORMS
 from savo.train.presets import Preset, get_preset
 
@@ -66,6 +66,7 @@ class ModelConfig:
     flow_norm: str = "none"             # flow encoder's normalisation: none | batch (the paper's) | group
     pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
     pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
+    pose_scale: str = "free"            # PoseNet's translation: free (SfMLearner) | depth: in units of the target's mean depth
     critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
     critic_norm: str = "batch"          # the WGAN critic's normalisation: batch | group | none (docs/model.md)
 
@@ -87,6 +88,8 @@ class ModelConfig:
             raise ConfigError(f"critic_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.critic_norm!r}.")
         if self.flow_norm not in FEATURE_NORMS:
             raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
+        if self.pose_scale not in POSE_SCALINGS:
+            raise ConfigError(f"pose_scale must be one of {', '.join(POSE_SCALINGS)}, got {self.pose_scale!r}.")
         if self.input_norm not in INPUT_NORMS:
             raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
 

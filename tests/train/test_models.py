@@ -280,3 +280,60 @@ def test_posenet_reads_the_disparity_detached_unless_a_run_recorded_otherwise():
     assert build_system({"preset": {"name": "full"}, "model_config": recorded}).pose_net.disp_grad is True
     unrecorded = {k: v for k, v in recorded.items() if k != "pose_disp_grad"}  # the coupling was the only behaviour
     assert build_system({"preset": {"name": "full"}, "model_config": unrecorded}).pose_net.disp_grad is True
+
+
+def test_scale_translation_divides_the_translation_by_the_mean_disparity():
+    from savo.train.models import scale_translation
+
+    pose = torch.tensor([[1.0, -2.0, 4.0, 0.1, -0.2, 0.3], [0.5, 0.5, 0.5, 0.0, 0.0, 0.0]])
+    disp = torch.stack([torch.full((1, 2, 3), 0.25), torch.tensor([[[1.0, 3.0, 2.0], [2.0, 2.0, 2.0]]])])
+    out = scale_translation(pose, disp)  # mean disparities 0.25 and 2.0 → factors 4 and 0.5
+    expected = torch.tensor([[4.0, -8.0, 16.0, 0.1, -0.2, 0.3], [0.25, 0.25, 0.25, 0.0, 0.0, 0.0]])
+    torch.testing.assert_close(out, expected, rtol=0, atol=1e-7)
+    snippet = scale_translation(pose[:, None].expand(2, 3, 6), disp)  # B×S×6: one factor per batch item
+    torch.testing.assert_close(snippet, expected[:, None].expand(2, 3, 6), rtol=0, atol=1e-7)
+    with pytest.raises(ConfigError, match="pose_scale"):
+        ModelConfig(pose_scale="metric")
+
+
+@pytest.mark.parametrize("name", ["sfmlearner", "full"])
+def test_depth_scaled_poses_make_the_view_synthesis_blind_to_the_disparity_scale(name):
+    """With pose_scale=depth, DispNet's output times 3 gives the same warp (translation / 3), and the same
+    photometric and smoothness terms; with SfMLearner's free translation it does not."""
+    batch = _batch(2, 3, 64, 32, seed=3)
+    terms = {}
+    for scaling in ("free", "depth"):
+        torch.manual_seed(0)
+        system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale=scaling))
+        with torch.no_grad():
+            plain = compute_losses(system, batch, LossWeights())
+            forward = system.disp_net.forward
+            system.disp_net.forward = lambda *a, **k: [3.0 * d for d in forward(*a, **k)]
+            tripled = compute_losses(system, batch, LossWeights())
+        terms[scaling] = (plain, tripled)
+    plain, tripled = terms["depth"]
+    for key in ("photometric", "smooth", "mask_reg"):
+        torch.testing.assert_close(tripled.terms[key], plain.terms[key], rtol=1e-4, atol=1e-6)
+    t_plain, t_tripled = plain.preds["T_src_tgt"][..., :3, 3], tripled.preds["T_src_tgt"][..., :3, 3]
+    torch.testing.assert_close(t_tripled, t_plain / 3.0, rtol=1e-4, atol=1e-7)
+    torch.testing.assert_close(tripled.preds["T_src_tgt"][..., :3, :3], plain.preds["T_src_tgt"][..., :3, :3])
+    free_plain, free_tripled = terms["free"]
+    assert abs(float(free_tripled.terms["photometric"]) - float(free_plain.terms["photometric"])) > 1e-4
+
+
+def test_depth_scaled_poses_stream_as_they_train():
+    """predict_stream with pose_scale=depth gives each step the translation of the training pass."""
+    from savo.train.system import compute_losses
+
+    for name in ("sfmlearner", "full"):
+        torch.manual_seed(1)
+        system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale="depth")).eval()
+        batch = _batch(1, 3, 64, 32, seed=5)
+        with torch.no_grad():
+            trained = compute_losses(system, batch, LossWeights()).preds["T_src_tgt"][0]
+            frames = [(batch["rgb"][:, i], batch["flow"][:, i - 1] if i else None) for i in range(3)]
+            streamed = system.predict_stream(frames, batch=2).T_src_tgt[0]
+        if name == "sfmlearner":  # the stream reads step t−1 → t off the snippet centred on t: step 0 is the pass's
+            torch.testing.assert_close(streamed[0], trained[0], rtol=1e-4, atol=1e-6)
+        else:
+            torch.testing.assert_close(streamed, trained, rtol=1e-4, atol=1e-6)

@@ -3,7 +3,7 @@
 from .disc import PatchGAN, WGANCritic
 from .disp import DispNet, SfMDispNet
 from .flow import FlowEncoder, SequenceModel
-from .pose import PoseNet, SfMPoseNet
+from .pose import POSE_SCALINGS, PoseNet, SfMPoseNet, scale_translation
 
 __all__ = ["FlowEncoder", "SequenceModel", "DispNet", "PoseNet", "WGANCritic", "PatchGAN",
            "SfMDispNet", "SfMPoseNet"]

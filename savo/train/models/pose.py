@@ -20,6 +20,21 @@ POSE_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
 POSE_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 MASK_UP_CHANNELS = (256, 128, 64, 32, 16)
 POSE_SCALE = 0.01
+POSE_SCALINGS = ("free", "depth")
+
+
+def scale_translation(pose: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
+    """Pose vectors ``pose`` (B×6 or B×S×6) with the translation put in units of the target's mean depth.
+
+    The network's translation is multiplied by ``1 / mean(disp)`` of each image of ``disp``
+    (B×1×H×W, the target's disparity): the warp then depends on ``t / Z`` only through the
+    scale-free ``disp / mean(disp)``, so PoseNet predicts the motion relative to the scene it
+    sees and the step length follows DispNet's scale of that frame, which the network cannot
+    see (docs/learning.md, "Step length").
+    """
+    inv_mean = 1.0 / disp.mean(dim=(1, 2, 3)).clamp_min(1e-6)  # B
+    factor = inv_mean.view(-1, *([1] * (pose.dim() - 1)))
+    return torch.cat([pose[..., :3] * factor, pose[..., 3:]], -1)
 
 
 class _PoseExpBackbone(nn.Module):
@@ -74,29 +89,37 @@ class PoseNet(nn.Module):
     network, so the pose does not depend on the (arbitrary) depth scale; with
     ``disp_grad=False`` it is detached there, so DispNet learns only from the
     warp and the smoothness, never from what helps PoseNet. With
-    ``disp_input=False`` the network sees the two frames only (6 channels) and
-    ``disp`` is ignored.
+    ``disp_input=False`` the network sees the two frames only (6 channels).
+    With ``scaling="depth"`` the translation is in units of the current frame's mean
+    depth (:func:`scale_translation`; the disparity passes undetached there, since the
+    warp is then invariant to its scale); ``"free"`` (SfMLearner's) leaves it as predicted.
     """
 
     def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none",
-                 disp_grad: bool = False, disp_input: bool = True) -> None:
+                 disp_grad: bool = False, disp_input: bool = True, scaling: str = "free") -> None:
         super().__init__()
+        if scaling not in POSE_SCALINGS:
+            raise ValueError(f"pose scaling must be one of {', '.join(POSE_SCALINGS)}, got {scaling!r}")
         self.input_norm = input_norm
         self.disp_grad = disp_grad
         self.disp_input = disp_input
+        self.scaling = scaling
         self.net = _PoseExpBackbone(7 if disp_input else 6, 1, width_mult, explainability)
 
     def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
-        prev, cur = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
-        if not self.disp_input:
-            pose, masks = self.net(torch.cat([prev, cur], 1), with_mask)
-            return pose[:, 0], masks
-        if not self.disp_grad:  # depth enters as an input only; no pose gradient reaches DispNet through it
-            disp = disp.detach()
-        disp_n = disp / disp.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
-        pose, masks = self.net(torch.cat([prev, cur, disp_n], 1), with_mask)
-        return pose[:, 0], masks
+        prev_n, cur_n = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
+        if self.disp_input:
+            # depth enters as an input only; without disp_grad no pose gradient reaches DispNet through it
+            d_in = disp if self.disp_grad else disp.detach()
+            disp_n = d_in / d_in.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
+            pose, masks = self.net(torch.cat([prev_n, cur_n, disp_n], 1), with_mask)
+        else:
+            pose, masks = self.net(torch.cat([prev_n, cur_n], 1), with_mask)
+        pose = pose[:, 0]
+        if self.scaling == "depth":
+            pose = scale_translation(pose, disp)
+        return pose, masks
 
 
 class SfMPoseNet(nn.Module):
