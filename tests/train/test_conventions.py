@@ -78,7 +78,9 @@ def _yaw(deg: float) -> np.ndarray:
 
 def _loss(pair, preset: str, T_src_tgt: np.ndarray, weights: LossWeights):
     """(photometric term, median per-pixel error of the warped source) of compute_losses with the given pose."""
-    system = SavoSystem(preset, ModelConfig(width_mult=0.25, size=SIZE, seq_len=2, scales=1, explainability=False))
+    # the given pose is metric, as the true disparity: PoseNet's free translation (no rescaling by the mean depth)
+    system = SavoSystem(preset, ModelConfig(width_mult=0.25, size=SIZE, seq_len=2, scales=1, explainability=False,
+                                            pose_scale="free"))
     system.disp_net = TrueDisparity(pair["disp"])
     system.pose_net = FixedPose(mat_to_pose_vec(torch.from_numpy(T_src_tgt).float()[None]), preset == "sfmlearner")
     batch = {"rgb": pair["rgb"], "flow": torch.zeros(1, 1, 2, SIZE[1], SIZE[0]), "K": pair["K"]}
