@@ -30,7 +30,7 @@ def scale_translation(pose: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
     (B×1×H×W, the target's disparity): the warp then depends on ``t / Z`` only through the
     scale-free ``disp / mean(disp)``, so PoseNet predicts the motion relative to the scene it
     sees and the step length follows DispNet's scale of that frame, which the network cannot
-    see (docs/learning.md, "Step length").
+    see (docs/learning.md, "Step length and the scale PoseNet cannot see").
     """
     inv_mean = 1.0 / disp.mean(dim=(1, 2, 3)).clamp_min(1e-6)  # B
     factor = inv_mean.view(-1, *([1] * (pose.dim() - 1)))
