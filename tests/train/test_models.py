@@ -337,3 +337,16 @@ def test_depth_scaled_poses_stream_as_they_train():
             torch.testing.assert_close(streamed[0], trained[0], rtol=1e-4, atol=1e-6)
         else:
             torch.testing.assert_close(streamed, trained, rtol=1e-4, atol=1e-6)
+
+
+def test_runs_written_before_pose_scale_rebuild_with_the_free_translation():
+    from savo.train.builders import build_system
+
+    for name in ("sfmlearner", "full"):
+        assert SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).cfg.pose_scale == "depth"
+        recorded = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
+                    if k != "pose_scale"}  # a run written before the option existed trained with the free scale
+        old = build_system({"preset": {"name": name}, "model_config": recorded})
+        assert old.cfg.pose_scale == "free"
+        if name == "full":
+            assert old.pose_net.scaling == "free"
