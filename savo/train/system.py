@@ -66,7 +66,7 @@ class ModelConfig:
     flow_norm: str = "none"             # flow encoder's normalisation: none | batch (the paper's) | group
     pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
     pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
-    pose_scale: str = "depth"           # PoseNet's translation: depth: in units of the target's mean depth | free (SfMLearner)
+    pose_scale: str = "free"            # PoseNet's translation: free (SfMLearner) | depth: in units of the target's mean depth
     critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
     critic_norm: str = "batch"          # the WGAN critic's normalisation: batch | group | none (docs/model.md)
 

@@ -343,10 +343,12 @@ def test_runs_written_before_pose_scale_rebuild_with_the_free_translation():
     from savo.train.builders import build_system
 
     for name in ("sfmlearner", "full"):
-        assert SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).cfg.pose_scale == "depth"
-        recorded = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
+        recorded = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3,
+                                                      pose_scale="depth")).items()
                     if k != "pose_scale"}  # a run written before the option existed trained with the free scale
         old = build_system({"preset": {"name": name}, "model_config": recorded})
         assert old.cfg.pose_scale == "free"
+        assert build_system({"preset": {"name": name}, "model_config": {**recorded, "pose_scale": "depth"}}
+                            ).cfg.pose_scale == "depth"
         if name == "full":
             assert old.pose_net.scaling == "free"

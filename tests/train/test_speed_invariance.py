@@ -43,11 +43,9 @@ def _system(preset, n):
     # BEFORE's WGAN critic had no normalisation; the default since (model.critic_norm=batch, with the
     # normalisation's scale and shift free of the weight clipping) moves the WGAN presets' gan term on
     # purpose (tests/train/test_losses.py: a clipped critic without it cannot learn), so the speed
-    # check keeps the network BEFORE was computed with; likewise PoseNet's free translation (the
-    # default since 2026-12-17 is model.pose_scale=depth: docs/learning.md "Step length")
+    # check keeps the network BEFORE was computed with
     torch.manual_seed(0)
-    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none",
-                                          pose_scale="free")).train()
+    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none")).train()
 
 
 def _terms(system, batch):

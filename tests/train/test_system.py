@@ -37,10 +37,7 @@ def test_a_few_steps_reduce_the_photometric_loss(plane, name):
     opt = torch.optim.Adam(system.generator_parameters(), lr=1e-3)
     d_opt = torch.optim.Adam(system.discriminator.parameters(), lr=1e-4) if system.discriminator else None
     history = []
-    # Adam's first steps raise the error before it falls; with PoseNet's translation in units of the mean
-    # depth (model.pose_scale=depth, the default) the WGAN presets take about 4 steps longer to turn on this
-    # batch (photometric 0.0367 → 0.046 at step 4 → 0.026 at step 16), so the budget is 20 steps, not 12
-    for _ in range(20):
+    for _ in range(12):
         out = compute_losses(system, batch, weights)
         history.append(float(out.terms["photometric"]))
         opt.zero_grad()
