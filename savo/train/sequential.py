@@ -39,7 +39,7 @@ import torch
 from savo.errors import ConfigError
 from savo.geometry import invert_se3, pose_vec_to_mat
 from savo.train import losses as L
-from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel
+from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel, in_depth_units
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
 from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, chunks
 
@@ -135,10 +135,17 @@ class SequentialSystem(SavoSystem):
             src_i += list(range(0, n - k))
             tgt_i += list(range(k, n))
             composed.append(L.compose_chain(T_cons, starts, k))  # B×(L−k)×4×4
+        disp_tgt = disp[:, [t - first for t in tgt_i]]  # B×P×1×H×W
         direct, _ = self.pose_net(rgb[:, src_i].flatten(0, 1), rgb[:, tgt_i].flatten(0, 1),
-                                  disp[:, [t - first for t in tgt_i]].flatten(0, 1), with_mask=False)
+                                  disp_tgt.flatten(0, 1), with_mask=False)
         T_direct = pose_vec_to_mat(direct).reshape(rgb.shape[0], len(src_i), 4, 4)
-        return L.trajectory_loss(T_direct, torch.cat(composed, 1), weights.trajectory_detach)
+        T_composed = torch.cat(composed, 1)
+        if self.cfg.pose_scale == "depth":
+            # compare translations in units of the target's mean depth: the term is then as blind to
+            # DispNet's scale as the warp, so nothing pulls that scale (unanchored) towards DispNet's floor
+            m = disp_tgt.mean(dim=(2, 3, 4))  # B×P
+            T_direct, T_composed = in_depth_units(T_direct, m), in_depth_units(T_composed, m)
+        return L.trajectory_loss(T_direct, T_composed, weights.trajectory_detach)
 
     # --------------------------------------------------------------- streaming
     def _code(self, flow: Optional[torch.Tensor], state: Dict[str, Any], like: torch.Tensor) -> torch.Tensor:

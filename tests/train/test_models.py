@@ -352,3 +352,23 @@ def test_runs_written_before_pose_scale_rebuild_with_the_free_translation():
                             ).cfg.pose_scale == "depth"
         if name == "full":
             assert old.pose_net.scaling == "free"
+
+
+def test_depth_scaled_trajectory_term_is_blind_to_the_disparity_scale():
+    """With pose_scale=depth the trajectory term compares translations in units of the target's mean depth:
+    DispNet's output times 3 leaves it unchanged, so it cannot pull DispNet's (otherwise unanchored) scale."""
+    batch = _batch(2, 5, 64, 32, seed=4)
+    values = {}
+    for scaling in ("free", "depth"):
+        torch.manual_seed(0)
+        system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5, pose_scale=scaling))
+        with torch.no_grad():
+            plain = compute_losses(system, batch, LossWeights()).terms["trajectory"]
+            forward = system.disp_net.forward
+            system.disp_net.forward = lambda *a, **k: [3.0 * d for d in forward(*a, **k)]
+            tripled = compute_losses(system, batch, LossWeights()).terms["trajectory"]
+        values[scaling] = (float(plain), float(tripled))
+    assert values["depth"][1] == pytest.approx(values["depth"][0], rel=1e-4)
+    assert values["depth"][0] > 0
+    # SfMLearner's free translation never sees the scale: PoseNet reads the disparity divided by its mean
+    assert values["free"][1] == pytest.approx(values["free"][0], rel=1e-4)

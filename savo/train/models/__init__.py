@@ -3,7 +3,7 @@
 from .disc import PatchGAN, WGANCritic
 from .disp import DispNet, SfMDispNet
 from .flow import FlowEncoder, SequenceModel
-from .pose import POSE_SCALINGS, PoseNet, SfMPoseNet, scale_translation
+from .pose import POSE_SCALINGS, PoseNet, SfMPoseNet, in_depth_units, scale_translation
 
 __all__ = ["FlowEncoder", "SequenceModel", "DispNet", "PoseNet", "WGANCritic", "PatchGAN",
            "SfMDispNet", "SfMPoseNet"]

@@ -37,6 +37,17 @@ def scale_translation(pose: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
     return torch.cat([pose[..., :3] * factor, pose[..., 3:]], -1)
 
 
+def in_depth_units(T: torch.Tensor, mean_disp: torch.Tensor) -> torch.Tensor:
+    """Transforms ``T`` (…×4×4) with the translation multiplied by ``mean_disp`` (…): in units of the mean depth.
+
+    Undoes :func:`scale_translation` in value and in gradient: a translation ``t_n / m`` comes back
+    as ``t_n``, with no gradient through ``m``.
+    """
+    out = T.clone()
+    out[..., :3, 3] = T[..., :3, 3] * mean_disp[..., None]
+    return out
+
+
 class _PoseExpBackbone(nn.Module):
     """7 stride-2 convs + pose head (``n_poses`` × 6) + optional mask decoder (``n_poses`` channels)."""
 
