@@ -100,13 +100,17 @@ class SnippetSystem(SavoSystem):
                      state: Dict[str, Any]) -> Tuple[torch.Tensor, torch.Tensor, Dict[str, Any]]:
         """One frame: the snippet of the last L frames ending here (``state["frames"]``); see the module docstring."""
         state = dict(state)
-        frames = ((state.get("frames") or []) + [rgb])[-self.cfg.seq_len:]
-        state["frames"] = frames
+        length = self.cfg.seq_len
         disp = self.disp_net(rgb)[0]
+        frames = ((state.get("frames") or []) + [rgb])[-length:]
+        disps = ((state.get("disps") or []) + [disp])[-length:]  # kept so no frame goes through DispNet twice
+        state["frames"], state["disps"] = frames, disps
         if len(frames) == 1:
             return disp, torch.eye(4, dtype=rgb.dtype, device=rgb.device).expand(rgb.shape[0], 4, 4).clone(), state
-        padded = [frames[0]] * (self.cfg.seq_len - len(frames)) + frames
-        T_all = self.snippet_poses(torch.stack(padded, 1))[0]
+        pad = length - len(frames)
+        padded = [frames[0]] * pad + frames
+        disp_c = ([disps[0]] * pad + disps)[length // 2] if self.cfg.pose_scale == "depth" else None
+        T_all = self.snippet_poses(torch.stack(padded, 1), disp_c=disp_c)[0]
         return disp, T_all[:, -1], state
 
     @torch.no_grad()

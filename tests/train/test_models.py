@@ -339,6 +339,28 @@ def test_depth_scaled_poses_stream_as_they_train():
             torch.testing.assert_close(streamed, trained, rtol=1e-4, atol=1e-6)
 
 
+def test_depth_scaled_streaming_steps_run_dispnet_once_a_frame():
+    """sfmlearner's predict_step with pose_scale=depth reuses the disparities it keeps beside the frames:
+    one DispNet pass a frame, and the poses of snippet passes that run DispNet on their centre themselves."""
+    torch.manual_seed(2)
+    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale="depth")).eval()
+    rgb = _batch(1, 5, 64, 32, seed=7)["rgb"]
+    calls = []
+    hook = system.disp_net.register_forward_hook(lambda *_: calls.append(1))
+    state, steps = system.init_state(), []
+    with torch.no_grad():
+        for i in range(5):
+            _, T, state = system.predict_step(rgb[:, i - 1] if i else None, rgb[:, i], None, state)
+            steps.append(T)
+    hook.remove()
+    assert len(calls) == 5
+    with torch.no_grad():
+        for i in range(1, 5):  # the causal snippet ending at frame i, its first frame repeated while short
+            idx = [max(j, 0) for j in range(i - 2, i + 1)]
+            expected = system.snippet_poses(rgb[:, idx])[0][:, -1]
+            torch.testing.assert_close(steps[i], expected, rtol=1e-5, atol=1e-6)
+
+
 def test_runs_written_before_pose_scale_rebuild_with_the_free_translation():
     from savo.train.builders import build_system
 
