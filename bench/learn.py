@@ -1,6 +1,8 @@
 """Benchmark learning: train presets on synthetic drives for a fixed CPU budget, score held-out drives.
 
 1. ``savo synth`` renders ``--train-drives`` odometry sequences of ``--seed``
+   (spread over the worlds ``--seed`` … ``--seed`` + ``--train-worlds`` − 1
+   when ``--train-worlds`` > 1, drives numbered in that order)
    and ``--test-drives`` of ``--seed`` + 1000 (dense depth and poses beside
    them) at ``--supersample`` times the training size; the training ones are
    prepped into shards at ``--size`` (``savo prep``: INTER_AREA resize, so each
@@ -27,7 +29,8 @@
    every pixel at the image's median depth).
 
     python bench/learn.py [--out bench_learn] [--minutes 10] [--chunks 1] [--presets sfmlearner,full]
-                          [--train-drives 20] [--test-drives 2] [--frames 150] [--test-frames 400] [--size 128x64]
+                          [--train-drives 20] [--train-worlds 1] [--test-drives 2] [--frames 150]
+                          [--test-frames 400] [--size 128x64]
                           [--supersample 3] [--width-mult 0.5] [--crop garg] [--batch 4] [--threads 2] [--seq-len 5]
                           [--sfm-seq-len 3] [--set KEY=VALUE ...]
 
@@ -43,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -107,6 +111,36 @@ def plot_curves(budgets, rows, path: Path) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
+
+
+def render_training_drives(synth: Path, worlds: list, per_world: int, frames: int, size, workers: int) -> None:
+    """Render ``per_world`` odometry drives of each world seed into ``synth`` (sequences numbered in order).
+
+    With one world this is ``savo synth`` itself. With several, each world is rendered on its own and its
+    sequences and poses are renamed into place; ``synth`` appears whole or not at all (``worlds.json``
+    records the seeds)."""
+    from savo.synth import synthesize
+
+    if len(worlds) == 1:
+        synthesize(out=synth, layout="odometry", drives=per_world, frames=frames, size=size,
+                   seed=worlds[0], workers=workers, progress=False)
+        return
+    partial = synth.with_name(synth.name + ".partial")
+    if partial.exists():
+        shutil.rmtree(partial)
+    (partial / "sequences").mkdir(parents=True)
+    (partial / "poses").mkdir()
+    for k, seed in enumerate(worlds):
+        world = partial / f"world_{seed}"
+        synthesize(out=world, layout="odometry", drives=per_world, frames=frames, size=size,
+                   seed=seed, workers=workers, progress=False)
+        for d in range(per_world):
+            name = f"{k * per_world + d:02d}"
+            (world / "sequences" / f"{d:02d}").rename(partial / "sequences" / name)
+            (world / "poses" / f"{d:02d}.txt").rename(partial / "poses" / f"{name}.txt")
+        shutil.rmtree(world)
+    (partial / "worlds.json").write_text(json.dumps(worlds))
+    partial.rename(synth)
 
 
 class Scorer:
@@ -235,6 +269,9 @@ def main() -> None:
     ap.add_argument("--presets", default="sfmlearner,full",
                     help="savo presets, and 'reference' for bench/sfm_reference.py's independent SfMLearner")
     ap.add_argument("--train-drives", type=int, default=20)
+    ap.add_argument("--train-worlds", type=int, default=1,
+                    help="spread the training drives over this many worlds (seeds --seed, --seed + 1, ...; "
+                         "must divide --train-drives)")
     ap.add_argument("--test-drives", type=int, default=2)
     ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
     ap.add_argument("--test-frames", type=int, default=400,
@@ -260,6 +297,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.chunks < 1 or args.supersample < 1 or (args.steps is not None and args.steps < 1):
         ap.error("--chunks, --supersample and --steps must be positive integers")
+    if not 1 <= args.train_worlds <= min(args.train_drives, 999) or args.train_drives % args.train_worlds:
+        ap.error(f"--train-worlds must divide --train-drives ({args.train_drives}) and stay below 1000 "
+                 f"(the held-out world is --seed + 1000), got {args.train_worlds}")
     if args.minutes is None and args.steps is None:
         args.minutes = 10.0
 
@@ -276,9 +316,13 @@ def main() -> None:
     size = tuple(int(v) for v in args.size.split("x"))
     render_size = (size[0] * args.supersample, size[1] * args.supersample)
     synth, synth_test, cache = data / "synth", data / "synth_test", data / "cache"
+    worlds = list(range(args.seed, args.seed + args.train_worlds))
     if not (synth / "sequences").is_dir():
-        synthesize(out=synth, layout="odometry", drives=args.train_drives, frames=args.frames, size=render_size,
-                   seed=args.seed, workers=args.threads, progress=False)
+        render_training_drives(synth, worlds, args.train_drives // len(worlds), args.frames, render_size, args.threads)
+    recorded = json.loads((synth / "worlds.json").read_text()) if (synth / "worlds.json").is_file() else [args.seed]
+    if recorded != worlds:
+        ap.error(f"{synth} holds training drives of the worlds {recorded}, not {worlds}: "
+                 "pass the --seed and --train-worlds it was rendered with, or another --data")
     if not (synth_test / "sequences").is_dir():  # another seed: other streets, never seen in training
         synthesize(out=synth_test, layout="odometry", drives=args.test_drives, frames=args.test_frames,
                    size=render_size, seed=args.seed + 1000, workers=args.threads, progress=False)
@@ -325,7 +369,8 @@ def main() -> None:
     budget_text = (f"{args.steps} steps" if args.steps else f"{args.minutes:g} min") + " per preset"
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}, rendered at "
-             f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of seed {args.seed} "
+             f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of "
+             f"{'seed ' + str(args.seed) if len(worlds) == 1 else f'seeds {worlds[0]}–{worlds[-1]}, {len(train_names) // len(worlds)} each'} "
              f"({args.frames} frames each); {budget_text} on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
              f"({args.sfm_seq_len} for sfmlearner and the reference)" + (f", {' '.join(args.set)}" if args.set else "")

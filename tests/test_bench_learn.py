@@ -1,0 +1,38 @@
+"""bench/learn.py's training drives from several worlds: each sequence is the drive of its world, renamed."""
+
+from __future__ import annotations
+
+import filecmp
+import importlib.util
+import json
+from pathlib import Path
+
+from savo.synth import synthesize
+
+BENCH = Path(__file__).resolve().parent.parent / "bench" / "learn.py"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_learn", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_training_drives_of_two_worlds_are_those_worlds_drives_in_order(tmp_path):
+    synth = tmp_path / "synth"
+    _bench().render_training_drives(synth, [3, 4], 2, 3, (64, 32), 1)
+    assert sorted(p.name for p in (synth / "sequences").iterdir()) == ["00", "01", "02", "03"]
+    assert json.loads((synth / "worlds.json").read_text()) == [3, 4]
+    assert not (tmp_path / "synth.partial").exists()
+    alone = tmp_path / "world4"
+    synthesize(out=alone, layout="odometry", drives=2, frames=3, size=(64, 32), seed=4, progress=False)
+    for drive, name in (("00", "02"), ("01", "03")):  # world 4's drives follow world 3's
+        assert filecmp.cmp(alone / "poses" / f"{drive}.txt", synth / "poses" / f"{name}.txt", shallow=False)
+        for frame in ("000000.png", "000002.png"):
+            assert filecmp.cmp(alone / "sequences" / drive / "image_2" / frame,
+                               synth / "sequences" / name / "image_2" / frame, shallow=False)
+    other = tmp_path / "world3"
+    synthesize(out=other, layout="odometry", drives=1, frames=3, size=(64, 32), seed=3, progress=False)
+    assert filecmp.cmp(other / "poses" / "00.txt", synth / "poses" / "00.txt", shallow=False)
+    assert not filecmp.cmp(alone / "poses" / "00.txt", synth / "poses" / "00.txt", shallow=False)
