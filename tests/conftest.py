@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
 from pathlib import Path
@@ -58,3 +59,15 @@ def no_user_settings(monkeypatch):
     for var in ("SAVO_KITTI_RAW", "SAVO_KITTI_ODOMETRY"):
         monkeypatch.delenv(var, raising=False)
     monkeypatch.setenv("SAVO_CONFIG", os.devnull)
+
+
+@pytest.fixture
+def bench_script():
+    """``bench_script("gpu")``: bench/gpu.py loaded as a module (bench/ is not a package)."""
+    def load(name: str):
+        path = Path(__file__).resolve().parent.parent / "bench" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    return load

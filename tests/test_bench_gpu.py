@@ -2,27 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
 torch = pytest.importorskip("torch")
 
-BENCH = Path(__file__).resolve().parent.parent / "bench" / "gpu.py"
 
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_gpu", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_tiny_cpu_run_writes_every_figure(tmp_path, capsys, one_torch_thread):
+def test_tiny_cpu_run_writes_every_figure(tmp_path, capsys, one_torch_thread, bench_script):
     out = tmp_path / "gpu.json"
-    assert _bench().main(["--device", "cpu", "--tiny", "--threads", "1", "--out", str(out)]) == 0
+    assert bench_script("gpu").main(["--device", "cpu", "--tiny", "--threads", "1", "--out", str(out)]) == 0
     result = json.loads(out.read_text())
     for key in ("device", "device_name", "torch", "size", "width_mult", "threads", "seconds", "load_before", "rows"):
         assert key in result, key
@@ -41,8 +30,8 @@ def test_tiny_cpu_run_writes_every_figure(tmp_path, capsys, one_torch_thread):
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is here")
-def test_cuda_without_a_gpu_is_one_sentence_and_exit_2(tmp_path, capsys):
-    assert _bench().main(["--device", "cuda", "--tiny", "--out", str(tmp_path / "g.json")]) == 2
+def test_cuda_without_a_gpu_is_one_sentence_and_exit_2(tmp_path, capsys, bench_script):
+    assert bench_script("gpu").main(["--device", "cuda", "--tiny", "--out", str(tmp_path / "g.json")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("bench/gpu.py: error: --device cuda") and err.count("\n") == 1
     assert not (tmp_path / "g.json").exists()

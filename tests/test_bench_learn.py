@@ -3,25 +3,14 @@
 from __future__ import annotations
 
 import filecmp
-import importlib.util
 import json
-from pathlib import Path
 
 from savo.synth import synthesize
 
-BENCH = Path(__file__).resolve().parent.parent / "bench" / "learn.py"
 
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_learn", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_training_drives_of_two_worlds_are_those_worlds_drives_in_order(tmp_path):
+def test_training_drives_of_two_worlds_are_those_worlds_drives_in_order(tmp_path, bench_script):
     synth = tmp_path / "synth"
-    _bench().render_training_drives(synth, [3, 4], 2, 3, (64, 32), 1)
+    bench_script("learn").render_training_drives(synth, [3, 4], 2, 3, (64, 32), 1)
     assert sorted(p.name for p in (synth / "sequences").iterdir()) == ["00", "01", "02", "03"]
     assert json.loads((synth / "worlds.json").read_text()) == [3, 4]
     assert not (tmp_path / "synth.partial").exists()
