@@ -116,15 +116,10 @@ def plot_curves(budgets, rows, path: Path) -> None:
 def render_training_drives(synth: Path, worlds: list, per_world: int, frames: int, size, workers: int) -> None:
     """Render ``per_world`` odometry drives of each world seed into ``synth`` (sequences numbered in order).
 
-    With one world this is ``savo synth`` itself. With several, each world is rendered on its own and its
-    sequences and poses are renamed into place; ``synth`` appears whole or not at all (``worlds.json``
-    records the seeds)."""
+    Each world is rendered on its own (``savo synth``) and its sequences and poses are renamed into
+    place; ``synth`` appears whole or not at all, with ``worlds.json`` recording the seeds."""
     from savo.synth import synthesize
 
-    if len(worlds) == 1:
-        synthesize(out=synth, layout="odometry", drives=per_world, frames=frames, size=size,
-                   seed=worlds[0], workers=workers, progress=False)
-        return
     partial = synth.with_name(synth.name + ".partial")
     if partial.exists():
         shutil.rmtree(partial)
@@ -367,10 +362,11 @@ def main() -> None:
         budgets[preset] = {"steps": steps, "seconds": seconds, "curve": curve}
 
     budget_text = (f"{args.steps} steps" if args.steps else f"{args.minutes:g} min") + " per preset"
+    world_text = (f"seed {args.seed}" if len(worlds) == 1
+                  else f"seeds {worlds[0]}–{worlds[-1]}, {args.train_drives // len(worlds)} each")
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}, rendered at "
-             f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of "
-             f"{'seed ' + str(args.seed) if len(worlds) == 1 else f'seeds {worlds[0]}–{worlds[-1]}, {len(train_names) // len(worlds)} each'} "
+             f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of {world_text} "
              f"({args.frames} frames each); {budget_text} on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
              f"({args.sfm_seq_len} for sfmlearner and the reference)" + (f", {' '.join(args.set)}" if args.set else "")

@@ -21,6 +21,10 @@ def test_training_drives_of_two_worlds_are_those_worlds_drives_in_order(tmp_path
         for frame in ("000000.png", "000002.png"):
             assert filecmp.cmp(alone / "sequences" / drive / "image_2" / frame,
                                synth / "sequences" / name / "image_2" / frame, shallow=False)
+    single = tmp_path / "one"  # one world: savo synth's own drives, recorded the same way
+    bench_script("learn").render_training_drives(single, [4], 2, 3, (64, 32), 1)
+    assert json.loads((single / "worlds.json").read_text()) == [4]
+    assert filecmp.cmp(alone / "poses" / "01.txt", single / "poses" / "01.txt", shallow=False)
     other = tmp_path / "world3"
     synthesize(out=other, layout="odometry", drives=1, frames=3, size=(64, 32), seed=3, progress=False)
     assert filecmp.cmp(other / "poses" / "00.txt", synth / "poses" / "00.txt", shallow=False)

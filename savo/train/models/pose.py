@@ -40,8 +40,9 @@ def scale_translation(pose: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
 def in_depth_units(T: torch.Tensor, mean_disp: torch.Tensor) -> torch.Tensor:
     """Transforms ``T`` (…×4×4) with the translation multiplied by ``mean_disp`` (…): in units of the mean depth.
 
-    Undoes :func:`scale_translation` in value and in gradient: a translation ``t_n / m`` comes back
-    as ``t_n``, with no gradient through ``m``.
+    For a translation that :func:`scale_translation` divided by the same ``m``, this undoes it: ``t_n / m``
+    comes back as ``t_n``, and the gradients through ``m`` cancel. A translation composed of steps with
+    other targets' ``m`` keeps their ratio to this one.
     """
     out = T.clone()
     out[..., :3, 3] = T[..., :3, 3] * mean_disp[..., None]
