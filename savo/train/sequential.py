@@ -20,7 +20,8 @@ The trajectory-consistency term (presets with ``trajectory``) compares, for
 every interval k of ``LossWeights.intervals`` shorter than the window, the
 directly predicted ``PoseNet(t−k, t, disp t)`` with the composition of the k
 consecutive poses; by default the composed side is detached
-(``LossWeights.trajectory_detach``; docs/design-decisions.md).
+(``LossWeights.trajectory_detach``; docs/design-decisions.md), and translations
+are compared in units of the target's mean depth (``LossWeights.trajectory_units``).
 
 Streaming (:meth:`SequentialSystem.predict_step`) runs the same networks one
 frame at a time, the LSTM state carried in ``state["lstm"]``, so a stream gives
@@ -140,10 +141,14 @@ class SequentialSystem(SavoSystem):
                                   disp_tgt.flatten(0, 1), with_mask=False)
         T_direct = pose_vec_to_mat(direct).reshape(rgb.shape[0], len(src_i), 4, 4)
         T_composed = torch.cat(composed, 1)
-        if self.cfg.pose_scale == "depth":
-            # compare translations in units of the target's mean depth: the term is then as blind to
-            # DispNet's scale as the warp, so nothing pulls that scale (unanchored) towards DispNet's floor
+        if weights.trajectory_units == "depth":
+            # translations in units of the target's mean depth: the term is then as blind as the warp to the
+            # scale that no term anchors (docs/learning.md, "The trajectory term and the depth scale"). With
+            # pose_scale=depth the gradients through m cancel; with the free scale m is a constant here, else
+            # the term would shrink by pulling DispNet's disparities down.
             m = disp_tgt.mean(dim=(2, 3, 4))  # B×P
+            if self.cfg.pose_scale != "depth":
+                m = m.detach()
             T_direct, T_composed = in_depth_units(T_direct, m), in_depth_units(T_composed, m)
         return L.trajectory_loss(T_direct, T_composed, weights.trajectory_detach)
 

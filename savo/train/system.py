@@ -115,6 +115,7 @@ class LossWeights:
     wgan_clip: float = 0.01
     gradient_penalty: float = 0.0
     trajectory_detach: bool = True
+    trajectory_units: str = "depth"     # depth: translations in units of the target's mean depth | raw: as warped
     ssim_valid: str = "window"          # window: SSIM only where its whole window is in view | pixel
     ssim_kernel: str = "gaussian"       # gaussian (σ 1.5 px, kornia's values) | box (monodepth2)
     photo_norm: str = "valid"           # valid: mean over counted pixels | all: mean over all (SfMLearner)
@@ -131,7 +132,7 @@ class LossWeights:
                               ("ssim_kernel", ("gaussian", "box")),
                               ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth")),
                               ("gan_real", ("resampled", "raw")), ("pyramid_intrinsics", INTRINSICS_RULES),
-                              ("pair_warp", ("previous", "both"))):
+                              ("pair_warp", ("previous", "both")), ("trajectory_units", ("depth", "raw"))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
                                   f"got {getattr(self, name)!r}.")

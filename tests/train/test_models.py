@@ -376,21 +376,48 @@ def test_runs_written_before_pose_scale_rebuild_with_the_free_translation():
             assert old.pose_net.scaling == "free"
 
 
-def test_depth_scaled_trajectory_term_is_blind_to_the_disparity_scale():
-    """With pose_scale=depth the trajectory term compares translations in units of the target's mean depth:
-    DispNet's output times 3 leaves it unchanged, so it cannot pull DispNet's (otherwise unanchored) scale."""
+def _gauge_terms(scaling: str, units: str, k: float, batch) -> tuple:
+    """``full``'s photometric and trajectory terms with DispNet's disparities times ``k`` and the translations
+    divided by ``k``: by PoseNet's ``pose_scale=depth`` itself, or (free scale) by hand."""
+    torch.manual_seed(0)
+    system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5, pose_scale=scaling))
+    disp_forward, pose_forward = system.disp_net.forward, system.pose_net.forward
+    system.disp_net.forward = lambda *a, **kw: [k * d for d in disp_forward(*a, **kw)]
+    if scaling == "free":
+        def pose_divided(*a, **kw):
+            pose, masks = pose_forward(*a, **kw)
+            return torch.cat([pose[..., :3] / k, pose[..., 3:]], -1), masks
+        system.pose_net.forward = pose_divided
+    with torch.no_grad():
+        terms = compute_losses(system, batch, LossWeights(trajectory_units=units)).terms
+    return float(terms["photometric"]), float(terms["trajectory"])
+
+
+@pytest.mark.parametrize("scaling", ["free", "depth"])
+def test_trajectory_term_is_blind_to_the_depth_scale_the_warp_cannot_see(scaling):
+    """Disparities times 3 with translations divided by 3 leave the warp, so the photometric term, unchanged:
+    a scale no term anchors. In units of the target's mean depth (the default) the trajectory term cannot see
+    it either; in the translations' own units (trajectory_units=raw) it shrinks with them, and that pull
+    drove a free-scale ``full`` run's disparities to DispNet's floor (docs/learning.md)."""
     batch = _batch(2, 5, 64, 32, seed=4)
-    values = {}
-    for scaling in ("free", "depth"):
-        torch.manual_seed(0)
-        system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5, pose_scale=scaling))
-        with torch.no_grad():
-            plain = compute_losses(system, batch, LossWeights()).terms["trajectory"]
-            forward = system.disp_net.forward
-            system.disp_net.forward = lambda *a, **k: [3.0 * d for d in forward(*a, **k)]
-            tripled = compute_losses(system, batch, LossWeights()).terms["trajectory"]
-        values[scaling] = (float(plain), float(tripled))
-    assert values["depth"][1] == pytest.approx(values["depth"][0], rel=1e-4)
-    assert values["depth"][0] > 0
-    # SfMLearner's free translation never sees the scale: PoseNet reads the disparity divided by its mean
-    assert values["free"][1] == pytest.approx(values["free"][0], rel=1e-4)
+    photo_1, depth_1 = _gauge_terms(scaling, "depth", 1.0, batch)
+    photo_3, depth_3 = _gauge_terms(scaling, "depth", 3.0, batch)
+    assert photo_3 == pytest.approx(photo_1, rel=1e-4)
+    assert depth_1 > 0 and depth_3 == pytest.approx(depth_1, rel=1e-4)
+    # raw: the L1 of the translations falls as 1/k, that of the rotations stays: raw(k) = a/k + b
+    raw_1, raw_3, raw_9 = (_gauge_terms(scaling, "raw", k, batch)[1] for k in (1.0, 3.0, 9.0))
+    assert raw_1 > raw_3 > raw_9
+    assert raw_1 - raw_3 == pytest.approx(3 * (raw_3 - raw_9), rel=1e-3)
+
+
+def test_free_scale_trajectory_term_sends_no_gradient_into_dispnet():
+    """With the free scale the mean disparity that puts the trajectory term in depth units is a constant:
+    were it not, the term would shrink by pulling every disparity down."""
+    torch.manual_seed(0)
+    system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5))
+    only_trajectory = LossWeights(appearance=0.0, smooth=0.0, gan=0.0, mask_reg=0.0, trajectory=1.0)
+    res = compute_losses(system, _batch(2, 5, 64, 32, seed=4), only_trajectory)
+    res.total.backward()
+    assert float(res.terms["trajectory"]) > 0
+    assert all(p.grad is None or float(p.grad.abs().max()) == 0 for p in system.disp_net.parameters())
+    assert any(p.grad is not None and float(p.grad.abs().max()) > 0 for p in system.pose_net.parameters())

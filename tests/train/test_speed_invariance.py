@@ -50,8 +50,9 @@ def _system(preset, n):
 
 def _terms(system, batch):
     # BEFORE was computed when the loss's coarser scales took K by the plain rule; the pixel-centre
-    # default (docs/design-decisions.md, "The principal point") moves the photometric term on purpose
-    weights = LossWeights(pyramid_intrinsics="plain")
+    # default (docs/design-decisions.md, "The principal point") moves the photometric term on purpose, and the
+    # trajectory term's units of the target's mean depth (docs/learning.md) move the trajectory term
+    weights = LossWeights(pyramid_intrinsics="plain", trajectory_units="raw")
     return {k: float(v) for k, v in compute_losses(system, batch, weights).terms.items()}
 
 
