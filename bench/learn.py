@@ -1,8 +1,8 @@
 """Benchmark learning: train presets on synthetic drives for a fixed CPU budget, score held-out drives.
 
-1. ``savo synth`` renders ``--train-drives`` odometry sequences of ``--seed``
-   (spread over the worlds ``--seed`` … ``--seed`` + ``--train-worlds`` − 1
-   when ``--train-worlds`` > 1, drives numbered in that order)
+1. ``savo synth`` renders ``--train-drives`` odometry sequences spread over the worlds
+   ``--seed`` … ``--seed`` + ``--train-worlds`` − 1 (by default one drive of each of
+   ``--train-drives`` worlds; drives numbered in that order)
    and ``--test-drives`` of ``--seed`` + 1000 (dense depth and poses beside
    them) at ``--supersample`` times the training size; the training ones are
    prepped into shards at ``--size`` (``savo prep``: INTER_AREA resize, so each
@@ -29,7 +29,7 @@
    every pixel at the image's median depth).
 
     python bench/learn.py [--out bench_learn] [--minutes 10] [--chunks 1] [--presets sfmlearner,full]
-                          [--train-drives 20] [--train-worlds 1] [--test-drives 2] [--frames 150]
+                          [--train-drives 20] [--train-worlds N = train drives] [--test-drives 2] [--frames 150]
                           [--test-frames 400] [--size 128x64]
                           [--supersample 3] [--width-mult 0.5] [--crop garg] [--batch 4] [--threads 2] [--seq-len 5]
                           [--sfm-seq-len 3] [--set KEY=VALUE ...]
@@ -117,7 +117,10 @@ def render_training_drives(synth: Path, worlds: list, per_world: int, frames: in
     """Render ``per_world`` odometry drives of each world seed into ``synth`` (sequences numbered in order).
 
     Each world is rendered on its own (``savo synth``) and its sequences and poses are renamed into
-    place; ``synth`` appears whole or not at all, with ``worlds.json`` recording the seeds."""
+    place; ``synth`` appears whole or not at all, with ``worlds.json`` recording the seeds. With
+    fewer drives a world than ``workers``, the worlds are rendered in parallel, one process each."""
+    from joblib import Parallel, delayed
+
     from savo.synth import synthesize
 
     partial = synth.with_name(synth.name + ".partial")
@@ -125,10 +128,13 @@ def render_training_drives(synth: Path, worlds: list, per_world: int, frames: in
         shutil.rmtree(partial)
     (partial / "sequences").mkdir(parents=True)
     (partial / "poses").mkdir()
+    across = per_world < workers  # parallel over worlds, else over each world's drives
+    jobs = [delayed(synthesize)(out=partial / f"world_{seed}", layout="odometry", drives=per_world,
+                                frames=frames, size=size, seed=seed, workers=1 if across else workers,
+                                progress=False) for seed in worlds]
+    Parallel(n_jobs=min(workers, len(worlds)) if across else 1)(jobs)
     for k, seed in enumerate(worlds):
         world = partial / f"world_{seed}"
-        synthesize(out=world, layout="odometry", drives=per_world, frames=frames, size=size,
-                   seed=seed, workers=workers, progress=False)
         for d in range(per_world):
             name = f"{k * per_world + d:02d}"
             (world / "sequences" / f"{d:02d}").rename(partial / "sequences" / name)
@@ -264,9 +270,10 @@ def main() -> None:
     ap.add_argument("--presets", default="sfmlearner,full",
                     help="savo presets, and 'reference' for bench/sfm_reference.py's independent SfMLearner")
     ap.add_argument("--train-drives", type=int, default=20)
-    ap.add_argument("--train-worlds", type=int, default=1,
+    ap.add_argument("--train-worlds", type=int, default=None,
                     help="spread the training drives over this many worlds (seeds --seed, --seed + 1, ...; "
-                         "must divide --train-drives)")
+                         "must divide --train-drives; default: one drive of each world, as many worlds as "
+                         "--train-drives; 1: all drives of world --seed, the default before 2026-12-18)")
     ap.add_argument("--test-drives", type=int, default=2)
     ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
     ap.add_argument("--test-frames", type=int, default=400,
@@ -292,6 +299,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.chunks < 1 or args.supersample < 1 or (args.steps is not None and args.steps < 1):
         ap.error("--chunks, --supersample and --steps must be positive integers")
+    if args.train_worlds is None:
+        args.train_worlds = min(args.train_drives, 999)
     if not 1 <= args.train_worlds <= min(args.train_drives, 999) or args.train_drives % args.train_worlds:
         ap.error(f"--train-worlds must divide --train-drives ({args.train_drives}) and stay below 1000 "
                  f"(the held-out world is --seed + 1000), got {args.train_worlds}")
@@ -363,14 +372,16 @@ def main() -> None:
 
     budget_text = (f"{args.steps} steps" if args.steps else f"{args.minutes:g} min") + " per preset"
     world_text = (f"seed {args.seed}" if len(worlds) == 1
-                  else f"seeds {worlds[0]}–{worlds[-1]}, {args.train_drives // len(worlds)} each")
+                  else f"seeds {worlds[0]}–{worlds[-1]}, " + ("one drive" if len(worlds) == args.train_drives else
+                                                               f"{args.train_drives // len(worlds)} drives") + " each")
+    runs_text = ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items())
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}, rendered at "
              f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of {world_text} "
              f"({args.frames} frames each); {budget_text} on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
              f"({args.sfm_seq_len} for sfmlearner and the reference)" + (f", {' '.join(args.set)}" if args.set else "")
-             + "; " + ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items()) + ".",
+             + (f"; {runs_text}" if runs_text else "") + ".",
              "",
              f"Depth: {args.crop} crop, cap 80 m, per-image median scaling; ATE per held-out drive in brackets.",
              "",
@@ -387,7 +398,8 @@ def main() -> None:
                  if d else [""] * 5)
         per_drive = ", ".join(f"{a:.4f}" for a in r["ate5_drives"])
         gain = ", ".join("" if np.isnan(g) else f"{round(g, 2) + 0.0:.2f}" for g in r["yaw_gain_drives"])  # no "-0.00"
-        jitter = ", ".join("" if np.isnan(j) else f"{j:.3f}" for j in r["length_noise_drives"])
+        jitter = ("" if all(np.isnan(r["length_noise_drives"])) else
+                  ", ".join("" if np.isnan(j) else f"{j:.3f}" for j in r["length_noise_drives"]))
         lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | {gain} | {jitter} | "
                      + " | ".join(cells) + " |")
     table = "\n".join(lines)

@@ -2,8 +2,9 @@
 mean-motion baseline's 5-frame ATE.
 
 Renders exactly the data bench/learn.py trains and scores on (``savo synth``, odometry layout):
-``--train-drives`` drives of ``--frames`` frames of ``--seed`` and ``--test-drives`` held-out
-drives of ``--test-frames`` frames of ``--seed`` + 1000, at ``--supersample`` × ``--size``
+``--train-drives`` drives of ``--frames`` frames spread over the worlds ``--seed`` … ``--seed`` +
+``--train-worlds`` − 1 (by default one drive of each world, as bench/learn.py) and ``--test-drives``
+held-out drives of ``--test-frames`` frames of ``--seed`` + 1000, at ``--supersample`` × ``--size``
 (default 20 × 150 and 2 × 400 frames at 384×192, for training at 128×64), into ``<out>/synth``
 and ``<out>/synth_test`` (kept and reused), and reads the poses back through savo.kitti. Or
 ``--train DIR --test DIR`` reads existing odometry folders instead; ``--poses-only`` computes the
@@ -20,7 +21,7 @@ curve; 51 frames each) and SfMLearner's published mean-odometry ATE on KITTI 09 
 Writes ``<out>/synth_stats.md``, ``synth_stats.json`` and ``synth_stats.png`` (histograms).
 
     python bench/synth_stats.py [--out bench_synth_stats] [--poses-only] [--train DIR --test DIR]
-                                [--train-drives 20] [--frames 150] [--test-drives 2] [--test-frames 400]
+                                [--train-drives 20] [--train-worlds N = train drives] [--frames 150] [--test-drives 2] [--test-frames 400]
                                 [--size 128x64] [--supersample 3] [--seed 0] [--workers 2]
                                 [--kitti DIR]
 """
@@ -118,6 +119,9 @@ def main() -> None:
     ap.add_argument("--test", type=Path, default=None, help="existing odometry folder of the held-out drives")
     ap.add_argument("--poses-only", action="store_true", help="compute the poses without rendering")
     ap.add_argument("--train-drives", type=int, default=20)
+    ap.add_argument("--train-worlds", type=int, default=None,
+                    help="spread the training drives over this many worlds (must divide --train-drives; "
+                         "default: one drive of each world)")
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--test-drives", type=int, default=2)
     ap.add_argument("--test-frames", type=int, default=400)
@@ -132,8 +136,13 @@ def main() -> None:
     args = ap.parse_args()
     if (args.train is None) != (args.test is None):
         ap.error("give both --train and --test, or neither")
+    worlds_n = args.train_drives if args.train_worlds is None else args.train_worlds
+    if not 1 <= worlds_n <= min(args.train_drives, 999) or args.train_drives % worlds_n:
+        ap.error(f"--train-worlds must divide --train-drives ({args.train_drives}) and stay below 1000, "
+                 f"got {worlds_n}")
+    worlds, per_world = list(range(args.seed, args.seed + worlds_n)), args.train_drives // worlds_n
 
-    from learn import mean_motion
+    from learn import mean_motion, render_training_drives
 
     from savo.atomic import atomic_write_text
     from savo.kitti import read_poses
@@ -147,22 +156,28 @@ def main() -> None:
     elif args.poses_only:
         from savo.synth.drive import plan_drive
 
-        train = [plan_drive(args.seed, k, args.frames).T_w_c2 for k in range(args.train_drives)]
+        train = [plan_drive(w, k, args.frames).T_w_c2 for w in worlds for k in range(per_world)]
         test = [plan_drive(test_seed, k, args.test_frames).T_w_c2 for k in range(args.test_drives)]
         source = "poses computed without rendering (savo.synth.drive.plan_drive)"
     else:
         from savo.synth import synthesize
 
-        for folder, seed, drives, frames in ((args.out / "synth", args.seed, args.train_drives, args.frames),
-                                             (args.out / "synth_test", test_seed, args.test_drives, args.test_frames)):
-            if not (folder / "poses").is_dir():
-                synthesize(out=folder, layout="odometry", drives=drives, frames=frames, size=render, seed=seed,
-                           workers=args.workers, overwrite=folder.exists())
+        if not (args.out / "synth" / "poses").is_dir():
+            args.out.mkdir(parents=True, exist_ok=True)
+            render_training_drives(args.out / "synth", worlds, per_world, args.frames, render, args.workers)
+        folder = args.out / "synth_test"
+        if not (folder / "poses").is_dir():
+            synthesize(out=folder, layout="odometry", drives=args.test_drives, frames=args.test_frames,
+                       size=render, seed=test_seed, workers=args.workers, overwrite=folder.exists())
         train, test = _read(args.out / "synth"), _read(args.out / "synth_test")
         source = f"rendered by savo synth at {render[0]}x{render[1]} into {args.out}"
     mean_T = mean_motion(train)
+    world_text = (f"seed {worlds[0]}" if len(worlds) == 1 else
+                  f"seeds {worlds[0]}–{worlds[-1]}" + (f", {per_world} each" if per_world > 1 else ""))
+    if args.train is not None:
+        world_text = f"from {args.train}"
     stats = {f"held-out ({len(test)} x {len(test[0])} frames, seed {test_seed})": summary(test, mean_T),
-             f"training ({len(train)} x {len(train[0])} frames, seed {args.seed})": summary(train, mean_T)}
+             f"training ({len(train)} x {len(train[0])} frames, {world_text})": summary(train, mean_T)}
     kitti = {}
     for name in ("s1", "s2"):
         path = args.kitti / "poses" / f"{name}.txt"

@@ -29,3 +29,16 @@ def test_training_drives_of_two_worlds_are_those_worlds_drives_in_order(tmp_path
     synthesize(out=other, layout="odometry", drives=1, frames=3, size=(64, 32), seed=3, progress=False)
     assert filecmp.cmp(other / "poses" / "00.txt", synth / "poses" / "00.txt", shallow=False)
     assert not filecmp.cmp(alone / "poses" / "00.txt", synth / "poses" / "00.txt", shallow=False)
+
+
+def test_one_drive_a_world_renders_the_worlds_in_parallel_to_the_same_bytes(tmp_path, bench_script):
+    learn = bench_script("learn")
+    learn.render_training_drives(tmp_path / "par", [3, 4], 1, 3, (64, 32), 2)  # two processes, one world each
+    learn.render_training_drives(tmp_path / "seq", [3, 4], 1, 3, (64, 32), 1)
+    assert json.loads((tmp_path / "par" / "worlds.json").read_text()) == [3, 4]
+    for name in ("00", "01"):
+        assert filecmp.cmp(tmp_path / "seq" / "poses" / f"{name}.txt", tmp_path / "par" / "poses" / f"{name}.txt",
+                           shallow=False)
+        assert filecmp.cmp(tmp_path / "seq" / "sequences" / name / "image_2" / "000002.png",
+                           tmp_path / "par" / "sequences" / name / "image_2" / "000002.png", shallow=False)
+    assert not filecmp.cmp(tmp_path / "par" / "poses" / "00.txt", tmp_path / "par" / "poses" / "01.txt", shallow=False)
