@@ -10,7 +10,9 @@ Conventions
   check, in one fused pass; or a box window). The default window is 3 px
   (monodepth2's; it works down to the coarsest scale of small images).
 - The appearance loss averages ``valid · mask · error`` over the *valid* pixels
-  (sum / sum(valid)), so a pose that throws pixels out of view gains nothing.
+  (sum / sum(valid)), so a pose that throws some pixels out of view does not
+  lower the error of the rest; one that throws every pixel out (a diverged
+  translation) makes it 0, with nothing left to pull it back.
 - Smoothness is edge-aware (|∂d*| · exp(−|∂I|), x and y) on the mean-normalised
   disparity d* = d / mean(d), the monodepth2 choice, so it cannot be lowered
   by shrinking the depth scale.
@@ -96,7 +98,8 @@ def appearance_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Ten
     depths toward whatever keeps pixels in view (far, at the image bottom and
     sides under forward motion). ``"pixel"`` counts every valid pixel.
     ``normalise="valid"`` divides by the number of counted pixels, so throwing
-    pixels out of view gains nothing; ``"all"`` divides by all pixels
+    some pixels out of view does not lower the error of the rest (throwing all
+    of them out gives 0); ``"all"`` divides by all pixels
     (SfMLearner's mean, in which an out-of-view pixel has zero error).
     """
     err = photometric_map(target, warped, alpha, ssim_window, ssim_kernel)

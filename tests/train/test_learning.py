@@ -30,6 +30,7 @@ test"); measured: ρ +0.20 (``sfmlearner``) and +0.22 (``full``).
 from __future__ import annotations
 
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Dict, Sequence, Tuple
@@ -78,13 +79,30 @@ def learn(drive: Path, preset: str, out: Path, overrides: Sequence[str] = ()) ->
     return mean_rank_correlation(truth, depths), direction_error_deg(stream_poses(stream), poses), result.steps
 
 
+# The CPU kernels the training processes may use: AVX2 (oneDNN's and ATen's), so that the runs give the
+# same floats on AVX2 and AVX-512 machines. A run this small is chaotic: on AVX-512 kernels the seed-0
+# sfmlearner run's disparities saturate at DispNet's ceiling and its depth stays flat (ρ −0.00 after 300
+# steps, −0.02 after 600), where on AVX2 it reaches +0.52 and seeds 1 and 2 reach +0.53 and +0.54 on
+# AVX-512 (docs/learning.md, "The regression test").
+KERNELS = {"DNNL_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"}
+
+
 @pytest.fixture(scope="module")
 def learnt(drive) -> Dict[str, Tuple[float, float, int]]:
     """Both presets trained at once, a process and a thread each (the suite's machine has 2 cores)."""
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=len(STEPS), mp_context=context) as pool:
-        runs = {preset: pool.submit(learn, drive, preset, drive / "runs" / preset) for preset in STEPS}
-        return {preset: run.result() for preset, run in runs.items()}
+    saved = {key: os.environ.get(key) for key in KERNELS}
+    os.environ.update(KERNELS)  # read by the spawned processes' torch at start
+    try:
+        with ProcessPoolExecutor(max_workers=len(STEPS), mp_context=context) as pool:
+            runs = {preset: pool.submit(learn, drive, preset, drive / "runs" / preset) for preset in STEPS}
+            return {preset: run.result() for preset, run in runs.items()}
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 @pytest.mark.parametrize("preset", list(STEPS))
