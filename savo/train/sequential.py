@@ -60,7 +60,7 @@ class SequentialSystem(SavoSystem):
         self.context_dim = ctx_dim
         self.disp_net = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm)
         self.pose_net = PoseNet(w, self.cfg.explainability, self.cfg.input_norm, self.cfg.pose_disp_grad,
-                                self.cfg.pose_disp_input, self.cfg.pose_scale)
+                                self.cfg.pose_disp_input, self.cfg.pose_scale, self.cfg.pose_out_scale)
 
     @property
     def history_frames(self) -> int:

@@ -40,7 +40,8 @@ class SnippetSystem(SavoSystem):
     def build_networks(self) -> None:
         w = self.cfg.width_mult
         self.disp_net = SfMDispNet(w, self.cfg.input_norm)
-        self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability, self.cfg.input_norm)
+        self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability, self.cfg.input_norm,
+                                   self.cfg.pose_out_scale)
 
     def check_inputs(self, batch: Dict[str, torch.Tensor], b: int, n: int, h: int, w: int) -> None:
         if n != self.cfg.seq_len:

@@ -67,6 +67,7 @@ class ModelConfig:
     pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
     pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
     pose_scale: str = "free"            # PoseNet's translation: free (SfMLearner) | depth: in units of the target's mean depth
+    pose_out_scale: float = 0.01        # PoseNet's output factor (SfMLearner's 0.01; docs/learning.md, "The regression test")
     critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
     critic_norm: str = "batch"          # the WGAN critic's normalisation: batch | group | none (docs/model.md)
 
@@ -90,6 +91,8 @@ class ModelConfig:
             raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
         if self.pose_scale not in POSE_SCALINGS:
             raise ConfigError(f"pose_scale must be one of {', '.join(POSE_SCALINGS)}, got {self.pose_scale!r}.")
+        if not 0 < self.pose_out_scale <= 10:
+            raise ConfigError(f"pose_out_scale must be in (0, 10], got {self.pose_out_scale}; SfMLearner's is 0.01.")
         if self.input_norm not in INPUT_NORMS:
             raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
 

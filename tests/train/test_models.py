@@ -376,6 +376,33 @@ def test_runs_written_before_pose_scale_rebuild_with_the_free_translation():
             assert old.pose_net.scaling == "free"
 
 
+def test_pose_out_scale_multiplies_the_pose_and_leaves_the_masks():
+    torch.manual_seed(0)
+    frames = torch.rand(2, 3, 3, 64, 32).transpose(-1, -2)  # B×N×3×H×W, H=32, W=64 (asymmetric)
+    disp = torch.rand(2, 1, 32, 64) + 0.1
+    outputs = {}
+    for scale in (0.01, 0.25):
+        torch.manual_seed(1)
+        sfm = SfMPoseNet(2, 0.25, True, "none", out_scale=scale).eval()
+        torch.manual_seed(1)
+        seq = PoseNet(0.25, True, "none", out_scale=scale).eval()
+        with torch.no_grad():
+            outputs[scale] = (sfm(frames[:, 1], frames[:, [0, 2]]), seq(frames[:, 0], frames[:, 1], disp))
+    for (pose_a, masks_a), (pose_b, masks_b) in zip(outputs[0.01], outputs[0.25]):
+        assert pose_a.abs().min() > 0
+        torch.testing.assert_close(pose_b, 25.0 * pose_a, rtol=1e-5, atol=1e-8)
+        for m_a, m_b in zip(masks_a, masks_b):
+            torch.testing.assert_close(m_a, m_b)
+    for bad in (0.0, -0.01, 11.0):
+        with pytest.raises(ConfigError, match="pose_out_scale"):
+            ModelConfig(pose_out_scale=bad)
+    from savo.train.builders import build_system
+
+    recorded = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
+                if k != "pose_out_scale"}  # a run written before the option existed
+    assert build_system({"preset": {"name": "full"}, "model_config": recorded}).pose_net.net.out_scale == 0.01
+
+
 def _gauge_terms(scaling: str, units: str, k: float, batch) -> tuple:
     """``full``'s photometric and trajectory terms with DispNet's disparities times ``k`` and the translations
     divided by ``k``: by PoseNet's ``pose_scale=depth`` itself, or (free scale) by hand."""

@@ -2,7 +2,8 @@
 
 Conventions: poses are 6-vectors (translation, axis-angle in radians) of
 ``T_src_tgt`` (target camera → source camera), scaled by 0.01 at the output
-as SfMLearner does, so an untrained net predicts near-identity motion. Masks
+as SfMLearner does (``out_scale``, an option), so an untrained net predicts
+near-identity motion. Masks
 are sigmoid maps in (0, 1) at 4 scales, finest first, each the size of the
 matching DispNet scale (encoder stride 2^s; scale 0 = input size).
 """
@@ -50,10 +51,14 @@ def in_depth_units(T: torch.Tensor, mean_disp: torch.Tensor) -> torch.Tensor:
 
 
 class _PoseExpBackbone(nn.Module):
-    """7 stride-2 convs + pose head (``n_poses`` × 6) + optional mask decoder (``n_poses`` channels)."""
+    """7 stride-2 convs + pose head (``n_poses`` × 6, times ``out_scale``) + optional mask decoder (``n_poses`` channels)."""
 
-    def __init__(self, c_in: int, n_poses: int, width_mult: float, explainability: bool) -> None:
+    def __init__(self, c_in: int, n_poses: int, width_mult: float, explainability: bool,
+                 out_scale: float = POSE_SCALE) -> None:
         super().__init__()
+        if not out_scale > 0:
+            raise ValueError(f"pose output scale must be positive, got {out_scale}")
+        self.out_scale = out_scale
         enc = [scaled(c, width_mult) for c in POSE_CHANNELS]
         layers, c_prev = [], c_in
         for c, k in zip(enc, POSE_KERNELS):
@@ -79,7 +84,7 @@ class _PoseExpBackbone(nn.Module):
         for layer in self.encoder:
             h = layer(h)
             feats.append(h)
-        pose = POSE_SCALE * self.pose_head(h).mean(dim=(2, 3)).reshape(-1, self.n_poses, 6)
+        pose = self.out_scale * self.pose_head(h).mean(dim=(2, 3)).reshape(-1, self.n_poses, 6)
         if not (with_mask and self.explainability):
             return pose, None
         refs = [feats[3], feats[2], feats[1], feats[0], x]  # sizes at strides 16, 8, 4, 2, 1
@@ -108,7 +113,8 @@ class PoseNet(nn.Module):
     """
 
     def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none",
-                 disp_grad: bool = False, disp_input: bool = True, scaling: str = "free") -> None:
+                 disp_grad: bool = False, disp_input: bool = True, scaling: str = "free",
+                 out_scale: float = POSE_SCALE) -> None:
         super().__init__()
         if scaling not in POSE_SCALINGS:
             raise ValueError(f"pose scaling must be one of {', '.join(POSE_SCALINGS)}, got {scaling!r}")
@@ -116,7 +122,7 @@ class PoseNet(nn.Module):
         self.disp_grad = disp_grad
         self.disp_input = disp_input
         self.scaling = scaling
-        self.net = _PoseExpBackbone(7 if disp_input else 6, 1, width_mult, explainability)
+        self.net = _PoseExpBackbone(7 if disp_input else 6, 1, width_mult, explainability, out_scale)
 
     def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
@@ -142,11 +148,11 @@ class SfMPoseNet(nn.Module):
     """
 
     def __init__(self, n_sources: int = 2, width_mult: float = 1.0, explainability: bool = True,
-                 input_norm: str = "none") -> None:
+                 input_norm: str = "none", out_scale: float = POSE_SCALE) -> None:
         super().__init__()
         self.n_sources = n_sources
         self.input_norm = input_norm
-        self.net = _PoseExpBackbone(3 * (1 + n_sources), n_sources, width_mult, explainability)
+        self.net = _PoseExpBackbone(3 * (1 + n_sources), n_sources, width_mult, explainability, out_scale)
 
     def forward(self, target: torch.Tensor, sources: torch.Tensor, with_mask: bool = True
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
