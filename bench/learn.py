@@ -113,6 +113,25 @@ def plot_curves(budgets, rows, path: Path) -> None:
     plt.close(fig)
 
 
+def training_worlds(seed: int, train_drives: int, train_worlds=None):
+    """(world seeds, drives of each world) of the training drives: ``train_worlds`` worlds from ``seed``.
+
+    Default: one drive of each of ``train_drives`` worlds. The count must divide ``train_drives`` and stay
+    below 1000, since the held-out world is ``seed`` + 1000; otherwise ValueError."""
+    n = min(train_drives, 999) if train_worlds is None else train_worlds
+    if not 1 <= n <= min(train_drives, 999) or train_drives % n:
+        raise ValueError(f"--train-worlds must divide --train-drives ({train_drives}) and stay below 1000 "
+                         f"(the held-out world is --seed + 1000), got {n}")
+    return list(range(seed, seed + n)), train_drives // n
+
+
+def worlds_text(worlds, per_world: int) -> str:
+    """The training worlds in words, for table headers: "seed 0" or "seeds 0–19, one drive each"."""
+    if len(worlds) == 1:
+        return f"seed {worlds[0]}"
+    return f"seeds {worlds[0]}–{worlds[-1]}, " + ("one drive" if per_world == 1 else f"{per_world} drives") + " each"
+
+
 def render_training_drives(synth: Path, worlds: list, per_world: int, frames: int, size, workers: int) -> None:
     """Render ``per_world`` odometry drives of each world seed into ``synth`` (sequences numbered in order).
 
@@ -299,11 +318,11 @@ def main() -> None:
     args = ap.parse_args()
     if args.chunks < 1 or args.supersample < 1 or (args.steps is not None and args.steps < 1):
         ap.error("--chunks, --supersample and --steps must be positive integers")
-    if args.train_worlds is None:
-        args.train_worlds = min(args.train_drives, 999)
-    if not 1 <= args.train_worlds <= min(args.train_drives, 999) or args.train_drives % args.train_worlds:
-        ap.error(f"--train-worlds must divide --train-drives ({args.train_drives}) and stay below 1000 "
-                 f"(the held-out world is --seed + 1000), got {args.train_worlds}")
+    try:
+        worlds, per_world = training_worlds(args.seed, args.train_drives, args.train_worlds)
+    except ValueError as e:
+        ap.error(str(e))
+    args.train_worlds = len(worlds)
     if args.minutes is None and args.steps is None:
         args.minutes = 10.0
 
@@ -320,9 +339,8 @@ def main() -> None:
     size = tuple(int(v) for v in args.size.split("x"))
     render_size = (size[0] * args.supersample, size[1] * args.supersample)
     synth, synth_test, cache = data / "synth", data / "synth_test", data / "cache"
-    worlds = list(range(args.seed, args.seed + args.train_worlds))
     if not (synth / "sequences").is_dir():
-        render_training_drives(synth, worlds, args.train_drives // len(worlds), args.frames, render_size, args.threads)
+        render_training_drives(synth, worlds, per_world, args.frames, render_size, args.threads)
     recorded = json.loads((synth / "worlds.json").read_text()) if (synth / "worlds.json").is_file() else [args.seed]
     if recorded != worlds:
         ap.error(f"{synth} holds training drives of the worlds {recorded}, not {worlds}: "
@@ -371,13 +389,10 @@ def main() -> None:
         budgets[preset] = {"steps": steps, "seconds": seconds, "curve": curve}
 
     budget_text = (f"{args.steps} steps" if args.steps else f"{args.minutes:g} min") + " per preset"
-    world_text = (f"seed {args.seed}" if len(worlds) == 1
-                  else f"seeds {worlds[0]}–{worlds[-1]}, " + ("one drive" if len(worlds) == args.train_drives else
-                                                               f"{args.train_drives // len(worlds)} drives") + " each")
     runs_text = ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items())
     lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}, rendered at "
-             f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of {world_text} "
+             f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of {worlds_text(worlds, per_world)} "
              f"({args.frames} frames each); {budget_text} on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
              f"({args.sfm_seq_len} for sfmlearner and the reference)" + (f", {' '.join(args.set)}" if args.set else "")

@@ -136,13 +136,12 @@ def main() -> None:
     args = ap.parse_args()
     if (args.train is None) != (args.test is None):
         ap.error("give both --train and --test, or neither")
-    worlds_n = args.train_drives if args.train_worlds is None else args.train_worlds
-    if not 1 <= worlds_n <= min(args.train_drives, 999) or args.train_drives % worlds_n:
-        ap.error(f"--train-worlds must divide --train-drives ({args.train_drives}) and stay below 1000, "
-                 f"got {worlds_n}")
-    worlds, per_world = list(range(args.seed, args.seed + worlds_n)), args.train_drives // worlds_n
+    from learn import mean_motion, render_training_drives, training_worlds, worlds_text
 
-    from learn import mean_motion, render_training_drives
+    try:
+        worlds, per_world = training_worlds(args.seed, args.train_drives, args.train_worlds)
+    except ValueError as e:
+        ap.error(str(e))
 
     from savo.atomic import atomic_write_text
     from savo.kitti import read_poses
@@ -172,10 +171,7 @@ def main() -> None:
         train, test = _read(args.out / "synth"), _read(args.out / "synth_test")
         source = f"rendered by savo synth at {render[0]}x{render[1]} into {args.out}"
     mean_T = mean_motion(train)
-    world_text = (f"seed {worlds[0]}" if len(worlds) == 1 else
-                  f"seeds {worlds[0]}–{worlds[-1]}" + (f", {per_world} each" if per_world > 1 else ""))
-    if args.train is not None:
-        world_text = f"from {args.train}"
+    world_text = f"from {args.train}" if args.train is not None else worlds_text(worlds, per_world)
     stats = {f"held-out ({len(test)} x {len(test[0])} frames, seed {test_seed})": summary(test, mean_T),
              f"training ({len(train)} x {len(train[0])} frames, {world_text})": summary(train, mean_T)}
     kitti = {}

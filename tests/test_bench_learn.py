@@ -5,6 +5,8 @@ from __future__ import annotations
 import filecmp
 import json
 
+import pytest
+
 from savo.synth import synthesize
 
 
@@ -32,13 +34,22 @@ def test_training_drives_of_two_worlds_are_those_worlds_drives_in_order(tmp_path
 
 
 def test_one_drive_a_world_renders_the_worlds_in_parallel_to_the_same_bytes(tmp_path, bench_script):
-    learn = bench_script("learn")
-    learn.render_training_drives(tmp_path / "par", [3, 4], 1, 3, (64, 32), 2)  # two processes, one world each
-    learn.render_training_drives(tmp_path / "seq", [3, 4], 1, 3, (64, 32), 1)
+    bench_script("learn").render_training_drives(tmp_path / "par", [3, 4], 1, 3, (64, 32), 2)  # a process a world
     assert json.loads((tmp_path / "par" / "worlds.json").read_text()) == [3, 4]
-    for name in ("00", "01"):
-        assert filecmp.cmp(tmp_path / "seq" / "poses" / f"{name}.txt", tmp_path / "par" / "poses" / f"{name}.txt",
-                           shallow=False)
-        assert filecmp.cmp(tmp_path / "seq" / "sequences" / name / "image_2" / "000002.png",
+    for seed, name in ((3, "00"), (4, "01")):  # each sequence is savo synth's first drive of its world
+        alone = tmp_path / f"world{seed}"
+        synthesize(out=alone, layout="odometry", drives=1, frames=3, size=(64, 32), seed=seed, progress=False)
+        assert filecmp.cmp(alone / "poses" / "00.txt", tmp_path / "par" / "poses" / f"{name}.txt", shallow=False)
+        assert filecmp.cmp(alone / "sequences" / "00" / "image_2" / "000002.png",
                            tmp_path / "par" / "sequences" / name / "image_2" / "000002.png", shallow=False)
-    assert not filecmp.cmp(tmp_path / "par" / "poses" / "00.txt", tmp_path / "par" / "poses" / "01.txt", shallow=False)
+
+
+def test_training_worlds_default_to_one_drive_a_world_and_must_divide_the_drives(bench_script):
+    training_worlds = bench_script("learn").training_worlds
+    assert training_worlds(0, 20) == (list(range(20)), 1)
+    assert training_worlds(5, 20, 4) == ([5, 6, 7, 8], 5)
+    assert training_worlds(0, 20, 1) == ([0], 20)
+    assert training_worlds(0, 1998) == (list(range(999)), 2)  # beyond 999 drives the default is 999 worlds
+    for drives, worlds in ((20, 3), (20, 0), (20, 40), (2000, 1000), (2000, None)):
+        with pytest.raises(ValueError, match="--train-worlds must divide"):
+            training_worlds(0, drives, worlds)

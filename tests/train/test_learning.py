@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import platform
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Dict, Sequence, Tuple
@@ -84,7 +85,9 @@ def learn(drive: Path, preset: str, out: Path, overrides: Sequence[str] = ()) ->
 # sfmlearner run's disparities saturate at DispNet's ceiling and its depth stays flat (ρ −0.00 after 300
 # steps, −0.02 after 600), where on AVX2 it reaches +0.52 and seeds 1 and 2 reach +0.53 and +0.54 on
 # AVX-512 (docs/learning.md, "The regression test").
-KERNELS = {"DNNL_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"}
+# Elsewhere (aarch64) the variables would not name the machine's kernels, so they are not set.
+KERNELS = ({"DNNL_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"}
+           if platform.machine().lower() in ("x86_64", "amd64") else {})
 
 
 @pytest.fixture(scope="module")
