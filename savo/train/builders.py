@@ -28,7 +28,7 @@ from savo import __version__
 from savo.errors import ConfigError
 from savo.train.config import TrainConfig, dataclass_dict
 from savo.train.presets import get_preset
-from savo.train.system import LossWeights, ModelConfig, SavoSystem
+from savo.train.system import LossWeights, ModelConfig, SavoSystem, resolve_model_config
 
 
 def _tupled(value: Any) -> Any:
@@ -50,10 +50,11 @@ def _dataclass_from(cls: type, values: Dict[str, Any], what: str, prefix: str) -
 
 # ---------------------------------------------------------------------- the description
 def make_model_config(config: TrainConfig, size: Sequence[int]) -> ModelConfig:
-    """The ModelConfig of a run: width_mult, size (W, H), seq_len, plus ``config.model``."""
+    """The ModelConfig of a run: width_mult, size (W, H), seq_len, plus ``config.model``; the options left to
+    the preset's kind filled in (:func:`savo.train.system.resolve_model_config`), so config.json records them."""
     values: Dict[str, Any] = {"width_mult": config.width_mult, "size": tuple(size), "seq_len": config.seq_len}
     values.update(config.model)
-    return _dataclass_from(ModelConfig, values, "model option", "model.")
+    return resolve_model_config(config.ablation, _dataclass_from(ModelConfig, values, "model option", "model."))
 
 
 def make_loss_weights(config: TrainConfig) -> LossWeights:
@@ -88,7 +89,7 @@ def seed_everything(seed: int) -> None:
 
 #: ModelConfig fields added after runs were written without them, with the value those runs used.
 LEGACY_MODEL_FIELDS = {"flow_norm": "batch", "critic_width": 1.0, "pose_disp_grad": True, "critic_norm": "none",
-                       "pose_scale": "free"}
+                       "pose_scale": "free", "pose_out_scale": 0.01}
 
 
 def build_system(description: Dict[str, Any]) -> SavoSystem:

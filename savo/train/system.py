@@ -35,7 +35,7 @@ each term's conventions.
 from __future__ import annotations
 
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Tuple
 
 import torch
@@ -67,7 +67,7 @@ class ModelConfig:
     pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
     pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
     pose_scale: str = "free"            # PoseNet's translation: free (SfMLearner) | depth: in units of the target's mean depth
-    pose_out_scale: float = 0.01        # PoseNet's output factor (SfMLearner's 0.01; docs/learning.md, "The regression test")
+    pose_out_scale: Optional[float] = None  # PoseNet's output factor; None: the kind's (POSE_OUT_SCALE; docs/learning.md)
     critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
     critic_norm: str = "batch"          # the WGAN critic's normalisation: batch | group | none (docs/model.md)
 
@@ -91,7 +91,7 @@ class ModelConfig:
             raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
         if self.pose_scale not in POSE_SCALINGS:
             raise ConfigError(f"pose_scale must be one of {', '.join(POSE_SCALINGS)}, got {self.pose_scale!r}.")
-        if not 0 < self.pose_out_scale <= 10:
+        if self.pose_out_scale is not None and not 0 < self.pose_out_scale <= 10:
             raise ConfigError(f"pose_out_scale must be in (0, 10], got {self.pose_out_scale}; SfMLearner's is 0.01.")
         if self.input_norm not in INPUT_NORMS:
             raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
@@ -203,6 +203,20 @@ class StreamPrediction:
 Frames = Iterable[Tuple[torch.Tensor, Optional[torch.Tensor]]]
 
 
+#: PoseNet's output factor by kind when ``ModelConfig.pose_out_scale`` is None (docs/learning.md, "PoseNet's
+#: output factor, by kind"): in an hour-long run SfMLearner's PoseExpNet (``sfmlearner``) learnt better with
+#: 0.1 than with SfMLearner's own 0.01, the sequential PoseNet (``full``) better with 0.01.
+POSE_OUT_SCALE = {"snippet": 0.1, "sequential": 0.01}
+
+
+def resolve_model_config(preset: "str | Preset", cfg: ModelConfig) -> ModelConfig:
+    """``cfg`` with the options left to the preset's kind (``pose_out_scale`` None) filled in."""
+    if cfg.pose_out_scale is not None:
+        return cfg
+    kind = "sequential" if get_preset(preset).flow_code else "snippet"
+    return replace(cfg, pose_out_scale=POSE_OUT_SCALE[kind])
+
+
 def system_class(preset: "str | Preset") -> type:
     """The SavoSystem subclass of a preset's kind: SequentialSystem for flow presets, SnippetSystem otherwise."""
     from savo.train.sequential import SequentialSystem
@@ -233,7 +247,7 @@ class SavoSystem(nn.Module):
     def __init__(self, preset: "str | Preset", model_cfg: Optional[ModelConfig] = None) -> None:
         super().__init__()
         self.preset = get_preset(preset)
-        self.cfg = model_cfg or ModelConfig()
+        self.cfg = resolve_model_config(self.preset, model_cfg or ModelConfig())
         self.flow_encoder: Optional[nn.Module] = None
         self.sequence: Optional[nn.Module] = None
         self.context_dim = 0

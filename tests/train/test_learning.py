@@ -20,11 +20,14 @@ go through an early phase of inverted depth at 2e-4 (``full``: ρ −0.33 after
 into DispNet): ``sfmlearner`` ρ +0.50, direction 13.0°; ``full`` ρ +0.71,
 12.6° (+0.77, 13.4° with PoseNet's gradient; +0.66, 9.5° with raw real views
 too; after 100 steps it was still inverted, ρ −0.23, so the steps stay).
+With ``sfmlearner``'s PoseNet factor 0.1 (its default since 2026-12-21):
+ρ +0.86, direction 4.1°.
 The two presets train at once, a process and a thread each: 88 s in all on the
 2-core development machine (175 s one after the other).
 The recipe before 2026-12-16 (edge-aware smoothness 0.1, SSIM at every valid
 pixel: :data:`OLD_RECIPE`) fails it (docs/learning.md, "The regression
-test"); measured: ρ +0.20 (``sfmlearner``) and +0.22 (``full``).
+test"); measured: ρ +0.20 (``sfmlearner``) and +0.22 (``full``); +0.13 for
+``sfmlearner`` with the factor 0.1.
 """
 
 from __future__ import annotations
@@ -81,10 +84,10 @@ def learn(drive: Path, preset: str, out: Path, overrides: Sequence[str] = ()) ->
 
 
 # The CPU kernels the training processes may use: AVX2 (oneDNN's and ATen's), so that the runs give the
-# same floats on AVX2 and AVX-512 machines. A run this small is chaotic: on AVX-512 kernels the seed-0
-# sfmlearner run's disparities saturate at DispNet's ceiling and its depth stays flat (ρ −0.00 after 300
-# steps, −0.02 after 600), where on AVX2 it reaches +0.52 and seeds 1 and 2 reach +0.53 and +0.54 on
-# AVX-512 (docs/learning.md, "The regression test").
+# same floats on AVX2 and AVX-512 machines. A run this small is chaotic: with SfMLearner's PoseNet factor
+# 0.01 the seed-0 sfmlearner run's disparities saturated at DispNet's ceiling on AVX-512 kernels (ρ −0.00)
+# and reached +0.52 on AVX2; with today's factor 0.1 it reaches +0.80 on AVX-512 and +0.86 on AVX2
+# (docs/learning.md, "The regression test").
 # Elsewhere (aarch64) the variables would not name the machine's kernels, so they are not set.
 KERNELS = ({"DNNL_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"}
            if platform.machine().lower() in ("x86_64", "amd64") else {})

@@ -399,8 +399,26 @@ def test_pose_out_scale_multiplies_the_pose_and_leaves_the_masks():
     from savo.train.builders import build_system
 
     recorded = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
-                if k != "pose_out_scale"}  # a run written before the option existed
-    assert build_system({"preset": {"name": "full"}, "model_config": recorded}).pose_net.net.out_scale == 0.01
+                if k != "pose_out_scale"}  # a run written before the option existed: SfMLearner's 0.01
+    for preset in ("full", "sfmlearner"):
+        assert build_system({"preset": {"name": preset}, "model_config": recorded}).pose_net.net.out_scale == 0.01
+
+
+def test_pose_out_scale_defaults_by_kind_and_config_json_records_it():
+    from savo.train.builders import make_model_config
+    from savo.train.config import build_config
+
+    small = ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)
+    assert small.pose_out_scale is None
+    assert SavoSystem("sfmlearner", small).pose_net.net.out_scale == 0.1
+    for preset in ("full", "flow-lstm"):
+        assert SavoSystem(preset, small).pose_net.net.out_scale == 0.01
+    assert SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, pose_out_scale=0.01)).pose_net.net.out_scale == 0.01
+    for preset, expected in (("sfmlearner", 0.1), ("full", 0.01)):
+        config = build_config(cli={"data": "d", "out": "o", "ablation": preset})
+        assert make_model_config(config, (64, 32)).pose_out_scale == expected
+    config = build_config(cli={"data": "d", "out": "o", "ablation": "sfmlearner"}, overrides=["model.pose_out_scale=0.5"])
+    assert make_model_config(config, (64, 32)).pose_out_scale == 0.5
 
 
 def _gauge_terms(scaling: str, units: str, k: float, batch) -> tuple:

@@ -43,9 +43,11 @@ def _system(preset, n):
     # BEFORE's WGAN critic had no normalisation; the default since (model.critic_norm=batch, with the
     # normalisation's scale and shift free of the weight clipping) moves the WGAN presets' gan term on
     # purpose (tests/train/test_losses.py: a clipped critic without it cannot learn), so the speed
-    # check keeps the network BEFORE was computed with
+    # check keeps the network BEFORE was computed with; likewise PoseNet's output factor, 0.01 for every
+    # kind then, 0.1 for sfmlearner since 2026-12-21 (docs/learning.md, "PoseNet's output factor, by kind")
     torch.manual_seed(0)
-    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none")).train()
+    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none",
+                                          pose_out_scale=0.01)).train()
 
 
 def _terms(system, batch):
