@@ -213,8 +213,7 @@ def resolve_model_config(preset: "str | Preset", cfg: ModelConfig) -> ModelConfi
     """``cfg`` with the options left to the preset's kind (``pose_out_scale`` None) filled in."""
     if cfg.pose_out_scale is not None:
         return cfg
-    kind = "sequential" if get_preset(preset).flow_code else "snippet"
-    return replace(cfg, pose_out_scale=POSE_OUT_SCALE[kind])
+    return replace(cfg, pose_out_scale=POSE_OUT_SCALE["sequential" if get_preset(preset).sequential else "snippet"])
 
 
 def system_class(preset: "str | Preset") -> type:

@@ -33,7 +33,6 @@ test"); measured: ρ +0.20 (``sfmlearner``) and +0.22 (``full``); +0.13 for
 from __future__ import annotations
 
 import multiprocessing
-import os
 import platform
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -97,18 +96,12 @@ KERNELS = ({"DNNL_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"}
 def learnt(drive) -> Dict[str, Tuple[float, float, int]]:
     """Both presets trained at once, a process and a thread each (the suite's machine has 2 cores)."""
     context = multiprocessing.get_context("spawn")
-    saved = {key: os.environ.get(key) for key in KERNELS}
-    os.environ.update(KERNELS)  # read by the spawned processes' torch at start
-    try:
+    with pytest.MonkeyPatch.context() as env:
+        for key, value in KERNELS.items():  # read by the spawned processes' torch at start
+            env.setenv(key, value)
         with ProcessPoolExecutor(max_workers=len(STEPS), mp_context=context) as pool:
             runs = {preset: pool.submit(learn, drive, preset, drive / "runs" / preset) for preset in STEPS}
             return {preset: run.result() for preset, run in runs.items()}
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
 
 
 @pytest.mark.parametrize("preset", list(STEPS))
