@@ -23,8 +23,10 @@ translation turned by ``--turn`` degrees (rotation kept; four turns, left,
 right, up and down of the direction of motion, averaged; also the sideways
 and the vertical pair alone), over the pixels valid in all five warps; the
 table gives how much the turn raises the error (pairs that move at least
-0.1 m), and by bands of the target pixel's true depth, the share of the floor
-and of the raise that each band holds.
+0.1 m), by bands of the target pixel's true depth, the share of the floor
+and of the raise that each band holds, and by bands of the pair's step
+length, the raise and the optimum's direction error (a turn moves the flow
+in proportion to the step, so slow stretches see it least).
 
 This is not a method (it is given the true depth and starts at the truth) but a
 bound on what photometric self-supervision can resolve at a resolution: a pose
@@ -136,15 +138,17 @@ def turned(T: np.ndarray, degrees: float) -> list[np.ndarray]:
 
 
 DEPTH_BANDS = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)   # m; sky (depth 0) counts as 1000 m
+STEP_BANDS = (0.1, 0.4, 0.7, 1.0, np.inf)                   # m a frame (10 Hz: 1 m a frame is 10 m/s)
 
 
 def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: float = 0.1,
-                     by_depth: dict | None = None) -> tuple[float, list]:
+                     by_depth: dict | None = None, by_step: dict | None = None) -> tuple[float, list]:
     """(mean L1 with the true pose, [mean L1 with the translation turned left, right, up, down by
     ``degrees``]), grey levels (of 255), over the pixels that are valid, static and inside in all five
     warps, pooled over the pairs that move at least ``min_step`` m. With ``by_depth`` (a dict), it is
     filled per band of DEPTH_BANDS (the target pixel's true depth) with ``{"pixels", "floor", "turned"}``
-    sums, to show where the floor and the raise come from."""
+    sums, to show where the floor and the raise come from; ``by_step`` likewise per band of STEP_BANDS
+    (the pair's true step length), since a turn of the direction moves the flow in proportion to it."""
     import torch
 
     from savo.geometry import inverse_warp
@@ -162,8 +166,17 @@ def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: f
             warped, valid = inverse_warp(images[i:i + 1], depth[i + 1:i + 2], torch.from_numpy(T).float()[None], Kt)
             errs.append((images[i + 1:i + 2] - warped).abs().mean(1, keepdim=True))
             mask = mask * valid
-        sums += [float((e * mask).sum()) for e in errs]
+        pair = [float((e * mask).sum()) for e in errs]
+        sums += pair
         count += float(mask.sum())
+        if by_step is not None:
+            step = float(np.linalg.norm(rel[i, :3, 3]))
+            lo, hi = next((lo, hi) for lo, hi in zip(STEP_BANDS[:-1], STEP_BANDS[1:]) if lo <= step < hi)
+            band = by_step.setdefault((lo, hi), {"pairs": 0, "pixels": 0.0, "floor": 0.0, "turned": 0.0})
+            band["pairs"] += 1
+            band["pixels"] += float(mask.sum())
+            band["floor"] += pair[0]
+            band["turned"] += sum(pair[1:]) / 4
         if by_depth is not None:
             z = depth[i + 1:i + 2]
             for lo, hi in zip(DEPTH_BANDS[:-1], DEPTH_BANDS[1:]):
@@ -236,7 +249,8 @@ def main() -> None:
         ss = args.supersample
         K_fit = scale_intrinsics(scale_intrinsics(drive.K, ss, ss), 1 / ss, 1 / ss, "plain")
     bands: dict = {}
-    base, turns = turn_sensitivity(imgs, depths, K_fit, poses, static, args.turn, by_depth=bands)
+    steps: dict = {}
+    base, turns = turn_sensitivity(imgs, depths, K_fit, poses, static, args.turn, by_depth=bands, by_step=steps)
     raise_all, raise_side, raise_up = (100 * (np.mean(t) / base - 1) for t in (turns, turns[:2], turns[2:]))
     fitted = fit_poses(imgs, depths, K_fit, poses, static, args.iters)
     t2 = time.perf_counter()
@@ -257,6 +271,19 @@ def main() -> None:
           f"| {zero:.4f} | {base:.3f} | {np.mean(turns):.3f} | {raise_all:+.1f} % ({raise_side:+.1f} %, "
           f"{raise_up:+.1f} %) |")
     print_depth_bands(bands)
+    print_step_bands(steps, fitted, true_rel)
+
+
+def print_step_bands(steps: dict, fitted: np.ndarray, true_rel: np.ndarray) -> None:
+    """The raise and the optimum's direction error by the pair's true step length."""
+    length = np.linalg.norm(true_rel[:, :3, 3], axis=1)
+    print("| step length (m a frame) | pairs | mean L1, true pose | raise, turned | direction error of the optimum (°) |")
+    print("|---|---|---|---|---|")
+    for (lo, hi), b in sorted(steps.items()):
+        sel = (length >= lo) & (length < hi)
+        name = f"{lo:g}–{hi:g}" if np.isfinite(hi) else f"over {lo:g}"
+        print(f"| {name} | {b['pairs']} | {b['floor'] / b['pixels']:.3f} | {100 * (b['turned'] / b['floor'] - 1):+.1f} % "
+              f"| {direction_error_deg(fitted[sel], true_rel[sel]):.2f} |")
 
 
 def print_depth_bands(bands: dict) -> None:
