@@ -258,6 +258,8 @@ def train_savo(args, preset: str, cache: Path, out: Path, scorer: Scorer, budget
     else:
         cli.update(steps=10 ** 7, max_seconds=budget["seconds"])
     config = build_config(cli=cli, overrides=overrides)
+    if config.lr_schedule == "final" and not config.lr_step:  # each slice knows only its own budget
+        config.lr_step = 3 * budget["steps"] * args.chunks // 4
     seconds = 0.0
     for chunk in range(args.chunks):
         if "steps" in budget:
@@ -325,6 +327,9 @@ def main() -> None:
     args.train_worlds = len(worlds)
     if args.minutes is None and args.steps is None:
         args.minutes = 10.0
+    if args.steps is None and "lr_schedule=final" in args.set:
+        ap.error("--set lr_schedule=final needs --steps: a budget in minutes does not say at which step the "
+                 "last quarter begins")
 
     import torch
 

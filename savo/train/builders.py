@@ -135,9 +135,15 @@ def make_critic_optimizer(config: TrainConfig, gan: Optional[str], params) -> Op
 
 
 def make_scheduler(config: TrainConfig, optimizer: torch.optim.Optimizer, total_steps: int):
-    """constant, step (×lr_gamma every lr_step steps) or cosine (to 0 at the last step)."""
+    """constant, step (×lr_gamma every lr_step steps), cosine (to 0 at the last step) or final
+    (×lr_gamma once, after lr_step steps; by default for the last quarter of ``total_steps``, as
+    monodepth2 lowers its rate after 15 of 20 epochs; a run trained in slices of growing budgets
+    gives lr_step, since each slice knows only its own budget). Steps count generator steps."""
     if config.lr_schedule == "cosine":
         return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, total_steps))
+    if config.lr_schedule == "final":  # closed form in the step, so a resumed run finds its rate again
+        at, gamma = config.lr_step or max(1, (3 * total_steps) // 4), config.lr_gamma
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda done: gamma if done >= at else 1.0)
     period = config.lr_step or max(1, total_steps // 3)
     gamma = config.lr_gamma if config.lr_schedule == "step" else 1.0
     return torch.optim.lr_scheduler.StepLR(optimizer, step_size=period, gamma=gamma)

@@ -22,7 +22,7 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 from savo.errors import ConfigError, file_error
 
 CRITIC_OPTIMIZERS = ("auto", "adam", "rmsprop", "sgd")
-LR_SCHEDULES = ("constant", "step", "cosine")
+LR_SCHEDULES = ("constant", "step", "cosine", "final")
 DEVICES = ("auto", "cpu", "cuda")
 TENSORBOARD = ("auto", "on", "off")
 
@@ -58,9 +58,9 @@ class TrainConfig:
     critic_lr: Optional[float] = None   # None: 5e-5 for WGAN, lr for PatchGAN
     critic_steps: int = 1               # critic updates per generator step (WGAN clip: w_wgan_clip)
     grad_clip: float = 0.0              # max gradient norm (0 = off)
-    lr_schedule: str = "constant"       # constant | step | cosine
-    lr_step: int = 0                    # step schedule: period in steps (0 = steps // 3)
-    lr_gamma: float = 0.5               # step schedule: factor per period
+    lr_schedule: str = "constant"       # constant | step | cosine | final
+    lr_step: int = 0                    # step: period in steps (0 = steps // 3); final: the step (0 = 3/4 of steps)
+    lr_gamma: float = 0.5               # step: factor per period; final: the one factor
     ema: float = 0.0                    # decay of the weights' moving average (savo.train.ema); 0 = off
     # schedule
     steps: int = 1000                   # generator steps

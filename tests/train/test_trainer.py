@@ -303,3 +303,16 @@ def test_gan_weight_zero_runs_no_critic(one_window, tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in disc)
     assert not all(torch.equal(a[k], b[k]) for k in gen)
     assert not {"gan", "critic"} & set(_rows(tmp_path / "run3")[0])
+
+
+def test_final_schedule_lowers_the_rate_for_the_last_quarter_and_resumes_onto_it(one_window, tmp_path):
+    options = dict(data=one_window, ablation="sfmlearner", batch_size=1, seq_len=3, width_mult=0.25, log_every=1,
+                   ckpt_every=2, progress=False)
+    final = ["lr_schedule=final", "lr_gamma=0.1"]
+    run_train_command(out=tmp_path / "straight", steps=8, overrides=final, **options)
+    lr = [float(r["lr"]) for r in _rows(tmp_path / "straight")]  # the rate after each step: for the next one
+    assert lr == pytest.approx([2e-4] * 5 + [2e-5] * 3)  # 6 = 3/4 of 8 steps done, then ×0.1
+    # a run in slices knows only each slice's budget, so it names the step; it then matches the straight run
+    run_train_command(out=tmp_path / "split", steps=4, overrides=final + ["lr_step=6"], **options)
+    run_train_command(out=tmp_path / "split", resume=True, steps=8, progress=False)
+    assert _rows(tmp_path / "split") == _rows(tmp_path / "straight")
