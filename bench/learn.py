@@ -243,6 +243,7 @@ def cv2_resize(depth: np.ndarray, size) -> np.ndarray:
 def train_savo(args, preset: str, cache: Path, out: Path, scorer: Scorer, budget: dict):
     """Train a savo preset in resumed slices; yield (steps, seconds, row) after each (scored on the last checkpoint)."""
     from savo.eval import infer
+    from savo.train.builders import final_lr_step
     from savo.train.config import build_config
     from savo.train.trainer import train
 
@@ -258,8 +259,8 @@ def train_savo(args, preset: str, cache: Path, out: Path, scorer: Scorer, budget
     else:
         cli.update(steps=10 ** 7, max_seconds=budget["seconds"])
     config = build_config(cli=cli, overrides=overrides)
-    if config.lr_schedule == "final" and not config.lr_step:  # each slice knows only its own budget
-        config.lr_step = 3 * budget["steps"] * args.chunks // 4
+    if config.lr_schedule == "final":  # each slice knows only its own budget: name the step of the whole one
+        config.lr_step = final_lr_step(config, budget["steps"] * args.chunks)
     seconds = 0.0
     for chunk in range(args.chunks):
         if "steps" in budget:
@@ -327,9 +328,17 @@ def main() -> None:
     args.train_worlds = len(worlds)
     if args.minutes is None and args.steps is None:
         args.minutes = 10.0
-    if args.steps is None and "lr_schedule=final" in args.set:
-        ap.error("--set lr_schedule=final needs --steps: a budget in minutes does not say at which step the "
-                 "last quarter begins")
+    from savo.errors import ConfigError
+    from savo.train.config import parse_overrides
+
+    try:
+        sets = parse_overrides(args.set)
+    except ConfigError as e:
+        ap.error(str(e))
+    named_step = sets.get("lr_step", "0").strip() != "0"
+    if args.steps is None and sets.get("lr_schedule", "").strip() == "final" and not named_step:
+        ap.error("--set lr_schedule=final needs --steps (or --set lr_step=N): a budget in minutes does not say at "
+                 "which step the last quarter begins")
 
     import torch
 

@@ -53,3 +53,15 @@ def test_training_worlds_default_to_one_drive_a_world_and_must_divide_the_drives
     for drives, worlds in ((20, 3), (20, 0), (20, 40), (2000, 1000), (2000, None)):
         with pytest.raises(ValueError, match="--train-worlds must divide"):
             training_worlds(0, drives, worlds)
+
+
+def test_final_schedule_with_a_budget_in_minutes_is_refused_before_any_work(bench_script, monkeypatch, tmp_path,
+                                                                            capsys):
+    learn = bench_script("learn")
+    monkeypatch.setattr("sys.argv", ["learn.py", "--out", str(tmp_path / "out"), "--minutes", "1",
+                                     "--set", "lr_schedule=final"])
+    with pytest.raises(SystemExit) as exit_:
+        learn.main()
+    assert exit_.value.code == 2
+    assert "lr_schedule=final needs --steps" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -134,6 +134,11 @@ def make_critic_optimizer(config: TrainConfig, gan: Optional[str], params) -> Op
     return torch.optim.Adam(params, lr=lr, betas=(0.5, config.beta2))
 
 
+def final_lr_step(config: TrainConfig, total_steps: int) -> int:
+    """The step after which ``lr_schedule=final`` lowers the rate: ``lr_step``, else 3/4 of ``total_steps``."""
+    return config.lr_step or max(1, (3 * total_steps) // 4)
+
+
 def make_scheduler(config: TrainConfig, optimizer: torch.optim.Optimizer, total_steps: int):
     """constant, step (×lr_gamma every lr_step steps), cosine (to 0 at the last step) or final
     (×lr_gamma once, after lr_step steps; by default for the last quarter of ``total_steps``, as
@@ -142,7 +147,7 @@ def make_scheduler(config: TrainConfig, optimizer: torch.optim.Optimizer, total_
     if config.lr_schedule == "cosine":
         return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, total_steps))
     if config.lr_schedule == "final":  # closed form in the step, so a resumed run finds its rate again
-        at, gamma = config.lr_step or max(1, (3 * total_steps) // 4), config.lr_gamma
+        at, gamma = final_lr_step(config, total_steps), config.lr_gamma
         return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda done: gamma if done >= at else 1.0)
     period = config.lr_step or max(1, total_steps // 3)
     gamma = config.lr_gamma if config.lr_schedule == "step" else 1.0
