@@ -181,13 +181,14 @@ class Scorer:
     def score(self, label: str, predict) -> dict:
         """``predict(stream) -> (T_w_c N×4×4, depths or None)``; returns the table row."""
         from savo.eval.depth import evaluate_depth_maps, mean_rank_correlation
-        from savo.eval.pose import direction_error_deg, rotation_gain, snippet_ate, step_length_noise
+        from savo.eval.pose import direction_bias_deg, direction_error_deg, rotation_gain, snippet_ate, step_length_noise
 
-        ates, dirs, gains, jitters, gts_all, preds_all = [], [], [], [], [], []
+        ates, dirs, lifts, gains, jitters, gts_all, preds_all = [], [], [], [], [], [], []
         for name in self.names:
             poses, depths = predict(self.streams[name])
             ates.append(snippet_ate(self.gt_poses[name], poses, 5)[0])
             dirs.append(direction_error_deg(self.gt_poses[name], poses))
+            lifts.append(direction_bias_deg(self.gt_poses[name], poses)[1])
             gains.append(rotation_gain(self.gt_poses[name], poses)["gain"])
             jitters.append(step_length_noise(self.gt_poses[name], poses))
             if depths is not None:
@@ -198,7 +199,8 @@ class Scorer:
             depth = evaluate_depth_maps(gts_all, preds_all, crop=self.crop, max_depth=80.0)
             depth["spearman"] = mean_rank_correlation(gts_all, preds_all, crop=self.crop)
         return {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates],
-                "dir_err_deg": float(np.nanmean(dirs)), "yaw_gain_drives": [float(g) for g in gains],
+                "dir_err_deg": float(np.nanmean(dirs)), "dir_lift_drives": [float(x) for x in lifts],
+                "yaw_gain_drives": [float(g) for g in gains],
                 "length_noise_drives": [float(j) for j in jitters], "depth": depth}
 
 
@@ -393,10 +395,12 @@ def main() -> None:
             d = row["depth"]
             curve.append({"steps": steps, "train_seconds": seconds, "ate5": row["ate5"], "abs_rel": d["abs_rel"],
                           "a1": d["a1"], "spearman": d["spearman"], "dir_err_deg": row["dir_err_deg"],
-                          "yaw_gain_drives": row["yaw_gain_drives"], "length_noise_drives": row["length_noise_drives"]})
+                          "dir_lift_drives": row["dir_lift_drives"], "yaw_gain_drives": row["yaw_gain_drives"],
+                          "length_noise_drives": row["length_noise_drives"]})
             print(f"{preset}: {steps} steps in {seconds:.0f} s, 5-frame ATE {row['ate5']:.4f}, "
                   f"Abs Rel {d['abs_rel']:.3f}, δ<1.25 {d['a1']:.3f}, ρ {d['spearman']:+.2f}, "
-                  f"direction {row['dir_err_deg']:.2f}°, yaw gain "
+                  f"direction {row['dir_err_deg']:.2f}° (lift {', '.join(f'{x:+.2f}' for x in row['dir_lift_drives'])}), "
+                  f"yaw gain "
                   f"{', '.join(f'{g:.2f}' for g in row['yaw_gain_drives'])}, step-length jitter "
                   f"{', '.join(f'{j:.3f}' for j in row['length_noise_drives'])}", flush=True)
         rows.append(row)
@@ -414,11 +418,13 @@ def main() -> None:
              "",
              f"Depth: {args.crop} crop, cap 80 m, per-image median scaling; ATE per held-out drive in brackets.",
              "",
+             "Direction: median angle between the predicted and the true step translation; lift: mean signed "
+             "elevation of the predicted direction above the true one, per drive (savo.eval.pose.direction_bias_deg). "
              "Yaw gain: slope of the predicted on the true yaw of each step (1 = turns learned in full), per drive. "
              "Step-length jitter: std of the step-to-step change of log(predicted / true step length), per drive "
              "(0 = lengths right up to a slowly varying scale).",
              "",
-             "| method | 5-frame ATE (m) | direction (°) | yaw gain | step-length jitter | Abs Rel | Sq Rel | RMSE | δ<1.25 "
+             "| method | 5-frame ATE (m) | direction (°) (lift) | yaw gain | step-length jitter | Abs Rel | Sq Rel | RMSE | δ<1.25 "
              "| depth ρ |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -429,7 +435,8 @@ def main() -> None:
         gain = ", ".join("" if np.isnan(g) else f"{round(g, 2) + 0.0:.2f}" for g in r["yaw_gain_drives"])  # no "-0.00"
         jitter = ("" if all(np.isnan(r["length_noise_drives"])) else
                   ", ".join("" if np.isnan(j) else f"{j:.3f}" for j in r["length_noise_drives"]))
-        lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} | {gain} | {jitter} | "
+        lift = ", ".join("" if np.isnan(x) else f"{round(x, 2) + 0.0:+.2f}" for x in r["dir_lift_drives"])
+        lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} ({lift}) | {gain} | {jitter} | "
                      + " | ".join(cells) + " |")
     table = "\n".join(lines)
     print(table)

@@ -280,6 +280,33 @@ def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1)
     return float(np.degrees(np.median(np.arccos(np.clip(cos, -1.0, 1.0)))))
 
 
+def direction_bias_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -> Tuple[float, float]:
+    """Mean signed error (degrees) of the direction of each step's translation: ``(azimuth, elevation)``.
+
+    Steps as in :func:`direction_error_deg` (stops shorter than ``min_step`` metres skipped).
+    In the camera frame of the step's first pose (x right, y down, z forward), azimuth is
+    ``atan2(x, z)`` and elevation ``asin(−y / |t|)``, so +elevation points the predicted motion
+    more upward than the true one and +azimuth more to the right. A constant offset that
+    :func:`direction_error_deg` cannot tell from noise shows here: for example a network that
+    lifts every forward step by 2° scores ``(0, +2)``. NaN, NaN when every step is a stop.
+    """
+    gt, pred = check_pair(gt, pred)
+    tg = (np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, 3]
+    tp = (np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, 3]
+    keep = np.linalg.norm(tg, axis=1) > min_step
+    if not keep.any():
+        return float("nan"), float("nan")
+    tg, tp = tg[keep], tp[keep]
+
+    def angles(t: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        norm = np.maximum(np.linalg.norm(t, axis=1), 1e-12)
+        return np.degrees(np.arctan2(t[:, 0], t[:, 2])), np.degrees(np.arcsin(np.clip(-t[:, 1] / norm, -1.0, 1.0)))
+
+    (az_g, el_g), (az_p, el_p) = angles(tg), angles(tp)
+    d_az = (az_p - az_g + 180.0) % 360.0 - 180.0
+    return float(np.mean(d_az)), float(np.mean(el_p - el_g))
+
+
 def step_length_noise(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -> float:
     """How much the predicted step lengths jump from one step to the next, relative to the true ones.
 

@@ -223,6 +223,33 @@ def test_direction_error_by_hand():
     assert np.isnan(direction_error_deg(drive([0.0, 0.0, 0.01]), gt))  # every true step is a stop
 
 
+def test_direction_bias_by_hand():
+    """Signed azimuth and elevation offsets of the step direction, camera frame x right, y down, z forward."""
+    from savo.eval.pose import direction_bias_deg
+
+    def drive(steps):
+        poses = [np.eye(4)]
+        for step in steps:
+            T = np.eye(4)
+            T[:3, 3] = step
+            poses.append(poses[-1] @ T)
+        return np.stack(poses)
+
+    a = np.radians(2.0)
+    gt = drive([[0.0, 0.0, 1.0]] * 4)
+    up = drive([[0.0, -np.sin(a), np.cos(a)]] * 4)  # y down: a negative y lifts the motion
+    assert direction_bias_deg(gt, up) == pytest.approx((0.0, 2.0), abs=1e-9)
+    assert direction_bias_deg(up, gt) == pytest.approx((0.0, -2.0), abs=1e-9)
+    right = drive(0.5 * np.array([[np.sin(3 * a), 0.0, np.cos(3 * a)]] * 2 + [[-np.sin(a), 0.0, np.cos(a)]] * 2))
+    assert direction_bias_deg(gt, right) == pytest.approx((2.0, 0.0), abs=1e-9)  # (6 + 6 − 2 − 2) / 4, scale-free
+    backwards = drive([[0.0, 0.0, -1.0]] * 4)  # azimuth wraps: 180° off, not −180° or 540°
+    assert abs(direction_bias_deg(gt, backwards)[0]) == pytest.approx(180.0)
+    stops = drive([[0.0, 0.0, 1.0], [0.0, 0.0, 0.01], [0.0, 0.0, 1.0]])
+    lifted_stop = drive([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
+    assert direction_bias_deg(stops, lifted_stop) == pytest.approx((0.0, 0.0), abs=1e-9)  # the stop is skipped
+    assert all(np.isnan(direction_bias_deg(drive([[0.0, 0.0, 0.01]] * 3), gt[:4])))
+
+
 def test_step_length_noise_by_hand():
     """Known step lengths: a constant scale gives 0, alternating ±10 % gives the std of the jumps, stops are skipped."""
     from savo.eval.pose import step_length_noise
