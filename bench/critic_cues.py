@@ -8,7 +8,7 @@ its shard set (no augmentation), and prints the discriminator's mean score
 - the real targets resampled by bilinear interpolation at a sub-pixel shift
   (half a pixel both ways, half a pixel sideways, a random shift per image),
   which blurs them as the warp blurs its views, and by a whole pixel, which
-  moves them without blurring,
+  moves them without blurring, and sampled at each fake's own grid (``w_gan_real=warped``),
 
 with the networks in training mode (as the generator's GAN term sees them)
 and in eval mode. A real view scored as fake once it is resampled by half a
@@ -42,7 +42,7 @@ def main() -> None:
     from savo.train.builders import loss_weights_from
     from savo.train.checkpoint import load_system
     from savo.train.data import ShardWindows, collate_windows
-    from savo.train.system import compute_losses, gan_fake
+    from savo.train.system import compute_losses, gan_fake, gan_lowpass, gan_real
 
     system, description = load_system(args.checkpoint)
     if system.discriminator is None:
@@ -67,12 +67,16 @@ def main() -> None:
             views = {"real": real, "fake": gan_fake(out.preds), "real, 0.5 px both ways": shifted(0.5, 0.5),
                      "real, 0.5 px sideways": shifted(0.5, 0.0), "real, random sub-pixel shift":
                      subpixel_shift(real, torch.rand(n, 2, generator=g)),
-                     "real, 1 px both ways": shifted(1.0, 1.0)}  # a whole pixel: moved, not blurred
-            rows[mode] = {name: float(system.discriminator(v).mean()) for name, v in views.items()}
+                     "real, 1 px both ways": shifted(1.0, 1.0),  # a whole pixel: moved, not blurred
+                     "real, sampled at the fake's grid": gan_real(out.preds, "warped")}
+            # the discriminator judges its views after the run's low-pass (w_gan_blur), as in training
+            rows[mode] = {name: float(system.discriminator(gan_lowpass(v, weights.gan_blur)).mean())
+                          for name, v in views.items()}
     print(f"| view | score, training mode | score, eval mode |\n|---|---|---|")
     for name in rows["eval"]:
         print(f"| {name} | {rows['train'][name]:+.3f} | {rows['eval'][name]:+.3f} |")
-    print(json.dumps({"checkpoint": str(args.checkpoint), "gan_real": weights.gan_real, "scores": rows}))
+    print(json.dumps({"checkpoint": str(args.checkpoint), "gan_real": weights.gan_real, "gan_blur": weights.gan_blur,
+                      "scores": rows}))
 
 
 if __name__ == "__main__":

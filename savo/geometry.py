@@ -189,8 +189,39 @@ def transform_points(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
 
 
 @full_precision
+def warp_grid(tgt_depth: torch.Tensor, T_src_tgt: torch.Tensor, K: torch.Tensor,
+              size: Tuple[int, int]) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Where each target pixel samples a source image of ``size`` = (h, w): the grid :func:`inverse_warp` uses.
+
+    Args:
+        tgt_depth: target depth B×1×H×W (metres along z).
+        T_src_tgt: B×4×4, maps target-camera points into the source camera.
+        K: B×3×3 intrinsics of both images (pixels of the source's h×w).
+        size: (h, w) of the source image.
+
+    Returns:
+        ``(grid, valid)``: grid B×H×W×2, the source positions normalised for
+        ``F.grid_sample(..., align_corners=True)`` (−1 and 1 at the centres of the
+        first and last pixels); valid B×1×H×W float, as in :func:`inverse_warp`.
+    """
+    h, w = size
+    pts_src = transform_points(T_src_tgt, backproject(tgt_depth, K))
+    uv, z = project(pts_src, K)
+    u, v = uv[..., 0], uv[..., 1]
+    tol = 1e-3  # px: keeps the border pixels of an identity warp despite round-off
+    valid = (z[:, 0] > 1e-3) & (u >= -tol) & (u <= w - 1 + tol) & (v >= -tol) & (v <= h - 1 + tol)
+    grid = torch.stack([2.0 * u / max(w - 1, 1) - 1.0, 2.0 * v / max(h - 1, 1) - 1.0], dim=-1)
+    return grid, valid[:, None].to(tgt_depth.dtype)
+
+
+def sample_at(images: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples of ``images`` (B×C×H×W) at ``grid`` (B×H'×W'×2 from :func:`warp_grid`), zeros outside."""
+    return F.grid_sample(images, grid.to(images.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
+
+
+@full_precision
 def inverse_warp(src: torch.Tensor, tgt_depth: torch.Tensor, T_src_tgt: torch.Tensor,
-                 K: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+                 K: torch.Tensor, with_grid: bool = False):
     """Synthesize the target view by sampling the source image at the target's projected pixels.
 
     Args:
@@ -198,24 +229,21 @@ def inverse_warp(src: torch.Tensor, tgt_depth: torch.Tensor, T_src_tgt: torch.Te
         tgt_depth: target depth B×1×H×W (metres along z).
         T_src_tgt: B×4×4, maps target-camera points into the source camera.
         K: B×3×3 intrinsics of both images (pixels of this H×W).
+        with_grid: also return the sampling grid (:func:`warp_grid`).
 
     Returns:
-        ``(warped, valid)``: warped B×C×H×W (bilinear, zeros outside) and valid
-        B×1×H×W float, 1 where the target pixel lands in front of the source
-        camera and inside the source image (pixel centres from 0 to W−1, H−1,
-        with a 1e-3 px tolerance for round-off).
+        ``(warped, valid)``, or ``(warped, valid, grid)`` with ``with_grid``: warped
+        B×C×H×W (bilinear, zeros outside) and valid B×1×H×W float, 1 where the
+        target pixel lands in front of the source camera and inside the source
+        image (pixel centres from 0 to W−1, H−1, with a 1e-3 px tolerance for
+        round-off).
 
     Conventions: see the module docstring (align_corners=True sampling).
     """
-    _, _, h, w = src.shape
-    pts_src = transform_points(T_src_tgt, backproject(tgt_depth, K))
-    uv, z = project(pts_src, K)
-    u, v = uv[..., 0], uv[..., 1]
-    tol = 1e-3  # px: keeps the border pixels of an identity warp despite round-off
-    valid = (z[:, 0] > 1e-3) & (u >= -tol) & (u <= w - 1 + tol) & (v >= -tol) & (v <= h - 1 + tol)
-    grid = torch.stack([2.0 * u / max(w - 1, 1) - 1.0, 2.0 * v / max(h - 1, 1) - 1.0], dim=-1)
-    warped = F.grid_sample(src, grid.to(src.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
-    return warped, valid[:, None].to(src.dtype)
+    grid, valid = warp_grid(tgt_depth, T_src_tgt, K, tuple(src.shape[-2:]))
+    warped = sample_at(src, grid)
+    valid = valid.to(src.dtype)
+    return (warped, valid, grid) if with_grid else (warped, valid)
 
 
 def subpixel_shift(images: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:

@@ -103,7 +103,7 @@ def build_system(description: Dict[str, Any]) -> SavoSystem:
 
 
 #: LossWeights fields added after runs were written without them, with the value those runs used.
-LEGACY_LOSS_FIELDS = {"gan_real": "raw", "pyramid_intrinsics": "plain"}
+LEGACY_LOSS_FIELDS = {"gan_real": "raw", "pyramid_intrinsics": "plain", "gan_blur": 0.0}
 
 
 def loss_weights_from(description: Dict[str, Any]) -> LossWeights:

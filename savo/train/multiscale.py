@@ -31,7 +31,8 @@ def appearance_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: 
 
     targets, sources N×3×H×W; disps: per-scale target disparities N×1×h×w; T_src_tgt N×4×4;
     K N×3×3 at H×W; masks: per-scale N×1×h×w or None; weights: LossWeights.
-    Returns (photometric, mask_reg, scale-0 ``{"warped", "valid", "mask"}``).
+    Returns (photometric, mask_reg, scale-0 ``{"warped", "valid", "grid", "mask"}``; ``grid``: the
+    detached sampling grid of the finest warp, N×H×W×2, savo.geometry.warp_grid).
     """
     h, w = targets.shape[-2:]
     photo, reg, scale0 = targets.new_zeros(()), targets.new_zeros(()), {}
@@ -39,14 +40,15 @@ def appearance_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: 
         size = tuple(disps[s].shape[-2:])
         tgt_s, src_s = resize_area(targets, size), resize_area(sources, size)
         K_s = scale_intrinsics(K, size[1] / w, size[0] / h, weights.pyramid_intrinsics)
-        warped, valid = inverse_warp(src_s, 1.0 / disps[s], T_src_tgt, K_s)
+        warped, valid, grid = inverse_warp(src_s, 1.0 / disps[s], T_src_tgt, K_s, with_grid=True)
         mask = masks[s] if masks is not None else None
         photo = photo + L.appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
                                           weights.ssim_valid, weights.photo_norm, weights.ssim_kernel)
         if mask is not None:
             reg = reg + L.mask_regulariser(mask)
         if s == 0:
-            scale0 = {"warped": warped, "valid": valid, "mask": mask if mask is not None else torch.ones_like(valid)}
+            scale0 = {"warped": warped, "valid": valid, "grid": grid.detach(),
+                      "mask": mask if mask is not None else torch.ones_like(valid)}
     return photo / n_scales, reg / n_scales, scale0
 
 

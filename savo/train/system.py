@@ -34,15 +34,17 @@ each term's conventions.
 
 from __future__ import annotations
 
+import math
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Tuple
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from savo.errors import ConfigError
-from savo.geometry import subpixel_shift
+from savo.geometry import sample_at, subpixel_shift
 from savo.intrinsics import INTRINSICS_RULES
 from savo.train import losses as L
 from savo.train.models import POSE_SCALINGS, PatchGAN, WGANCritic
@@ -97,6 +99,9 @@ class ModelConfig:
             raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
 
 
+GAN_REAL_VIEWS = ("warped", "resampled", "raw")
+
+
 @dataclass
 class LossWeights:
     """Loss weights and loss options (every one is an option: ``--set w_<name>=...``, docs/train.md).
@@ -125,7 +130,8 @@ class LossWeights:
     smooth_kind: str = "edge_aware"     # edge_aware (monodepth2) | second_order (SfMLearner)
     smooth_target: str = "disp"         # disp | depth: the map the smoothness acts on
     smooth_decay: float = 2.0           # per-scale divisor of the smoothness (SfmLearner-Pytorch: 2.3)
-    gan_real: str = "resampled"         # resampled: real views get a random sub-pixel bilinear shift | raw (paper)
+    gan_real: str = "warped"            # real views: warped (the fake's grid) | resampled (random sub-pixel shift) | raw
+    gan_blur: float = 2.0               # σ (px) of a Gaussian low-pass on both views the discriminator sees; 0 = off
     pyramid_intrinsics: str = "centre"  # K of the loss's coarser scales: centre (c+0.5)s-0.5 | plain c*s (SfMLearner)
     pair_warp: str = "previous"         # sequential presets: a target is warped from previous | both neighbours
 
@@ -134,11 +140,13 @@ class LossWeights:
         for name, allowed in (("ssim_valid", ("window", "pixel")), ("photo_norm", ("valid", "all")),
                               ("ssim_kernel", ("gaussian", "box")),
                               ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth")),
-                              ("gan_real", ("resampled", "raw")), ("pyramid_intrinsics", INTRINSICS_RULES),
+                              ("gan_real", GAN_REAL_VIEWS), ("pyramid_intrinsics", INTRINSICS_RULES),
                               ("pair_warp", ("previous", "both")), ("trajectory_units", ("depth", "raw"))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
                                   f"got {getattr(self, name)!r}.")
+        if not 0 <= self.gan_blur <= 8:
+            raise ConfigError(f"gan_blur is a Gaussian's σ in pixels, in [0, 8], got {self.gan_blur}.")
         if not self.smooth_decay >= 1:
             raise ConfigError(f"smooth_decay must be at least 1, got {self.smooth_decay}.")
         for name in ("appearance", "smooth", "trajectory", "gan", "mask_reg", "cycle", "wgan_clip",
@@ -337,7 +345,7 @@ class SavoSystem(nn.Module):
         terms, preds = self.terms_and_preds(batch, weights, all_disps)
         if self.discriminator is not None and weights.gan > 0:  # w_gan = 0: no adversarial term at all
             with _frozen(self.discriminator):
-                scores = self.discriminator(gan_fake(preds))
+                scores = self.discriminator(gan_lowpass(gan_fake(preds), weights.gan_blur))
             terms["gan"] = (L.wgan_generator_loss(scores) if self.preset.gan == "wgan"
                             else L.lsgan_generator_loss(scores))
         total = weights.appearance * (terms["photometric"] + weights.mask_reg * terms["mask_reg"])
@@ -355,8 +363,8 @@ class SavoSystem(nn.Module):
         disc = self.discriminator
         if disc is None:
             raise ConfigError(f"preset {self.preset.name!r} has no discriminator; critic_loss needs a GAN preset.")
-        real = gan_real(out.preds, weights.gan_real)
-        fake = gan_fake(out.preds).detach()
+        real = gan_lowpass(gan_real(out.preds, weights.gan_real), weights.gan_blur)
+        fake = gan_lowpass(gan_fake(out.preds).detach(), weights.gan_blur)
         if self.preset.gan == "wgan":
             loss = L.wgan_critic_loss(disc(real), disc(fake))
             if weights.gradient_penalty > 0:
@@ -418,20 +426,48 @@ def gan_fake(preds: Dict[str, Any]) -> torch.Tensor:
     return (valid * warped + (1 - valid) * target).flatten(0, 1)
 
 
-def gan_real(preds: Dict[str, Any], kind: str = "resampled") -> torch.Tensor:
-    """The real views shown to the discriminator (N×3×H×W, detached): the targets, ``resampled`` or ``raw``.
+def gan_real(preds: Dict[str, Any], kind: str = "warped") -> torch.Tensor:
+    """The real views shown to the discriminator (N×3×H×W, detached): the targets, ``resampled``, ``warped`` or ``raw``.
 
     ``resampled`` passes each target through the bilinear sampler at a random sub-pixel shift
-    (uniform in [0, 1)² px, :func:`savo.geometry.subpixel_shift`), so real views carry the same
-    interpolation blur as the warped fakes. With ``raw`` targets a discriminator learns to tell
+    (uniform in [0, 1)² px, :func:`savo.geometry.subpixel_shift`), so real views carry some
+    interpolation blur as the warped fakes do. With ``raw`` targets a discriminator learns to tell
     fakes by that blur alone, and the generator answers by roughening depth until sampling
     positions fall on whole pixels (docs/learning.md, "The discriminator's blur cue").
+    ``warped`` samples each target at the fake's own grid (``preds["grid"]``, where the
+    warp sampled its source; the target where that grid leaves the view, as in
+    :func:`gan_fake`), so every pixel of a real view has the interpolation weights and the
+    magnification of the same pixel of its fake, and neither blur is a cue
+    (docs/learning.md, "The discriminator's second blur cue").
     """
     real = preds["target"].flatten(0, 1).detach()
     if kind == "raw":
         return real
+    if kind == "warped":
+        valid = preds["valid"].flatten(0, 1).detach()
+        return valid * sample_at(real, preds["grid"].flatten(0, 1)) + (1 - valid) * real
     shift = torch.rand(real.shape[0], 2, device=real.device)
     return subpixel_shift(real, shift)
+
+
+def gan_lowpass(images: torch.Tensor, sigma: float) -> torch.Tensor:
+    """``images`` (N×C×H×W) through a separable Gaussian low-pass of ``sigma`` px (reflected borders); as given for 0.
+
+    Both the real and the synthesized views pass through it before the discriminator, so the
+    band where the bilinear sampler's blur differs between them (above about a quarter of the
+    sampling rate) is removed from what it can judge (docs/learning.md, "The discriminator's
+    second blur cue"). The kernel has ``2·ceil(3σ) + 1`` taps, normalised to sum 1.
+    """
+    if sigma <= 0:
+        return images
+    radius = max(1, math.ceil(3 * sigma))
+    x = torch.arange(-radius, radius + 1, dtype=images.dtype, device=images.device)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = k / k.sum()
+    c = images.shape[1]
+    out = F.pad(images, (radius, radius, radius, radius), mode="reflect")
+    out = F.conv2d(out, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
+    return F.conv2d(out, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)
 
 
 def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],

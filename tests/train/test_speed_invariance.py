@@ -53,8 +53,10 @@ def _system(preset, n):
 def _terms(system, batch):
     # BEFORE was computed when the loss's coarser scales took K by the plain rule; the pixel-centre
     # default (docs/design-decisions.md, "The principal point") moves the photometric term on purpose, and the
-    # trajectory term's units of the target's mean depth (docs/learning.md) move the trajectory term
-    weights = LossWeights(pyramid_intrinsics="plain", trajectory_units="raw")
+    # trajectory term's units of the target's mean depth (docs/learning.md) move the trajectory term, and the
+    # low-pass of the discriminator's views (w_gan_blur, docs/learning.md "The discriminator's second blur
+    # cue") moves the gan term
+    weights = LossWeights(pyramid_intrinsics="plain", trajectory_units="raw", gan_blur=0.0)
     return {k: float(v) for k, v in compute_losses(system, batch, weights).terms.items()}
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -11,7 +13,8 @@ from savo.geometry import invert_se3, pose_vec_to_mat, subpixel_shift
 from savo.train import builders
 from savo.train import losses as L
 from savo.train.presets import PRESETS
-from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss, gan_fake, gan_real
+from savo.train.system import (LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss, gan_fake, gan_lowpass,
+                               gan_real)
 
 W, H = 64, 32
 
@@ -144,7 +147,7 @@ def test_real_views_of_the_discriminator_carry_the_samplers_blur(plane):
         target = out.preds["target"].flatten(0, 1)
         assert torch.equal(gan_real(out.preds, "raw"), target)
         torch.manual_seed(5)
-        resampled = gan_real(out.preds)
+        resampled = gan_real(out.preds, "resampled")
         torch.manual_seed(5)
         shift = torch.rand(target.shape[0], 2)
         assert torch.equal(resampled, subpixel_shift(target, shift))
@@ -152,14 +155,91 @@ def test_real_views_of_the_discriminator_carry_the_samplers_blur(plane):
         disc = system.discriminator
         for kind, real in (("raw", target), ("resampled", resampled)):
             torch.manual_seed(5)
-            loss = critic_loss(system, batch, out, LossWeights(gan_real=kind))
+            loss = critic_loss(system, batch, out, LossWeights(gan_real=kind, gan_blur=0.0))
             assert float(loss) == pytest.approx(float(L.lsgan_discriminator_loss(disc(real), disc(gan_fake(out.preds)))),
                                                 rel=1e-6), kind
     with pytest.raises(ConfigError, match="gan_real"):
         LossWeights(gan_real="blurred")
-    # runs written before the option keep the raw targets they were trained with
-    assert builders.loss_weights_from({"loss_weights": {}}).gan_real == "raw"
-    assert LossWeights().gan_real == "resampled"
+    # runs written before the options keep the raw, sharp targets they were trained with
+    legacy = builders.loss_weights_from({"loss_weights": {}})
+    assert (legacy.gan_real, legacy.gan_blur) == ("raw", 0.0)
+    assert (LossWeights().gan_real, LossWeights().gan_blur) == ("warped", 2.0)
+
+
+def test_warped_real_views_share_the_fakes_sampling_weights():
+    # a fronto-parallel wall 10 m away, the camera moved 0.05 m sideways: with fx = 50 px every target pixel
+    # samples its source a quarter of a pixel to the right, so fake(x) = 0.75 src(x) + 0.25 src(x + 1)
+    from savo.geometry import inverse_warp
+
+    h, w = 8, 12
+    torch.manual_seed(2)
+    src, tgt = torch.rand(1, 3, h, w, dtype=torch.float64), torch.rand(1, 3, h, w, dtype=torch.float64)
+    K = torch.tensor([[[50.0, 0, 5.5], [0, 50.0, 3.5], [0, 0, 1]]], dtype=torch.float64)
+    T = torch.eye(4, dtype=torch.float64)[None].clone()
+    T[0, 0, 3] = 0.05
+    warped, valid, grid = inverse_warp(src, torch.full((1, 1, h, w), 10.0, dtype=torch.float64), T, K, with_grid=True)
+    assert torch.equal(valid[0, 0, :, :-1], torch.ones(h, w - 1, dtype=torch.float64))
+    assert float(valid[0, 0, :, -1].max()) == 0  # the last column samples beyond the source
+    torch.testing.assert_close(warped[..., :-1], 0.75 * src[..., :-1] + 0.25 * src[..., 1:])
+    preds = {"target": tgt[:, None], "valid": valid[:, None], "grid": grid[:, None], "warped": warped[:, None]}
+    real = gan_real(preds, "warped")
+    torch.testing.assert_close(real[..., :-1], 0.75 * tgt[..., :-1] + 0.25 * tgt[..., 1:])
+    torch.testing.assert_close(real[..., -1], tgt[..., -1])  # out of view: the target itself, as gan_fake fills it
+    torch.testing.assert_close(gan_fake(preds)[..., -1], tgt[..., -1])
+
+
+def test_the_losses_record_the_finest_warps_grid_for_the_warped_real_views(plane):
+    batch = _plane_batch(plane, 3)
+    system = _system("full")
+    with torch.no_grad():
+        sharp = LossWeights(gan_real="warped", gan_blur=0.0)
+        out = compute_losses(system, batch, sharp)
+        grid, target = out.preds["grid"].flatten(0, 1), out.preds["target"].flatten(0, 1)
+        assert grid.shape == (target.shape[0], H, W, 2) and not grid.requires_grad
+        valid = out.preds["valid"].flatten(0, 1)
+        resampled = torch.nn.functional.grid_sample(target, grid, mode="bilinear", align_corners=True)
+        torch.testing.assert_close(gan_real(out.preds, "warped"), valid * resampled + (1 - valid) * target)
+        disc = system.discriminator
+        loss = critic_loss(system, batch, out, sharp)
+        assert float(loss) == pytest.approx(float(L.lsgan_discriminator_loss(
+            disc(gan_real(out.preds, "warped")), disc(gan_fake(out.preds)))), rel=1e-6)
+
+
+def test_discriminator_low_pass_is_a_gaussian_blur_with_reflected_borders():
+    import cv2
+
+    torch.manual_seed(0)
+    images = torch.rand(2, 3, 24, 40, dtype=torch.float64)
+    assert torch.equal(gan_lowpass(images, 0.0), images)
+    for sigma in (0.7, 1.0, 2.0):
+        radius = math.ceil(3 * sigma)
+        ours = gan_lowpass(images, sigma).numpy()
+        for n in range(2):
+            for c in range(3):  # OpenCV's BORDER_REFLECT_101 is torch's "reflect" (the edge pixel not repeated)
+                ref = cv2.GaussianBlur(images[n, c].numpy(), (2 * radius + 1, 2 * radius + 1), sigma,
+                                       borderType=cv2.BORDER_REFLECT_101)
+                np.testing.assert_allclose(ours[n, c], ref, atol=1e-9)
+    for bad in (-1.0, 9.0):
+        with pytest.raises(ConfigError, match="gan_blur"):
+            LossWeights(gan_blur=bad)
+
+
+def test_both_views_of_the_discriminator_pass_through_its_low_pass(plane):
+    batch = _plane_batch(plane, 3)
+    system = _system("full")
+    weights = LossWeights(gan_blur=1.5, gan_real="raw")
+    disc = system.discriminator
+    with torch.no_grad():
+        out = compute_losses(system, batch, weights)
+        fake = gan_lowpass(gan_fake(out.preds), 1.5)
+        real = gan_lowpass(out.preds["target"].flatten(0, 1), 1.5)
+        assert float(out.terms["gan"]) == pytest.approx(float(L.lsgan_generator_loss(disc(fake))), rel=1e-6)
+        assert float(critic_loss(system, batch, out, weights)) == pytest.approx(
+            float(L.lsgan_discriminator_loss(disc(real), disc(fake))), rel=1e-6)
+        sharp = compute_losses(system, batch, LossWeights(gan_blur=0.0, gan_real="raw"))
+        assert float(sharp.terms["gan"]) == pytest.approx(
+            float(L.lsgan_generator_loss(disc(gan_fake(sharp.preds)))), rel=1e-6)
+        assert float(sharp.terms["gan"]) != pytest.approx(float(out.terms["gan"]), rel=1e-6)
 
 
 @pytest.mark.parametrize("name", ["flow-lstm", "flow-wgan", "sfmlearner"])
