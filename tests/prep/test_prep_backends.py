@@ -113,7 +113,7 @@ import os, time
 from types import SimpleNamespace
 from savo.prep import parallel
 def task(t, opts):      # a long task: an idle worker would end on the closed queue anyway
-    print(os.getpid(), flush=True)
+    os.write(1, f"{os.getpid()}\\n".encode())  # one write: two workers' lines cannot interleave in the pipe
     time.sleep(60)
 parallel.run_task = task
 runner = parallel.TaskRunner(SimpleNamespace(backend="fork", workers=2, scheduler=None))
