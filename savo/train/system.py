@@ -437,8 +437,8 @@ def gan_real(preds: Dict[str, Any], kind: str = "warped") -> torch.Tensor:
     ``warped`` samples each target at the fake's own grid (``preds["grid"]``, where the
     warp sampled its source; the target where that grid leaves the view, as in
     :func:`gan_fake`), so every pixel of a real view has the interpolation weights and the
-    magnification of the same pixel of its fake, and neither blur is a cue
-    (docs/learning.md, "The discriminator's second blur cue").
+    magnification of the same pixel of its fake (docs/learning.md, "The discriminator's second
+    blur cue").
     """
     real = preds["target"].flatten(0, 1).detach()
     if kind == "raw":
@@ -454,9 +454,10 @@ def gan_lowpass(images: torch.Tensor, sigma: float) -> torch.Tensor:
     """``images`` (N×C×H×W) through a separable Gaussian low-pass of ``sigma`` px (reflected borders); as given for 0.
 
     Both the real and the synthesized views pass through it before the discriminator, so the
-    band where the bilinear sampler's blur differs between them (above about a quarter of the
-    sampling rate) is removed from what it can judge (docs/learning.md, "The discriminator's
-    second blur cue"). The kernel has ``2·ceil(3σ) + 1`` taps, normalised to sum 1.
+    high frequencies, where the bilinear sampler's blur differs between them, are taken from
+    what it can judge (for σ = 2 px the response is 0.29 at an eighth of the sampling rate and
+    0.007 at a quarter; docs/learning.md, "The discriminator's second blur cue"). The kernel
+    has ``2·ceil(3σ) + 1`` taps, normalised to sum 1.
     """
     if sigma <= 0:
         return images
