@@ -260,6 +260,12 @@ def rpe(gt: np.ndarray, pred: np.ndarray, delta: int = 1, align: str = "none") -
             "rot_rmse": float(np.sqrt(np.mean(rot ** 2))), "rot_mean": float(rot.mean())}
 
 
+def _step_translations(gt: np.ndarray, pred: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Translations (N−1)×3 of each step t−1 → t, ``inv(T_w_c[t−1]) @ T_w_c[t]``, of both checked trajectories."""
+    gt, pred = check_pair(gt, pred)
+    return (np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, 3], (np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, 3]
+
+
 def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -> float:
     """Median angle (degrees) between the predicted and the true translation of each step.
 
@@ -269,9 +275,7 @@ def direction_error_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1)
     a perfect direction, 90° for no motion predicted, 180° for driving backwards.
     NaN when every step is a stop.
     """
-    gt, pred = check_pair(gt, pred)
-    tg = (np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, 3]
-    tp = (np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, 3]
+    tg, tp = _step_translations(gt, pred)
     keep = np.linalg.norm(tg, axis=1) > min_step
     if not keep.any():
         return float("nan")
@@ -290,9 +294,7 @@ def direction_bias_deg(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) 
     :func:`direction_error_deg` cannot tell from noise shows here: for example a network that
     lifts every forward step by 2° scores ``(0, +2)``. NaN, NaN when every step is a stop.
     """
-    gt, pred = check_pair(gt, pred)
-    tg = (np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, 3]
-    tp = (np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, 3]
+    tg, tp = _step_translations(gt, pred)
     keep = np.linalg.norm(tg, axis=1) > min_step
     if not keep.any():
         return float("nan"), float("nan")
@@ -319,9 +321,8 @@ def step_length_noise(gt: np.ndarray, pred: np.ndarray, min_step: float = 0.1) -
     one scale per snippet, so this jitter is what it sees of the lengths.
     NaN when fewer than two such pairs exist (or a predicted step has zero length).
     """
-    gt, pred = check_pair(gt, pred)
-    lg = np.linalg.norm((np.linalg.inv(gt[:-1]) @ gt[1:])[:, :3, 3], axis=1)
-    lp = np.linalg.norm((np.linalg.inv(pred[:-1]) @ pred[1:])[:, :3, 3], axis=1)
+    tg, tp = _step_translations(gt, pred)
+    lg, lp = np.linalg.norm(tg, axis=1), np.linalg.norm(tp, axis=1)
     moving = lg > min_step
     pairs = moving[1:] & moving[:-1]
     if pairs.sum() < 2 or np.any(lp[moving] <= 0):

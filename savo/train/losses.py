@@ -41,6 +41,18 @@ def window_valid(valid: torch.Tensor, window: int) -> torch.Tensor:
     return 1.0 - F.max_pool2d(1.0 - valid, window, stride=1, padding=window // 2)
 
 
+def gaussian_filter(images: torch.Tensor, sigma: float, radius: int) -> torch.Tensor:
+    """``images`` (N×C×H×W) through a separable Gaussian of ``sigma`` px with ``2·radius + 1`` taps
+    (normalised to sum 1), borders reflected (the edge pixel not repeated: OpenCV's BORDER_REFLECT_101)."""
+    x = torch.arange(-radius, radius + 1, dtype=images.dtype, device=images.device)
+    g = torch.exp(-x * x / (2 * sigma ** 2))
+    g = g / g.sum()
+    c, n = images.shape[1], 2 * radius + 1
+    out = F.pad(images, (radius, radius, radius, radius), mode="reflect")
+    out = F.conv2d(out, g.view(1, 1, 1, n).expand(c, 1, 1, n), groups=c)
+    return F.conv2d(out, g.view(1, 1, n, 1).expand(c, 1, n, 1), groups=c)
+
+
 SSIM_C1, SSIM_C2 = 0.01 ** 2, 0.03 ** 2  # SSIM's stabilisers for images in [0, 1]
 SSIM_SIGMA = 1.5                        # width of the Gaussian window (px), as kornia and Wang et al.
 
@@ -59,16 +71,11 @@ def ssim_map(x: torch.Tensor, y: torch.Tensor, window: int = 3, kernel: str = "g
     """
     c = x.shape[1]
     p = window // 2
-    moments = F.pad(torch.cat([x, y, x * x, y * y, x * y], 1), (p, p, p, p), mode="reflect")
+    moments = torch.cat([x, y, x * x, y * y, x * y], 1)
     if kernel == "box":
-        moments = F.avg_pool2d(moments, window, stride=1)
+        moments = F.avg_pool2d(F.pad(moments, (p, p, p, p), mode="reflect"), window, stride=1)
     else:
-        r = torch.arange(window, dtype=x.dtype, device=x.device) - (window - 1) / 2
-        g = torch.exp(-r * r / (2 * SSIM_SIGMA ** 2))
-        g = g / g.sum()
-        k = moments.shape[1]
-        moments = F.conv2d(moments, g.view(1, 1, 1, window).expand(k, 1, 1, window), groups=k)
-        moments = F.conv2d(moments, g.view(1, 1, window, 1).expand(k, 1, window, 1), groups=k)
+        moments = gaussian_filter(moments, SSIM_SIGMA, p)
     mx, my, xx, yy, xy = moments.split(c, 1)
     mx2, my2, mxy = mx * mx, my * my, mx * my
     num = (2 * mxy + SSIM_C1) * (2 * (xy - mxy) + SSIM_C2)

@@ -196,6 +196,11 @@ def test_the_losses_record_the_finest_warps_grid_for_the_warped_real_views(plane
         out = compute_losses(system, batch, sharp)
         grid, target = out.preds["grid"].flatten(0, 1), out.preds["target"].flatten(0, 1)
         assert grid.shape == (target.shape[0], H, W, 2) and not grid.requires_grad
+        # it is the grid the finest warp sampled its sources (frames t−1) at: sampling them there again gives the fakes
+        sources = batch["rgb"][:, :-1].flatten(0, 1)
+        torch.testing.assert_close(
+            torch.nn.functional.grid_sample(sources, grid, mode="bilinear", align_corners=True),
+            out.preds["warped"].flatten(0, 1))
         valid = out.preds["valid"].flatten(0, 1)
         resampled = torch.nn.functional.grid_sample(target, grid, mode="bilinear", align_corners=True)
         torch.testing.assert_close(gan_real(out.preds, "warped"), valid * resampled + (1 - valid) * target)
