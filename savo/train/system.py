@@ -99,6 +99,7 @@ class ModelConfig:
 
 
 GAN_REAL_VIEWS = ("warped", "resampled", "raw")
+SCALE_WARPS = ("pyramid", "upsample")
 
 
 @dataclass
@@ -133,6 +134,8 @@ class LossWeights:
     gan_blur: float = 2.0               # σ (px) of a Gaussian low-pass on both views the discriminator sees; 0 = off
     pyramid_intrinsics: str = "centre"  # K of the loss's coarser scales: centre (c+0.5)s-0.5 | plain c*s (SfMLearner)
     pair_warp: str = "previous"         # sequential presets: a target is warped from previous | both neighbours
+    scale_warp: str = "pyramid"         # coarse scales warp: pyramid (at their own size, SfMLearner) | upsample
+                                        # (their disparity and mask upsampled to the input size, monodepth2)
 
     def __post_init__(self) -> None:
         self.intervals = tuple(int(k) for k in self.intervals)
@@ -140,7 +143,8 @@ class LossWeights:
                               ("ssim_kernel", ("gaussian", "box")),
                               ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth")),
                               ("gan_real", GAN_REAL_VIEWS), ("pyramid_intrinsics", INTRINSICS_RULES),
-                              ("pair_warp", ("previous", "both")), ("trajectory_units", ("depth", "raw"))):
+                              ("pair_warp", ("previous", "both")), ("trajectory_units", ("depth", "raw")),
+                              ("scale_warp", SCALE_WARPS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
                                   f"got {getattr(self, name)!r}.")

@@ -310,3 +310,38 @@ def test_coarse_scales_warp_best_with_pixel_centre_intrinsics(plane):
     # runs written before the option keep the plain rule they were trained with
     assert builders.loss_weights_from({"loss_weights": {}}).pyramid_intrinsics == "plain"
     assert LossWeights().pyramid_intrinsics == "centre"
+
+
+def test_scale_warp_upsample_measures_every_scale_at_the_input_size():
+    # monodepth2's full-resolution multi-scale: a constant disparity (and mask) upsampled to the input size
+    # is the same map at every scale, so four scales must give exactly the one full-size scale's terms;
+    # SfMLearner's pyramid measures the coarse scales on downsampled images and must differ
+    from savo.train.multiscale import appearance_over_scales
+
+    g = torch.Generator().manual_seed(5)
+    rgb = torch.rand(2, 3, 64, 128, generator=g)
+    K = torch.tensor([[[70.0, 0.0, 60.0], [0.0, 66.0, 30.0], [0.0, 0.0, 1.0]]])
+    T = pose_vec_to_mat(torch.tensor([[0.02, -0.01, 0.3, 0.004, -0.01, 0.002]]))
+    disps = [torch.full((1, 1, 64 >> s, 128 >> s), 0.15) for s in range(4)]
+    masks = [torch.full((1, 1, 64 >> s, 128 >> s), 0.6) for s in range(4)]
+    up = LossWeights(scale_warp="upsample")
+    four = appearance_over_scales(rgb[1:], rgb[:1], disps, T, K, masks, up, 4)
+    one = appearance_over_scales(rgb[1:], rgb[:1], disps[:1], T, K, masks[:1], up, 1)
+    assert torch.allclose(four[0], one[0], atol=1e-6) and torch.allclose(four[1], one[1], atol=1e-6)
+    pyramid = appearance_over_scales(rgb[1:], rgb[:1], disps, T, K, masks, LossWeights(), 4)
+    assert abs(float(pyramid[0]) - float(one[0])) > 1e-3
+    with pytest.raises(ConfigError, match="scale_warp"):
+        LossWeights(scale_warp="nearest")
+    assert LossWeights().scale_warp == "pyramid"  # SfMLearner's scheme stays the default
+
+
+def test_scale_warp_upsample_is_bilinear_with_pixel_centres_aligned():
+    # the coarse disparity is upsampled as OpenCV's INTER_LINEAR resizes (half-pixel centres, edges clamped)
+    import cv2
+
+    from savo.train.multiscale import upsample_to
+
+    coarse = np.random.default_rng(2).uniform(0.05, 0.5, (8, 16)).astype(np.float32)
+    expected = cv2.resize(coarse, (128, 64), interpolation=cv2.INTER_LINEAR)
+    got = upsample_to(torch.from_numpy(coarse)[None, None], (64, 128))[0, 0].numpy()
+    np.testing.assert_allclose(got, expected, atol=1e-5)
