@@ -460,11 +460,13 @@ def gan_lowpass(images: torch.Tensor, sigma: float) -> torch.Tensor:
     high frequencies, where the bilinear sampler's blur differs between them, are taken from
     what it can judge (for σ = 2 px the response is 0.29 at an eighth of the sampling rate and
     0.007 at a quarter; docs/learning.md, "The discriminator's second blur cue"). The kernel
-    has ``2·ceil(3σ) + 1`` taps, normalised to sum 1.
+    has ``2·ceil(3σ) + 1`` taps, normalised to sum 1, and at most ``2·(min(H, W) − 1) + 1`` on
+    images too small for it (a reflected border cannot be wider than the image less one pixel).
     """
     if sigma <= 0:
         return images
-    return L.gaussian_filter(images, sigma, max(1, math.ceil(3 * sigma)))
+    radius = min(max(1, math.ceil(3 * sigma)), min(images.shape[-2:]) - 1)
+    return L.gaussian_filter(images, sigma, radius) if radius >= 1 else images
 
 
 def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],

@@ -224,6 +224,10 @@ def test_discriminator_low_pass_is_a_gaussian_blur_with_reflected_borders():
                 ref = cv2.GaussianBlur(images[n, c].numpy(), (2 * radius + 1, 2 * radius + 1), sigma,
                                        borderType=cv2.BORDER_REFLECT_101)
                 np.testing.assert_allclose(ours[n, c], ref, atol=1e-9)
+    # an image smaller than the kernel: the kernel is cut to the widest reflected border the image allows
+    small = torch.rand(1, 1, 12, 16, dtype=torch.float64)
+    ref = cv2.GaussianBlur(small[0, 0].numpy(), (23, 23), 8.0, borderType=cv2.BORDER_REFLECT_101)
+    np.testing.assert_allclose(gan_lowpass(small, 8.0)[0, 0].numpy(), ref, atol=1e-9)
     for bad in (-1.0, 9.0):
         with pytest.raises(ConfigError, match="gan_blur"):
             LossWeights(gan_blur=bad)
