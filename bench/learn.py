@@ -180,7 +180,7 @@ class Scorer:
 
     def score(self, label: str, predict) -> dict:
         """``predict(stream) -> (T_w_c N×4×4, depths or None)``; returns the table row."""
-        from savo.eval.depth import evaluate_depth_maps, mean_rank_correlation
+        from savo.eval.depth import abs_rel_by_depth, evaluate_depth_maps, mean_rank_correlation
         from savo.eval.pose import direction_bias_deg, direction_error_deg, rotation_gain, snippet_ate, step_length_noise
 
         ates, dirs, lifts, gains, jitters, gts_all, preds_all = [], [], [], [], [], [], []
@@ -198,6 +198,7 @@ class Scorer:
         if preds_all:
             depth = evaluate_depth_maps(gts_all, preds_all, crop=self.crop, max_depth=80.0)
             depth["spearman"] = mean_rank_correlation(gts_all, preds_all, crop=self.crop)
+            depth["by_depth"] = abs_rel_by_depth(gts_all, preds_all, crop=self.crop, max_depth=80.0)
         return {"method": label, "ate5": float(np.mean(ates)), "ate5_drives": [float(a) for a in ates],
                 "dir_err_deg": float(np.nanmean(dirs)), "dir_lift_drives": [float(x) for x in lifts],
                 "yaw_gain_drives": [float(g) for g in gains],
@@ -438,6 +439,16 @@ def main() -> None:
         lift = ", ".join("" if np.isnan(x) else f"{round(x, 2) + 0.0:+.2f}" for x in r["dir_lift_drives"])
         lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} ({lift}) | {gain} | {jitter} | "
                      + " | ".join(cells) + " |")
+    banded = [r for r in rows if r["depth"]]
+    if banded:
+        bands = banded[0]["depth"]["by_depth"]
+        lines += ["", "Abs Rel by true depth: the mean within each band, and (in brackets) the band's share of the "
+                  "scored pixels / of the Abs Rel (savo.eval.depth.abs_rel_by_depth).", "",
+                  "| method | " + " | ".join(f"{b['lo']:g}–{b['hi']:g} m" for b in bands) + " |",
+                  "|---|" + "---|" * len(bands)]
+        for r in banded:
+            lines.append(f"| {r['method']} | " + " | ".join(
+                f"{b['abs_rel']:.3f} ({b['pixels']:.0%} / {b['share']:.0%})" for b in r["depth"]["by_depth"]) + " |")
     table = "\n".join(lines)
     print(table)
     atomic_write_text(out / "learn.md", table + "\n")

@@ -79,6 +79,42 @@ def eigen_crop_mask(shape: Sequence[int]) -> np.ndarray:
     return crop_mask(shape, "eigen")
 
 
+def _scored_pixels(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop: str, min_depth: float,
+                   max_depth: float, median_scaling: bool, empty: str = "raise"):
+    """Yield (gt, pred, ratio) of each image's scored pixels, as :func:`evaluate_depth_maps` defines them.
+
+    ``pred`` is resized to the ground truth's size and, with ``median_scaling``,
+    multiplied by ``ratio`` = median(gt)/median(pred) and clipped to
+    [min_depth, max_depth] (``ratio`` is None without scaling). An image with no
+    scored pixel raises DataError (``empty="raise"``) or yields empty arrays (``"keep"``).
+    """
+    import cv2
+
+    if len(gts) != len(preds) or len(gts) == 0:
+        raise DataError(f"Got {len(gts)} ground-truth and {len(preds)} predicted depth maps; pass one prediction "
+                        "per ground-truth map.")
+    for i, (gt, pred) in enumerate(zip(gts, preds)):
+        gt = np.asarray(gt, dtype=np.float64)
+        pred = np.asarray(pred, dtype=np.float64)
+        if gt.ndim != 2 or pred.ndim != 2:
+            raise DataError(f"Depth map {i} has shapes {gt.shape} (gt) and {pred.shape} (pred); pass H×W maps.")
+        if pred.shape != gt.shape:
+            pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
+        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(gt.shape, crop)
+        if not mask.any():
+            if empty == "raise":
+                raise DataError(f"Ground-truth depth map {i} has no valid pixel inside the {crop} crop and "
+                                f"{min_depth:g}..{max_depth:g} m; check the velodyne file of that frame.")
+            yield gt[mask], pred[mask], None
+            continue
+        g, p = gt[mask], pred[mask]
+        ratio = None
+        if median_scaling:
+            ratio = float(np.median(g) / max(np.median(p), 1e-12))
+            p = np.clip(p * ratio, min_depth, max_depth)
+        yield g, p, ratio
+
+
 def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop: str = "garg",
                         min_depth: float = 1e-3, max_depth: float = 80.0,
                         median_scaling: bool = True) -> Dict[str, float]:
@@ -91,31 +127,15 @@ def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], 
     [min_depth, max_depth]; :func:`depth_errors` is computed. Returned: the mean of
     each error over images, ``images``, and ``scale_median`` / ``scale_std``
     (median of the ratios, std of ratios / median, as monodepth2 prints).
-    Differs from monodepth2 only in resizing depth rather than disparity.
+    Resizes depth, as SfMLearner's evaluation does (monodepth2 resizes disparity).
     """
-    import cv2
-
-    if len(gts) != len(preds) or len(gts) == 0:
-        raise DataError(f"Got {len(gts)} ground-truth and {len(preds)} predicted depth maps; pass one prediction "
-                        "per ground-truth map.")
     rows, ratios = [], []
-    for i, (gt, pred) in enumerate(zip(gts, preds)):
-        gt = np.asarray(gt, dtype=np.float64)
-        pred = np.asarray(pred, dtype=np.float64)
-        if gt.ndim != 2 or pred.ndim != 2:
-            raise DataError(f"Depth map {i} has shapes {gt.shape} (gt) and {pred.shape} (pred); pass H×W maps.")
-        if pred.shape != gt.shape:
-            pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
-        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(gt.shape, crop)
-        if not mask.any():
-            raise DataError(f"Ground-truth depth map {i} has no valid pixel inside the {crop} crop and "
-                            f"{min_depth:g}..{max_depth:g} m; check the velodyne file of that frame.")
-        g, p = gt[mask], pred[mask]
-        if median_scaling:
-            ratio = float(np.median(g) / max(np.median(p), 1e-12))
+    for g, p, ratio in _scored_pixels(gts, preds, crop, min_depth, max_depth, median_scaling):
+        if ratio is not None:
             ratios.append(ratio)
-            p = p * ratio
-        rows.append(depth_errors(g, np.clip(p, min_depth, max_depth)))
+        else:
+            p = np.clip(p, min_depth, max_depth)
+        rows.append(depth_errors(g, p))
     result = {k: float(np.mean([r[k] for r in rows])) for k in DEPTH_KEYS}
     result["images"] = len(rows)
     if ratios:
@@ -123,6 +143,46 @@ def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], 
         result["scale_median"] = med
         result["scale_std"] = float(np.std(np.asarray(ratios) / med))
     return result
+
+
+DEPTH_BANDS = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0)
+
+
+def abs_rel_by_depth(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], edges: Sequence[float] = DEPTH_BANDS,
+                     crop: str = "garg", min_depth: float = 1e-3, max_depth: float = 80.0,
+                     median_scaling: bool = True) -> List[Dict[str, float]]:
+    """Where the Abs Rel of :func:`evaluate_depth_maps` comes from, by band of true depth (metres).
+
+    Pixels are scored exactly as there (resized, cropped, median-scaled per
+    image, clipped), and each pixel weighs 1 / (scored pixels of its image) /
+    (images), the weight it has in the mean Abs Rel. One dict per band
+    ``[lo, hi)`` of ``edges``: ``lo``, ``hi``, ``pixels`` (its share of that
+    weight), ``abs_rel_part`` (its part of the mean Abs Rel: the parts of bands
+    covering (min_depth, max_depth) sum to it), ``share`` (that part over the
+    mean Abs Rel) and ``abs_rel`` (the weighted mean within the band; NaN when
+    the band is empty).
+    """
+    edges = [float(e) for e in edges]
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise DataError(f"Depth band edges {edges} must be at least two increasing values in metres.")
+    weight = np.zeros(len(edges) - 1)
+    part = np.zeros(len(edges) - 1)
+    n = 0
+    for g, p, ratio in _scored_pixels(gts, preds, crop, min_depth, max_depth, median_scaling):
+        if ratio is None:
+            p = np.clip(p, min_depth, max_depth)
+        band = np.digitize(g, edges) - 1
+        inside = (band >= 0) & (band < len(weight))
+        rel = np.abs(g - p) / g
+        weight += np.bincount(band[inside], minlength=len(weight)) / g.size
+        part += np.bincount(band[inside], weights=rel[inside], minlength=len(weight)) / g.size
+        n += 1
+    weight, part = weight / n, part / n
+    total = part.sum()
+    return [{"lo": lo, "hi": hi, "pixels": float(w), "abs_rel_part": float(a),
+             "share": float(a / total) if total > 0 else float("nan"),
+             "abs_rel": float(a / w) if w > 0 else float("nan")}
+            for lo, hi, w, a in zip(edges, edges[1:], weight, part)]
 
 
 @dataclass(frozen=True)
@@ -244,16 +304,6 @@ def rank_correlation(gt: np.ndarray, pred: np.ndarray) -> float:
 def mean_rank_correlation(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop: str = "none",
                           min_depth: float = 1e-3, max_depth: float = 80.0) -> float:
     """Mean over images of :func:`rank_correlation` on the pixels that :func:`evaluate_depth_maps` scores."""
-    import cv2
-
-    if len(gts) != len(preds) or len(gts) == 0:
-        raise DataError(f"Got {len(gts)} ground-truth and {len(preds)} predicted depth maps; pass one prediction "
-                        "per ground-truth map.")
-    rhos = []
-    for gt, pred in zip(gts, preds):
-        gt, pred = np.asarray(gt, dtype=np.float64), np.asarray(pred, dtype=np.float64)
-        if pred.shape != gt.shape:
-            pred = cv2.resize(pred, (gt.shape[1], gt.shape[0]), interpolation=cv2.INTER_LINEAR)
-        mask = (gt > min_depth) & (gt < max_depth) & crop_mask(gt.shape, crop)
-        rhos.append(rank_correlation(gt[mask], pred[mask]) if mask.sum() >= 2 else 0.0)
+    rhos = [rank_correlation(g, p) if g.size >= 2 else 0.0
+            for g, p, _ in _scored_pixels(gts, preds, crop, min_depth, max_depth, False, empty="keep")]
     return float(np.mean(rhos))

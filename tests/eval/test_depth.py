@@ -188,3 +188,32 @@ def test_median_scaling_ignores_outliers_and_the_cap_applies_after_scaling():
     assert r["abs_rel"] == pytest.approx(np.mean(np.abs(gt - scaled) / gt), rel=1e-12)
     assert r["rmse"] == pytest.approx(np.sqrt(np.mean((gt - scaled) ** 2)), rel=1e-12)
     assert r["a1"] == pytest.approx(0.9)  # the capped pixels are more than 1.25× off (80 / 50 = 1.6)
+
+
+def test_abs_rel_by_depth_hand_case_weighs_each_image_equally():
+    gts = [np.array([[2.0, 8.0], [20.0, 50.0]]), np.array([[3.0, 30.0]])]
+    preds = [np.array([[3.0, 8.0], [10.0, 50.0]]), np.array([[6.0, 30.0]])]
+    bands = D.abs_rel_by_depth(gts, preds, edges=(0, 5, 10, 40, 80), crop="none", median_scaling=False)
+    # image 1: relative errors 0.5, 0, 0.5, 0 at a weight of 1/4 each; image 2: 1, 0 at 1/2 each
+    assert [b["lo"] for b in bands] == [0, 5, 10, 40]
+    assert [b["pixels"] for b in bands] == pytest.approx([0.375, 0.125, 0.375, 0.125])
+    assert [b["abs_rel_part"] for b in bands] == pytest.approx([0.3125, 0.0, 0.0625, 0.0])
+    assert [b["abs_rel"] for b in bands] == pytest.approx([0.3125 / 0.375, 0.0, 0.0625 / 0.375, 0.0])
+    assert [b["share"] for b in bands] == pytest.approx([0.3125 / 0.375, 0.0, 0.0625 / 0.375, 0.0])
+    total = D.evaluate_depth_maps(gts, preds, crop="none", median_scaling=False)["abs_rel"]
+    assert total == pytest.approx(0.375)
+
+
+def test_abs_rel_by_depth_parts_sum_to_the_protocols_abs_rel():
+    rng = np.random.default_rng(3)
+    gts = [rng.uniform(1.0, 90.0, size=(48, 96)) for _ in range(3)]
+    gts[0][:5] = 0.0  # no return
+    preds = [rng.uniform(0.5, 40.0, size=(24, 48)) for _ in range(3)]
+    bands = D.abs_rel_by_depth(gts, preds)
+    assert sum(b["abs_rel_part"] for b in bands) == pytest.approx(D.evaluate_depth_maps(gts, preds)["abs_rel"])
+    assert sum(b["pixels"] for b in bands) == pytest.approx(1.0)
+    assert sum(b["share"] for b in bands) == pytest.approx(1.0)
+    empty = D.abs_rel_by_depth(gts, preds, edges=(0, 80, 100))[1]
+    assert empty["pixels"] == 0.0 and np.isnan(empty["abs_rel"])
+    with pytest.raises(SavoError, match="increasing"):
+        D.abs_rel_by_depth(gts, preds, edges=(0, 10, 5))
