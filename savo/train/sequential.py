@@ -58,7 +58,7 @@ class SequentialSystem(SavoSystem):
             self.sequence = SequenceModel(ctx_dim, self.cfg.lstm_hidden)
             ctx_dim = self.cfg.lstm_hidden
         self.context_dim = ctx_dim
-        self.disp_net = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm)
+        self.disp_net = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm, norm=self.cfg.disp_norm)
         self.pose_net = PoseNet(w, self.cfg.explainability, self.cfg.input_norm, self.cfg.pose_disp_grad,
                                 self.cfg.pose_disp_input, self.cfg.pose_scale, self.cfg.pose_out_scale)
 

@@ -39,7 +39,7 @@ class SnippetSystem(SavoSystem):
 
     def build_networks(self) -> None:
         w = self.cfg.width_mult
-        self.disp_net = SfMDispNet(w, self.cfg.input_norm)
+        self.disp_net = SfMDispNet(w, self.cfg.input_norm, norm=self.cfg.disp_norm)
         self.pose_net = SfMPoseNet(self.cfg.seq_len - 1, w, self.cfg.explainability, self.cfg.input_norm,
                                    self.cfg.pose_out_scale)
 

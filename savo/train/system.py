@@ -65,6 +65,7 @@ class ModelConfig:
     scales: int = 4
     input_norm: str = "centered"        # centered: (x − 0.5) / 0.5 as SfMLearner | none: images in [0, 1]
     flow_norm: str = "none"             # flow encoder's normalisation: none | batch (the paper's) | group
+    disp_norm: str = "none"             # DispNet's: none (SfMLearner's release) | batch (its paper) | group
     pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
     pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
     pose_scale: str = "free"            # PoseNet's translation: free (SfMLearner) | depth: in units of the target's mean depth
@@ -90,6 +91,8 @@ class ModelConfig:
             raise ConfigError(f"critic_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.critic_norm!r}.")
         if self.flow_norm not in FEATURE_NORMS:
             raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
+        if self.disp_norm not in FEATURE_NORMS:
+            raise ConfigError(f"disp_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.disp_norm!r}.")
         if self.pose_scale not in POSE_SCALINGS:
             raise ConfigError(f"pose_scale must be one of {', '.join(POSE_SCALINGS)}, got {self.pose_scale!r}.")
         if self.pose_out_scale is not None and not 0 < self.pose_out_scale <= 10:

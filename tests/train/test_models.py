@@ -466,3 +466,45 @@ def test_free_scale_trajectory_term_sends_no_gradient_into_dispnet():
     assert float(res.terms["trajectory"]) > 0
     assert all(p.grad is None or float(p.grad.abs().max()) == 0 for p in system.disp_net.parameters())
     assert any(p.grad is not None and float(p.grad.abs().max()) > 0 for p in system.pose_net.parameters())
+
+
+def test_disp_norm_follows_every_conv_but_the_disparity_heads_and_old_runs_rebuild_without_it():
+    from savo.train.builders import build_system
+
+    with pytest.raises(ConfigError, match="disp_norm"):
+        ModelConfig(disp_norm="layer")
+    plain = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).disp_net
+    assert not any(isinstance(m, (nn.BatchNorm2d, nn.GroupNorm)) for m in plain.modules())
+    net = SfMDispNet(0.25, "centered", norm="batch")
+    # 7 encoder blocks of two convs, 7 transposed convs, 7 iconvs; the 4 heads stay bare
+    assert sum(isinstance(m, nn.BatchNorm2d) for m in net.modules()) == 28
+    for block in list(net.encoder) + list(net.upconvs) + list(net.iconvs):
+        layers = [m for m in block.modules() if not isinstance(m, nn.Sequential)]
+        convs = [i for i, m in enumerate(layers) if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d))]
+        assert all(isinstance(layers[i + 1], nn.BatchNorm2d) for i in convs)
+    assert all(isinstance(h, nn.Conv2d) for h in net.heads)
+    assert set(plain.state_dict()) < set(SfMDispNet(0.25, "centered", norm="batch").state_dict())
+    seq = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, disp_norm="group")).disp_net
+    assert sum(isinstance(m, nn.GroupNorm) for m in seq.modules()) == 28
+    model_config = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
+                    if k != "disp_norm"}  # a run written before the option existed: DispNet without normalisation
+    old = build_system({"preset": {"name": "sfmlearner"}, "model_config": model_config})
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in old.disp_net.modules())
+
+
+def test_a_batch_norm_dispnet_predicts_each_image_alone_at_inference():
+    """In eval mode BatchNorm uses its running statistics, so a frame's depth does not depend on its batch."""
+    torch.manual_seed(0)
+    net = SfMDispNet(0.25, "centered", norm="batch")
+    images = torch.rand(4, 3, 64, 128)
+    net.train()
+    for _ in range(3):
+        net(images)  # move the running statistics away from their initial values
+    trained = net(images)[0]
+    net.eval()
+    with torch.no_grad():
+        batch = net(images)[0]
+        alone = net(images[1:2])[0]
+    torch.testing.assert_close(batch[1:2], alone)
+    assert (batch - trained).abs().max() > 1e-4  # training used the batch's own statistics
+    assert float(batch.min()) >= 0.01 and float(batch.max()) <= 10.01

@@ -47,10 +47,14 @@ def conv(c_in: int, c_out: int, kernel: int, stride: int = 1, *, norm: str = "no
     return nn.Sequential(*layers)
 
 
-def upconv(c_in: int, c_out: int) -> nn.Sequential:
-    """Transposed conv that doubles H and W (kernel 3, stride 2), then ReLU."""
-    return nn.Sequential(nn.ConvTranspose2d(c_in, c_out, 3, stride=2, padding=1, output_padding=1),
-                         nn.ReLU(inplace=True))
+def upconv(c_in: int, c_out: int, *, norm: str = "none") -> nn.Sequential:
+    """Transposed conv that doubles H and W (kernel 3, stride 2), the normalisation ``norm``, then ReLU."""
+    layers: list[nn.Module] = [nn.ConvTranspose2d(c_in, c_out, 3, stride=2, padding=1, output_padding=1)]
+    layer = feature_norm(norm, c_out)
+    if layer is not None:
+        layers.append(layer)
+    layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
 
 
 def crop_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:

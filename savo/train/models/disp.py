@@ -40,24 +40,27 @@ def down_blocks(c_in: int, width_mult: float, act: Optional[type] = None, norm: 
 class DispNet(nn.Module):
     """Depth (disparity) network; with ``code_dim`` the code is projected and added at the bottleneck.
 
-    ``forward(image, code=None) -> [disp0, disp1, disp2, disp3]``, each B×1×h×w.
+    ``forward(image, code=None) -> [disp0, disp1, disp2, disp3]``, each B×1×h×w. ``norm`` (one of
+    FEATURE_NORMS) follows every conv and transposed conv but the disparity heads: ``none`` as in
+    SfMLearner's released code, ``batch`` as its paper describes.
     """
 
-    def __init__(self, width_mult: float = 1.0, code_dim: Optional[int] = None, input_norm: str = "none") -> None:
+    def __init__(self, width_mult: float = 1.0, code_dim: Optional[int] = None, input_norm: str = "none",
+                 norm: str = "none") -> None:
         super().__init__()
         self.input_norm = input_norm
         enc = [scaled(c, width_mult) for c in DISP_CHANNELS]
         up = [scaled(c, width_mult) for c in UP_CHANNELS]
-        self.encoder = down_blocks(3, width_mult)
+        self.encoder = down_blocks(3, width_mult, norm=norm)
         self.code_proj = nn.Linear(code_dim, enc[6]) if code_dim else None
         self.upconvs = nn.ModuleList()
         self.iconvs = nn.ModuleList()
         c_prev = enc[6]
         for i in range(7):  # i = 0 → upconv7 ... i = 6 → upconv1
-            self.upconvs.append(upconv(c_prev, up[i]))
+            self.upconvs.append(upconv(c_prev, up[i], norm=norm))
             skip = enc[5 - i] if i < 6 else 0          # upconv7 meets conv6, ..., upconv1 meets the input
             extra_disp = 1 if i >= 4 else 0             # iconv3, iconv2, iconv1 also take the coarser disparity
-            self.iconvs.append(conv(up[i] + skip + extra_disp, up[i], 3))
+            self.iconvs.append(conv(up[i] + skip + extra_disp, up[i], 3, norm=norm))
             c_prev = up[i]
         # disparity heads after iconv4, iconv3, iconv2, iconv1 (i = 3..6)
         self.heads = nn.ModuleList([nn.Conv2d(up[i], 1, 3, padding=1) for i in range(3, 7)])
@@ -90,5 +93,5 @@ class DispNet(nn.Module):
 class SfMDispNet(DispNet):
     """SfMLearner's single-image DispNet (no code): ``forward(image) -> 4 disparities``."""
 
-    def __init__(self, width_mult: float = 1.0, input_norm: str = "none") -> None:
-        super().__init__(width_mult, code_dim=None, input_norm=input_norm)
+    def __init__(self, width_mult: float = 1.0, input_norm: str = "none", norm: str = "none") -> None:
+        super().__init__(width_mult, code_dim=None, input_norm=input_norm, norm=norm)
