@@ -117,18 +117,19 @@ def _where(tree, choice) -> str:
 
 
 def _depth_split(tree, split_file, choice, out: Path, device: str, batch: int) -> str:
-    from savo.eval.run import depth_predictor, format_depth_table, run_depth_eval
+    from savo.eval.run import depth_predictor, format_depth_bands, format_depth_table, run_depth_eval
 
     result = run_depth_eval(tree.value, split_file, depth_predictor(choice.path, device, batch), out)
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of {split_file}, {result['crop']} crop, median scaling",
-                      "", format_depth_table(result, choice.path.name), *_speed({**result, "inference_batch": batch}),
+                      "", format_depth_table(result, choice.path.name), "",
+                      format_depth_bands(result, choice.path.name), *_speed({**result, "inference_batch": batch}),
                       "", f"wrote {out / 'depth.json'}"])
 
 
 def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, device: str, batch: int) -> str:
     from savo.eval.infer import evaluate_depth_on_stream
-    from savo.eval.run import find_sequence, format_depth_table, write_json
+    from savo.eval.run import find_sequence, format_depth_bands, format_depth_table, write_json
 
     stream = find_sequence(tree.value, seq)
     result = evaluate_depth_on_stream(choice.path, stream, depth_dir=depth_dir, device=device, batch=batch)
@@ -138,4 +139,5 @@ def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, d
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of sequence {stream.sequence} against the dense depth in "
                       f"{result['depth_dir']}, {result['crop']} crop, median scaling",
-                      "", format_depth_table(result, choice.path.name), *_speed(result), "", f"wrote {target}"])
+                      "", format_depth_table(result, choice.path.name), "", format_depth_bands(result, choice.path.name),
+                      *_speed(result), "", f"wrote {target}"])

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -148,7 +148,7 @@ def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], 
 DEPTH_BANDS = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0)
 
 
-def abs_rel_by_depth(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], edges: Sequence[float] = DEPTH_BANDS,
+def abs_rel_by_depth(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], edges: Optional[Sequence[float]] = None,
                      crop: str = "garg", min_depth: float = 1e-3, max_depth: float = 80.0,
                      median_scaling: bool = True) -> List[Dict[str, float]]:
     """Where the Abs Rel of :func:`evaluate_depth_maps` comes from, by band of true depth (metres).
@@ -160,8 +160,10 @@ def abs_rel_by_depth(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], edg
     weight), ``abs_rel_part`` (its part of the mean Abs Rel: the parts of bands
     covering (min_depth, max_depth) sum to it), ``share`` (that part over the
     mean Abs Rel) and ``abs_rel`` (the weighted mean within the band; NaN when
-    the band is empty).
+    the band is empty). ``edges`` default to DEPTH_BANDS cut at ``max_depth``.
     """
+    if edges is None:
+        edges = [e for e in DEPTH_BANDS if e < max_depth] + [max_depth]
     edges = [float(e) for e in edges]
     if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
         raise DataError(f"Depth band edges {edges} must be at least two increasing values in metres.")

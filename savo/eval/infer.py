@@ -368,12 +368,14 @@ def score_depths_on_stream(stream, preds: List[np.ndarray], depth_dir: "Path | s
     1e-3..``max_depth`` m) with the crop of the KITTI protocol by default
     (``DENSE_CROP`` = ``garg``: the same fractions of rows and columns as on KITTI's
     Eigen split), so synthetic and KITTI depth tables read alike; ``crop="none"``
-    scores every pixel with ground truth.
+    scores every pixel with ground truth. ``by_depth``: the Abs Rel split by band of true
+    depth (:func:`savo.eval.depth.abs_rel_by_depth`).
     """
-    from savo.eval.depth import evaluate_depth_maps
+    from savo.eval.depth import abs_rel_by_depth, evaluate_depth_maps
 
     depth_dir, gts = read_dense_depths(stream, depth_dir)
     result = evaluate_depth_maps(gts, preds, crop=crop, max_depth=max_depth)
+    result["by_depth"] = abs_rel_by_depth(gts, preds, crop=crop, max_depth=max_depth)
     result.update({"sequence": stream.sequence, "depth_dir": str(depth_dir), "crop": crop})
     return result
 

@@ -27,7 +27,7 @@ from savo.atomic import atomic_write_bytes
 from savo.errors import ConfigError, DataError, file_error
 from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, check_pair, check_trajectory,
                             kitti_errors, rpe, snippet_ate)
-from savo.tables import POSE_COLUMNS, Row, markdown_table
+from savo.tables import POSE_COLUMNS, Row, format_number, markdown_table
 
 TrajectoryPredictor = Callable[[Any], Union[np.ndarray, Tuple[np.ndarray, Dict[str, Any]]]]
 DepthPredictor = Callable[[Path], np.ndarray]
@@ -288,6 +288,19 @@ def format_depth_table(result: Mapping[str, object], label: str = "depth") -> st
     return markdown_table(columns, [Row(label, "savo", dict(result))], first="model", missing="n/a")
 
 
+def format_depth_bands(result: Mapping[str, object], label: str = "depth") -> str:
+    """Markdown table of ``result["by_depth"]`` (:func:`savo.eval.depth.abs_rel_by_depth`): each band's
+    Abs Rel, and its share of the scored pixels and of the Abs Rel."""
+    bands = result["by_depth"]
+    head = "| Abs Rel by true depth | " + " | ".join(f"{b['lo']:g}–{b['hi']:g} m" for b in bands) + " |"
+    def share(value) -> str:
+        return f"{value:.0%}" if math.isfinite(value) else "n/a"
+
+    cells = [f"{format_number(b['abs_rel'], 'n/a')} ({share(b['pixels'])} / {share(b['share'])})" for b in bands]
+    return "\n".join([head, "|---|" + "---|" * len(bands), f"| {label} | " + " | ".join(cells) + " |",
+                      "", "(in brackets: the band's share of the scored pixels / of the Abs Rel)"])
+
+
 def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_depth: DepthPredictor,
                    out: "Path | str", crop: str = "garg") -> Dict[str, object]:
     """Eigen depth protocol over a split file with ``predict_depth``; writes ``<out>/depth.json``.
@@ -300,7 +313,8 @@ def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_de
 
     from tqdm import tqdm
 
-    from savo.eval.depth import check_split_frames, depth_ground_truth, evaluate_depth_maps, parse_split_file
+    from savo.eval.depth import (abs_rel_by_depth, check_split_frames, depth_ground_truth, evaluate_depth_maps,
+                                 parse_split_file)
 
     entries = parse_split_file(split_file)
     check_split_frames(data_root, entries, split_file)
@@ -317,6 +331,7 @@ def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_de
             seconds += time.perf_counter() - start
             bar.update(len(got))
     result = evaluate_depth_maps(gts, preds, crop=crop)
+    result["by_depth"] = abs_rel_by_depth(gts, preds, crop=crop)
     result.update({"split_file": str(split_file), "crop": crop, "inference_frames": len(preds),
                    "inference_s": seconds, "frames_per_s": len(preds) / seconds if seconds > 0 else float("nan")})
     write_json(Path(out) / "depth.json", result)

@@ -154,6 +154,16 @@ def test_depth_protocol_gt_as_prediction(tmp_path, raw_calib):
     assert result["scale_median"] == pytest.approx(1 / 3)
     saved = json.loads((tmp_path / "out" / "depth.json").read_text())
     assert set(D.DEPTH_KEYS) <= set(saved) and saved["images"] == 1
+    scored = gt[(gt > 1e-3) & (gt < 80) & D.crop_mask(gt.shape)]
+    near = float(np.mean(scored < 5.0))
+    assert near > 0
+    assert [b["pixels"] for b in saved["by_depth"]][0] == pytest.approx(near)
+    assert [b["abs_rel"] for b in saved["by_depth"]] == pytest.approx([0.0] * 5, abs=1e-6)
+    from savo.eval.run import format_depth_bands
+
+    table = format_depth_bands(result, "gt")
+    assert "| Abs Rel by true depth | 0–5 m | 5–10 m | 10–20 m | 20–40 m | 40–80 m |" in table
+    assert f"| gt | 0.0000 ({near:.0%} / " in table
 
 
 def test_rank_correlation_matches_scipy_with_ties_and_is_scale_free():

@@ -471,3 +471,8 @@ def test_dense_depth_is_scored_in_kittis_crop_by_default(stream01, monkeypatch):
     assert scored["crop"] == "garg" and scored["abs_rel"] == pytest.approx(0.0, abs=1e-9)
     everything = infer.score_depths_on_stream(stream01, preds, crop="none")
     assert everything["crop"] == "none" and everything["abs_rel"] > 0.05
+    bands = everything["by_depth"]  # the Abs Rel split by true depth, bands up to the cap
+    assert bands[0]["lo"] == 0 and bands[-1]["hi"] == 80
+    assert sum(b["abs_rel_part"] for b in bands) == pytest.approx(everything["abs_rel"])
+    capped = infer.score_depths_on_stream(stream01, preds, crop="none", max_depth=30.0)["by_depth"]
+    assert [(b["lo"], b["hi"]) for b in capped] == [(0, 5), (5, 10), (10, 20), (20, 30)]
