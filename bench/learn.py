@@ -18,7 +18,8 @@
    as ``savo eval`` scores it, ``--crop none`` for every pixel, cap 80 m) and the
    5-frame snippet ATE (SfMLearner protocol) of the composed trajectory, the
    direction error, the yaw gain and the step-length jitter (savo.eval.pose), from
-   the last checkpoint (the end of the budget). The held-out drives are
+   the last checkpoint (the end of the budget), and the Abs Rel split by band of true
+   depth (savo.eval.depth.abs_rel_by_depth, a second table). The held-out drives are
    rendered from another seed (other streets) and are longer
    (``--test-frames``, default 400), so that they hold curves and stops as
    the training drives and KITTI 09/10 do: a straight held-out drive makes the
