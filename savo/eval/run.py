@@ -291,11 +291,11 @@ def format_depth_table(result: Mapping[str, object], label: str = "depth") -> st
 def format_depth_bands(result: Mapping[str, object], label: str = "depth") -> str:
     """Markdown table of ``result["by_depth"]`` (:func:`savo.eval.depth.abs_rel_by_depth`): each band's
     Abs Rel, and its share of the scored pixels and of the Abs Rel."""
-    bands = result["by_depth"]
-    head = "| Abs Rel by true depth | " + " | ".join(f"{b['lo']:g}–{b['hi']:g} m" for b in bands) + " |"
     def share(value) -> str:
         return f"{value:.0%}" if math.isfinite(value) else "n/a"
 
+    bands = result["by_depth"]
+    head = "| Abs Rel by true depth | " + " | ".join(f"{b['lo']:g}–{b['hi']:g} m" for b in bands) + " |"
     cells = [f"{format_number(b['abs_rel'], 'n/a')} ({share(b['pixels'])} / {share(b['share'])})" for b in bands]
     return "\n".join([head, "|---|" + "---|" * len(bands), f"| {label} | " + " | ".join(cells) + " |",
                       "", "(in brackets: the band's share of the scored pixels / of the Abs Rel)"])
