@@ -375,6 +375,7 @@ def main() -> None:
                         seed=args.seed), progress=False)
 
     from savo.eval.infer import DENSE_CROP
+    from savo.eval.run import depth_bands_table
 
     args.crop = args.crop or DENSE_CROP
     scorer = Scorer(test_streams, args.crop)
@@ -440,16 +441,9 @@ def main() -> None:
         lift = ", ".join("" if np.isnan(x) else f"{round(x, 2) + 0.0:+.2f}" for x in r["dir_lift_drives"])
         lines.append(f"| {r['method']} | {r['ate5']:.4f} ({per_drive}) | {r['dir_err_deg']:.2f} ({lift}) | {gain} | {jitter} | "
                      + " | ".join(cells) + " |")
-    banded = [r for r in rows if r["depth"]]
-    if banded:
-        bands = banded[0]["depth"]["by_depth"]
-        lines += ["", "Abs Rel by true depth: the mean within each band, and (in brackets) the band's share of the "
-                  "scored pixels / of the Abs Rel (savo.eval.depth.abs_rel_by_depth).", "",
-                  "| method | " + " | ".join(f"{b['lo']:g}–{b['hi']:g} m" for b in bands) + " |",
-                  "|---|" + "---|" * len(bands)]
-        for r in banded:
-            lines.append(f"| {r['method']} | " + " | ".join(
-                f"{b['abs_rel']:.3f} ({b['pixels']:.0%} / {b['share']:.0%})" for b in r["depth"]["by_depth"]) + " |")
+    banded = [(r["method"], r["depth"]["by_depth"]) for r in rows if r["depth"]]
+    if banded:  # savo.eval.depth.abs_rel_by_depth
+        lines += ["", depth_bands_table(banded)]
     table = "\n".join(lines)
     print(table)
     atomic_write_text(out / "learn.md", table + "\n")

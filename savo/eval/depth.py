@@ -80,12 +80,12 @@ def eigen_crop_mask(shape: Sequence[int]) -> np.ndarray:
 
 
 def _scored_pixels(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop: str, min_depth: float,
-                   max_depth: float, median_scaling: bool, empty: str = "raise"):
+                   max_depth: float, median_scaling: bool, empty: str = "raise", clip: bool = True):
     """Yield (gt, pred, ratio) of each image's scored pixels, as :func:`evaluate_depth_maps` defines them.
 
-    ``pred`` is resized to the ground truth's size and, with ``median_scaling``,
-    multiplied by ``ratio`` = median(gt)/median(pred) and clipped to
-    [min_depth, max_depth] (``ratio`` is None without scaling). An image with no
+    ``pred`` is resized to the ground truth's size, with ``median_scaling``
+    multiplied by ``ratio`` = median(gt)/median(pred) (``ratio`` is None without
+    scaling) and, with ``clip``, clipped to [min_depth, max_depth]. An image with no
     scored pixel raises DataError (``empty="raise"``) or yields empty arrays (``"keep"``).
     """
     import cv2
@@ -111,8 +111,8 @@ def _scored_pixels(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop:
         ratio = None
         if median_scaling:
             ratio = float(np.median(g) / max(np.median(p), 1e-12))
-            p = np.clip(p * ratio, min_depth, max_depth)
-        yield g, p, ratio
+            p = p * ratio
+        yield g, np.clip(p, min_depth, max_depth) if clip else p, ratio
 
 
 def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], crop: str = "garg",
@@ -133,8 +133,6 @@ def evaluate_depth_maps(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], 
     for g, p, ratio in _scored_pixels(gts, preds, crop, min_depth, max_depth, median_scaling):
         if ratio is not None:
             ratios.append(ratio)
-        else:
-            p = np.clip(p, min_depth, max_depth)
         rows.append(depth_errors(g, p))
     result = {k: float(np.mean([r[k] for r in rows])) for k in DEPTH_KEYS}
     result["images"] = len(rows)
@@ -170,9 +168,7 @@ def abs_rel_by_depth(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray], edg
     weight = np.zeros(len(edges) - 1)
     part = np.zeros(len(edges) - 1)
     n = 0
-    for g, p, ratio in _scored_pixels(gts, preds, crop, min_depth, max_depth, median_scaling):
-        if ratio is None:
-            p = np.clip(p, min_depth, max_depth)
+    for g, p, _ in _scored_pixels(gts, preds, crop, min_depth, max_depth, median_scaling):
         band = np.digitize(g, edges) - 1
         inside = (band >= 0) & (band < len(weight))
         rel = np.abs(g - p) / g
@@ -307,5 +303,5 @@ def mean_rank_correlation(gts: Sequence[np.ndarray], preds: Sequence[np.ndarray]
                           min_depth: float = 1e-3, max_depth: float = 80.0) -> float:
     """Mean over images of :func:`rank_correlation` on the pixels that :func:`evaluate_depth_maps` scores."""
     rhos = [rank_correlation(g, p) if g.size >= 2 else 0.0
-            for g, p, _ in _scored_pixels(gts, preds, crop, min_depth, max_depth, False, empty="keep")]
+            for g, p, _ in _scored_pixels(gts, preds, crop, min_depth, max_depth, False, empty="keep", clip=False)]
     return float(np.mean(rhos))

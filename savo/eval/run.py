@@ -288,17 +288,23 @@ def format_depth_table(result: Mapping[str, object], label: str = "depth") -> st
     return markdown_table(columns, [Row(label, "savo", dict(result))], first="model", missing="n/a")
 
 
-def format_depth_bands(result: Mapping[str, object], label: str = "depth") -> str:
-    """Markdown table of ``result["by_depth"]`` (:func:`savo.eval.depth.abs_rel_by_depth`): each band's
-    Abs Rel, and its share of the scored pixels and of the Abs Rel."""
+def depth_bands_table(rows: Sequence[Tuple[str, Sequence[Mapping[str, float]]]]) -> str:
+    """Markdown table of (label, bands of :func:`savo.eval.depth.abs_rel_by_depth`) rows, the same bands
+    each: each band's Abs Rel, and its share of the scored pixels and of the Abs Rel."""
     def share(value) -> str:
         return f"{value:.0%}" if math.isfinite(value) else "n/a"
 
-    bands = result["by_depth"]
-    head = "| Abs Rel by true depth | " + " | ".join(f"{b['lo']:g}–{b['hi']:g} m" for b in bands) + " |"
-    cells = [f"{format_number(b['abs_rel'], 'n/a')} ({share(b['pixels'])} / {share(b['share'])})" for b in bands]
-    return "\n".join([head, "|---|" + "---|" * len(bands), f"| {label} | " + " | ".join(cells) + " |",
-                      "", "(in brackets: the band's share of the scored pixels / of the Abs Rel)"])
+    lines = ["| Abs Rel by true depth | " + " | ".join(f"{b['lo']:g}–{b['hi']:g} m" for b in rows[0][1]) + " |",
+             "|---|" + "---|" * len(rows[0][1])]
+    for label, bands in rows:
+        lines.append(f"| {label} | " + " | ".join(
+            f"{format_number(b['abs_rel'], 'n/a')} ({share(b['pixels'])} / {share(b['share'])})" for b in bands) + " |")
+    return "\n".join(lines + ["", "(in brackets: the band's share of the scored pixels / of the Abs Rel)"])
+
+
+def format_depth_bands(result: Mapping[str, object], label: str = "depth") -> str:
+    """:func:`depth_bands_table` of ``result["by_depth"]`` (one row, ``label``)."""
+    return depth_bands_table([(label, result["by_depth"])])
 
 
 def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_depth: DepthPredictor,
