@@ -330,7 +330,7 @@ class Reference:
             self.steps += 1
             done += 1
             if self.steps % 25 == 0:
-                self.log.append({"step": self.steps, **{k: float(v) for k, v in terms.items()}})
+                self.log.append({"step": self.steps, **{k: float(v.detach()) for k, v in terms.items()}})
         return self.steps
 
     @torch.no_grad()
