@@ -18,8 +18,9 @@ option that shapes a run is turned into objects in one module.
 from __future__ import annotations
 
 import dataclasses
+import math
 import random
-from typing import Any, Dict, Optional, Sequence
+from typing import Any, Callable, Dict, Optional, Sequence
 
 import numpy as np
 import torch
@@ -139,20 +140,41 @@ def final_lr_step(config: TrainConfig, total_steps: int) -> int:
     return config.lr_step or max(1, (3 * total_steps) // 4)
 
 
-def make_scheduler(config: TrainConfig, optimizer: torch.optim.Optimizer, total_steps: int):
-    """constant, step (×lr_gamma every lr_step steps), cosine (to 0 at the last step) or final
-    (×lr_gamma once, after lr_step steps; by default for the last quarter of ``total_steps``, as
-    monodepth2 lowers its rate after 15 of 20 epochs; a run trained in slices of growing budgets
-    gives lr_step, since each slice knows only its own budget). Steps count generator steps."""
+def lr_factor(config: TrainConfig, total_steps: int) -> Callable[[int], float]:
+    """The rate's factor after ``done`` generator steps, a closed form in the step (so a resumed run, even
+    one given a larger ``--steps``, finds its rate from the step alone): constant 1; step ×lr_gamma every
+    lr_step steps (0: a third of ``total_steps``); cosine from 1 to 0 at ``total_steps``, 0 after; final
+    ×lr_gamma once, after lr_step steps (by default for the last quarter of ``total_steps``, as monodepth2
+    lowers its rate after 15 of 20 epochs; a run trained in slices of growing budgets gives lr_step, since
+    each slice knows only its own budget)."""
+    gamma = config.lr_gamma
     if config.lr_schedule == "cosine":
-        return torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, total_steps))
-    if config.lr_schedule == "final":  # closed form in the step, so a resumed run finds its rate again
-        at, gamma = final_lr_step(config, total_steps), config.lr_gamma
-        return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda done: gamma if done >= at else 1.0)
-    period = config.lr_step or max(1, total_steps // 3)
-    gamma = config.lr_gamma if config.lr_schedule == "step" else 1.0
-    return torch.optim.lr_scheduler.StepLR(optimizer, step_size=period, gamma=gamma)
+        period = max(1, total_steps)
+        return lambda done: 0.5 * (1.0 + math.cos(math.pi * min(done, period) / period))
+    if config.lr_schedule == "final":
+        at = final_lr_step(config, total_steps)
+        return lambda done: gamma if done >= at else 1.0
+    if config.lr_schedule == "step":
+        period = config.lr_step or max(1, total_steps // 3)
+        return lambda done: gamma ** (done // period)
+    return lambda done: 1.0
 
+
+def make_scheduler(config: TrainConfig, optimizer: torch.optim.Optimizer,
+                   total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
+    """The rate schedule of :func:`lr_factor` on ``optimizer`` (stepped once per generator step)."""
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, lr_factor(config, total_steps))
+
+
+def resume_scheduler(scheduler: torch.optim.lr_scheduler.LambdaLR, done: int) -> None:
+    """Put ``scheduler`` (and its optimizer's rates) where it stands after ``done`` steps. A checkpoint's
+    schedule is restored from its step alone, never from the saved schedule object, so a run resumed with a
+    larger ``--steps`` or another ``lr_step`` follows the schedule it is given now."""
+    scheduler.last_epoch = done
+    factor = scheduler.lr_lambdas[0]
+    for group, base in zip(scheduler.optimizer.param_groups, scheduler.base_lrs):
+        group["lr"] = base * factor(done)
+    scheduler._last_lr = [group["lr"] for group in scheduler.optimizer.param_groups]
 
 
 # ---------------------------------------------------------------------- --compile

@@ -288,10 +288,10 @@ class Trainer:
         if self.ema is not None:  # a run that starts averaging on resume starts from the saved weights
             self.ema.load_state_dict(data.get(Keys.EMA, data[Keys.MODELS]))
         self.gen_opt.load_state_dict(data[Keys.OPTIMIZERS][Keys.GENERATOR])
-        self.gen_sched.load_state_dict(data[Keys.SCHEDULERS][Keys.GENERATOR])
+        builders.resume_scheduler(self.gen_sched, data[Keys.SCHEDULERS][Keys.GENERATOR]["last_epoch"])
         if self.critic_opt is not None:
             self.critic_opt.load_state_dict(data[Keys.OPTIMIZERS][Keys.CRITIC])
-            self.critic_sched.load_state_dict(data[Keys.SCHEDULERS][Keys.CRITIC])
+            builders.resume_scheduler(self.critic_sched, data[Keys.SCHEDULERS][Keys.CRITIC]["last_epoch"])
         if Keys.SCALER in data:
             self.scaler.load_state_dict(data[Keys.SCALER])
         self.state.load_state_dict(data[Keys.STEP], data[Keys.LOOP])

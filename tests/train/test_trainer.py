@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import h5py
 import numpy as np
@@ -316,3 +317,18 @@ def test_final_schedule_lowers_the_rate_for_the_last_quarter_and_resumes_onto_it
     run_train_command(out=tmp_path / "split", steps=4, overrides=final + ["lr_step=6"], **options)
     run_train_command(out=tmp_path / "split", resume=True, steps=8, progress=False)
     assert _rows(tmp_path / "split") == _rows(tmp_path / "straight")
+
+
+def test_a_resumed_run_follows_the_schedule_of_its_new_budget(one_window, tmp_path):
+    # "continue (and extend) a run": a run of 4 cosine steps resumed with --steps 8 anneals towards step 8
+    # from where it stands, as a run of 8 steps does; the saved schedule (period 4) is not what it follows
+    options = dict(data=one_window, ablation="sfmlearner", batch_size=1, seq_len=3, width_mult=0.25, log_every=1,
+                   ckpt_every=2, progress=False, overrides=["lr_schedule=cosine"])
+    run_train_command(out=tmp_path / "straight", steps=8, **options)
+    cosine = lambda k, n: 2e-4 * 0.5 * (1 + math.cos(math.pi * k / n))  # noqa: E731  the rate after k of n steps
+    assert [float(r["lr"]) for r in _rows(tmp_path / "straight")] == pytest.approx(
+        [cosine(k, 8) for k in range(1, 9)], abs=1e-12)
+    run_train_command(out=tmp_path / "extended", steps=4, **options)
+    run_train_command(out=tmp_path / "extended", resume=True, steps=8, progress=False)
+    lr = [float(r["lr"]) for r in _rows(tmp_path / "extended")]
+    assert lr == pytest.approx([cosine(k, 4) for k in range(1, 5)] + [cosine(k, 8) for k in range(5, 9)], abs=1e-12)
