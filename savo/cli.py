@@ -248,6 +248,9 @@ def train(**opts):
 @click.option("--threads", type=int, default=None, help="CPU threads of torch [default: all cores].")
 @click.option("--batch", type=int, default=16, show_default=True,
               help="Frames per DispNet pass of a checkpoint's inference (results do not depend on it).")
+@click.option("--snippet-steps", type=click.Choice(["mean", "centre"]), default="mean", show_default=True,
+              help="sfmlearner: each step the mean of every snippet's prediction of it, or only the snippet "
+              "centred on its target (savo before 2026-12-24).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path),
               help="Results folder [default: results/<run> for a run's checkpoint, else results].")
 def eval_(**opts):

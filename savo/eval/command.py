@@ -31,11 +31,12 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
                      depth_dir: Optional[Path] = None, align: str = "sim3", device: str = "auto",
                      out: "Path | str | None" = None, segment_lengths: "str | Sequence[float] | None" = None,
                      settings: Optional["Settings"] = None, threads: Optional[int] = None,
-                     batch: Optional[int] = None, **_ignored) -> str:
+                     batch: Optional[int] = None, snippet_steps: str = "mean", **_ignored) -> str:
     """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths).
 
     ``threads``: torch's CPU threads (None: all cores), set before anything else;
-    ``batch``: frames per network pass of a checkpoint's inference (None: savo.eval.infer.DEFAULT_BATCH).
+    ``batch``: frames per network pass of a checkpoint's inference (None: savo.eval.infer.DEFAULT_BATCH);
+    ``snippet_steps``: how a snippet model's trajectory combines its snippets (savo.train.system.SNIPPET_STEPS).
     """
     from savo.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.infer import DEFAULT_BATCH, check_batch
@@ -68,7 +69,7 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
     if depth_dir is not None or split_file is not None:
         raise ConfigError("--split-file and --depth-dir go with --depth; add --depth or drop them.")
     return _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
-                 batch)
+                 batch, snippet_steps)
 
 
 def _speed(result) -> list:
@@ -82,7 +83,7 @@ def _speed(result) -> list:
 
 
 def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
-          batch) -> str:
+          batch, snippet_steps) -> str:
     from savo.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.run import (evaluate_sequence, find_sequence, format_table, parse_lengths,
                                predictor_for)
@@ -95,7 +96,8 @@ def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, devic
     elif run is not None:
         raise ConfigError("--run picks a checkpoint to score; --poses and --method score something else, so pass "
                           "one of them.")
-    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device, batch=batch)
+    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device, batch=batch,
+                                    snippet_steps=snippet_steps)
     tree = kitti_tree(settings, data_root, "odometry", "savo eval")
     stream = find_sequence(tree.value, seq)
     out = Path(out) if out is not None else results_folder(choice)

@@ -11,11 +11,18 @@ filled in without gradients only when ``compute_losses(..., all_disps=True)``
 asks). The consecutive poses ``preds["T_src_tgt"]`` are derived:
 ``T_{t−1,t} = T_{t−1,c} @ inv(T_{t,c})`` (:meth:`SnippetSystem.snippet_poses`).
 
-Streaming has no state to carry: :meth:`SnippetSystem.predict_stream` runs,
-for each step t−1 → t, the L-frame snippet centred on frame t (shifted inwards
-at the ends of the stream, which is padded by repeating its last frame when
-shorter than L) and reads ``T_{t−1,t}`` off it, so away from the ends it is the
-network's direct prediction for the source t−1 of target t.
+Streaming has no state to carry: :meth:`SnippetSystem.predict_stream` runs
+every L-frame snippet of the stream (one starting at each frame; a stream
+shorter than L is padded by repeating its last frame) and, by default
+(``snippet_steps="mean"``), takes each step t−1 → t as the mean of the L−1
+predictions of it by the snippets that hold it (:func:`mean_of_overlapping_steps`;
+the first and last steps are held by fewer). That costs what one snippet per
+step costs and uses every prediction the network makes; on the held-out drives
+of bench/learn.py it lowered the 5-frame ATE and the step-length jitter
+(docs/learning.md, "Every snippet's prediction of a step"). With
+``snippet_steps="centre"`` each step is read off the snippet centred on frame t
+alone (shifted inwards at the ends of the stream), the network's direct
+prediction for the source t−1 of target t: savo's stream before 2026-12-24.
 :meth:`SnippetSystem.predict_step` (one frame at a time, no future frames) runs
 the snippet ending at the new frame instead, its first frames padded with the
 stream's first frame.
@@ -28,10 +35,10 @@ from typing import Any, Dict, List, Optional, Tuple
 import torch
 
 from savo.errors import ConfigError
-from savo.geometry import compose, invert_se3, pose_vec_to_mat
+from savo.geometry import compose, invert_se3, mat_to_pose_vec, pose_vec_to_mat
 from savo.train.models import SfMDispNet, SfMPoseNet, scale_translation
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
-from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, chunks
+from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, check_snippet_steps, chunks
 
 
 class SnippetSystem(SavoSystem):
@@ -115,12 +122,16 @@ class SnippetSystem(SavoSystem):
         return disp, T_all[:, -1], state
 
     @torch.no_grad()
-    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16) -> StreamPrediction:
-        """Centred snippets over the whole stream (module docstring); every frame's disparity on its own.
+    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16,
+                       snippet_steps: str = "mean") -> StreamPrediction:
+        """Snippets over the whole stream (module docstring); every frame's disparity on its own.
 
+        ``snippet_steps="mean"``: every L-frame snippet of the stream, and each step the mean of
+        its L−1 predictions; ``"centre"``: each step off the snippet centred on its target only.
         ``batch`` snippets go through PoseNet, and ``batch`` frames through DispNet, per pass. With
         ``pose_scale="depth"`` each snippet's translations take the centre frame's disparity of that pass.
         """
+        check_snippet_steps(snippet_steps)
         images = [rgb for rgb, _ in frames]
         n, length = len(images), self.cfg.seq_len
         if n == 0:
@@ -135,19 +146,49 @@ class SnippetSystem(SavoSystem):
             disp = torch.cat(parts, 1)  # B×N×1×H×W
         padded = images + [images[-1]] * max(0, length - n)
         c = length // 2
-        steps = []
-        for group in chunks([(t, None) for t in range(1, n)], batch):
-            targets = [t for t, _ in group]
-            starts = [min(max(t - c, 0), len(padded) - length) for t in targets]
-            snippets = torch.cat([torch.stack(padded[s:s + length], 1) for s in starts], 0)  # (k·B)×L×3×H×W
-            disp_c = (torch.cat([disp[:, min(s + c, n - 1)] for s in starts], 0)
+        if snippet_steps == "centre":  # the snippet of each target t = 1 .. n−1
+            starts = [min(max(t - c, 0), len(padded) - length) for t in range(1, n)]
+        else:  # every snippet once
+            starts = list(range(len(padded) - length + 1))
+        parts = []
+        for group in chunks([(s, None) for s in starts], batch):
+            first = [s for s, _ in group]
+            snippets = torch.cat([torch.stack(padded[s:s + length], 1) for s in first], 0)  # (k·B)×L×3×H×W
+            disp_c = (torch.cat([disp[:, min(s + c, n - 1)] for s in first], 0)
                       if self.cfg.pose_scale == "depth" else None)
-            T_cons = self.snippet_poses(snippets, disp_c=disp_c)[0].reshape(len(targets), b, length - 1, 4, 4)
-            picked = [T_cons[i, :, t - 1 - s] for i, (t, s) in enumerate(zip(targets, starts))]
-            steps.append(torch.stack(picked, 1).float().cpu())
-        T_all = torch.cat(steps, 1) if steps else torch.zeros(b, 0, 4, 4)
+            parts.append(self.snippet_poses(snippets, disp_c=disp_c)[0].reshape(len(first), b, length - 1, 4, 4)
+                         .float().cpu())
+        T_snip = torch.cat(parts, 0) if parts else torch.zeros(0, b, length - 1, 4, 4)  # start × B × step in snippet
+        if snippet_steps == "centre":
+            T_all = (torch.stack([T_snip[i, :, t - 1 - s] for i, (t, s) in enumerate(zip(range(1, n), starts))], 1)
+                     if n > 1 else torch.zeros(b, 0, 4, 4))
+        else:
+            T_all = mean_of_overlapping_steps(T_snip, n)
         return StreamPrediction(T_all, disp[:, :, 0].float().cpu() if want_depth else None)
 
     @torch.no_grad()
     def first_frame_disparity(self, rgb: torch.Tensor) -> torch.Tensor:
         return self.disp_net(rgb)[0]
+
+
+def mean_of_overlapping_steps(T_snip: torch.Tensor, n: int) -> torch.Tensor:
+    """B×(n−1)×4×4 consecutive steps of an n-frame stream from the consecutive poses of its snippets.
+
+    ``T_snip``: S×B×(L−1)×4×4, row s the steps ``T_{s+j, s+j+1}`` (j = 0 .. L−2) of the snippet
+    starting at frame s (S = n − L + 1, or one padded snippet when n < L; steps past frame n − 1
+    are padding and dropped). Step t−1 → t is the mean of its predictions by every snippet that
+    holds it: translations averaged, rotations by the mean of their rotation vectors (the
+    predictions of one step differ by fractions of a degree, where this is the geodesic mean
+    to well under 1 %).
+    """
+    s_count, b, per = T_snip.shape[:3]
+    sums = torch.zeros(b, max(n - 1, 0), 6, dtype=torch.float64)
+    counts = torch.zeros(max(n - 1, 0), dtype=torch.float64)
+    vec = mat_to_pose_vec(T_snip.double())  # translation, rotation vector
+    for s in range(s_count):
+        last = min(s + per, n - 1)  # steps s .. last − 1 of the stream
+        if last > s:
+            sums[:, s:last] += vec[s, :, :last - s]
+            counts[s:last] += 1
+    return pose_vec_to_mat(sums / counts.clamp_min(1)[None, :, None]).float()
+

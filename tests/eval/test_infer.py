@@ -107,7 +107,7 @@ class _ForwardStub:
     def init_state(self):
         return {}
 
-    def predict_stream(self, frames, want_depth=False, batch=1):  # batch: the interface's, unused here
+    def predict_stream(self, frames, want_depth=False, batch=1, snippet_steps="mean"):  # the interface's, unused
         from savo.train.system import stream_by_steps
 
         return stream_by_steps(self, frames, want_depth)
@@ -160,7 +160,7 @@ def test_training_size_other_than_shard_size_resizes_frames_and_flow(trained, st
             torch.testing.assert_close(f, want, atol=1e-3, rtol=1e-3)
 
 
-def test_sfmlearner_uses_the_snippet_centred_on_each_target(trained, stream01):
+def test_sfmlearner_centre_steps_use_the_snippet_centred_on_each_target(trained, stream01):
     import torch
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
@@ -170,7 +170,7 @@ def test_sfmlearner_uses_the_snippet_centred_on_each_target(trained, stream01):
     system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
     paths = stream01.image_paths[:5]
     run = run_system(system, FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu"), paths,
-                     progress=False)
+                     progress=False, snippet_steps="centre")
     rgb, _ = _independent_inputs(trained, dataclasses.replace(stream01, image_paths=paths))
     steps = []
     with torch.no_grad():
@@ -183,6 +183,83 @@ def test_sfmlearner_uses_the_snippet_centred_on_each_target(trained, stream01):
         expected.append(expected[-1] @ step)
     assert np.abs(np.stack(steps)[:, :3, 3]).max() > 1e-6  # the untrained network still moves
     np.testing.assert_allclose(run.poses, np.stack(expected), atol=1e-6)
+
+
+def _mean_pose(Ts):
+    """Mean of 4×4 poses by hand: translations averaged, rotation from the mean of cv2.Rodrigues' vectors."""
+    import cv2
+
+    out = np.eye(4)
+    out[:3, :3] = cv2.Rodrigues(np.mean([cv2.Rodrigues(T[:3, :3])[0] for T in Ts], 0))[0]
+    out[:3, 3] = np.mean([T[:3, 3] for T in Ts], 0)
+    return out
+
+
+@pytest.mark.parametrize("seq_len", [3, 5])
+def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(trained, stream01, seq_len):
+    import torch
+
+    from savo.eval.infer import FramePrep, FrameSource, run_system
+    from savo.train.system import ModelConfig, SavoSystem, compute_losses
+
+    torch.manual_seed(0)
+    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=seq_len)).eval()
+    n = 7
+    paths = stream01.image_paths[:n]
+    source = FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu")
+    run = run_system(system, source, paths, progress=False, batch=2)  # the default: "mean"
+    centre = run_system(system, source, paths, progress=False, snippet_steps="centre")
+    rgb, _ = _independent_inputs(trained, dataclasses.replace(stream01, image_paths=paths))
+    held = {t: [] for t in range(1, n)}  # step t-1 -> t: its prediction by every snippet that holds it
+    with torch.no_grad():
+        for start in range(n - seq_len + 1):
+            T = compute_losses(system, {"rgb": rgb[:, start:start + seq_len], "K": torch.eye(3)[None] * 30})
+            for j in range(seq_len - 1):
+                held[start + j + 1].append(T.preds["T_src_tgt"][0, j].double().numpy())
+    assert [len(held[t]) for t in range(1, n)] == [min(t, n - t, seq_len - 1, n - seq_len + 1) for t in range(1, n)]
+    expected = [np.eye(4)]
+    for t in range(1, n):
+        expected.append(expected[-1] @ _mean_pose(held[t]))
+    np.testing.assert_allclose(run.poses, np.stack(expected), atol=1e-5)
+    # the snippets disagree, so the mean is not the centred snippet's reading
+    assert np.abs(run.poses[:, :3, 3] - centre.poses[:, :3, 3]).max() > 1e-4
+
+
+def test_two_frame_snippets_give_one_prediction_a_step_whichever_way_they_are_read(trained, stream01):
+    import torch
+
+    from savo.eval.infer import FramePrep, FrameSource, run_system
+    from savo.train.system import ModelConfig, SavoSystem
+
+    torch.manual_seed(0)
+    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=2)).eval()
+    source = FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu")
+    paths = stream01.image_paths[:5]
+    mean = run_system(system, source, paths, progress=False).poses
+    centre = run_system(system, source, paths, progress=False, snippet_steps="centre").poses
+    assert np.abs(mean[:, :3, 3]).max() > 1e-6
+    np.testing.assert_allclose(mean, centre, atol=1e-6)
+
+
+def test_an_unknown_way_of_reading_snippets_is_refused(trained):
+    import torch
+
+    from savo.errors import ConfigError
+    from savo.train.system import ModelConfig, SavoSystem
+
+    frames = [(torch.rand(1, 3, PREP_SIZE[1], PREP_SIZE[0]), None) for _ in range(4)]
+    for preset in ("sfmlearner", "flow-lstm"):
+        system = SavoSystem(preset, ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
+        with pytest.raises(ConfigError, match="'middle' is not one of mean, centre"):
+            system.predict_stream(iter(frames), snippet_steps="middle")
+
+
+def test_the_cli_offers_the_ways_of_reading_snippets_that_the_model_knows():
+    from savo.cli import eval_
+    from savo.train.system import SNIPPET_STEPS
+
+    option = next(p for p in eval_.params if p.name == "snippet_steps")
+    assert tuple(option.type.choices) == SNIPPET_STEPS and option.default == SNIPPET_STEPS[0]
 
 
 # --------------------------------------------------------------------------- against the batched model
