@@ -333,10 +333,10 @@ def test_depth_scaled_poses_stream_as_they_train():
             trained = compute_losses(system, batch, LossWeights()).preds["T_src_tgt"][0]
             frames = [(batch["rgb"][:, i], batch["flow"][:, i - 1] if i else None) for i in range(3)]
             streamed = system.predict_stream(frames, batch=2).T_src_tgt[0]
-        if name == "sfmlearner":  # the stream reads step t−1 → t off the snippet centred on t: step 0 is the pass's
-            torch.testing.assert_close(streamed[0], trained[0], rtol=1e-4, atol=1e-6)
-        else:
-            torch.testing.assert_close(streamed, trained, rtol=1e-4, atol=1e-6)
+            centred = system.predict_stream(frames, batch=2, snippet_steps="centre").T_src_tgt[0]
+        # three frames hold one snippet: either reading of sfmlearner's steps is that pass's
+        torch.testing.assert_close(streamed, trained, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(centred, trained, rtol=1e-4, atol=1e-6)
 
 
 def test_depth_scaled_streaming_steps_run_dispnet_once_a_frame():
