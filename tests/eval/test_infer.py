@@ -216,13 +216,34 @@ def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(train
             T = compute_losses(system, {"rgb": rgb[:, start:start + seq_len], "K": torch.eye(3)[None] * 30})
             for j in range(seq_len - 1):
                 held[start + j + 1].append(T.preds["T_src_tgt"][0, j].double().numpy())
-    assert [len(held[t]) for t in range(1, n)] == [min(t, n - t, seq_len - 1, n - seq_len + 1) for t in range(1, n)]
     expected = [np.eye(4)]
     for t in range(1, n):
         expected.append(expected[-1] @ _mean_pose(held[t]))
     np.testing.assert_allclose(run.poses, np.stack(expected), atol=1e-5)
     # the snippets disagree, so the mean is not the centred snippet's reading
     assert np.abs(run.poses[:, :3, 3] - centre.poses[:, :3, 3]).max() > 1e-4
+
+
+@pytest.mark.parametrize("n, length, want", [
+    (7, 3, [0, 0.5, 1.5, 2.5, 3.5, 4]),         # the ends are held by one snippet, the rest by two
+    (6, 4, [0, 0.5, 1, 1.5, 2]),                # held by 1, 2, 3, 2, 1 snippets
+    (2, 3, [0]),                                # one padded snippet; its steps past frame 1 dropped
+])
+def test_each_step_is_averaged_over_exactly_the_snippets_that_hold_it(n, length, want):
+    import torch
+
+    from savo.train.snippet import mean_of_overlapping_steps
+
+    starts = max(n - length + 1, 1)
+    T = torch.eye(4).repeat(starts, 1, length - 1, 1, 1)  # S×1×(L−1)×4×4
+    for s in range(starts):
+        T[s, :, :, 0, 3] = float(s)  # snippet s moves every step by s along x
+    T[:, :, :, 1, 3] = 1.0
+    got = mean_of_overlapping_steps(T, n)[0]
+    assert got.shape == (n - 1, 4, 4)
+    np.testing.assert_allclose(got[:, 0, 3].numpy(), want, atol=1e-6)  # mean of the starts holding each step
+    np.testing.assert_allclose(got[:, 1, 3].numpy(), 1.0, atol=1e-6)
+    np.testing.assert_allclose(got[:, :3, :3].numpy(), np.broadcast_to(np.eye(3), (n - 1, 3, 3)), atol=1e-6)
 
 
 def test_two_frame_snippets_give_one_prediction_a_step_whichever_way_they_are_read(trained, stream01):
