@@ -9,7 +9,8 @@ depth there). Pixels that
 see an independently moving car (in either frame of a pair) are left out:
 no ego-motion explains them. Then every consecutive pose T_{t-1,t} is fitted
 by Adam (``--iters`` steps, lr 3e-3, started at the true pose) to the
-training loss (0.85 SSIM + 0.15 L1 over the valid pixels) of warping frame
+training loss (0.85 SSIM + 0.15 L1 over the pixels whose whole 3×3 SSIM window is in view, the
+defaults of ``savo.train.system.LossWeights``, as ``appearance_loss`` counts them) of warping frame
 t-1 into frame t with the *true* depth of frame t (sky at 1000 m) and the
 exact intrinsics of the averaged image. The composed optima are scored like
 a method: 5-frame snippet ATE (SfMLearner protocol), beside the mean
@@ -94,8 +95,10 @@ def fit_poses(imgs, depths, K, poses, static, iters: int, chunk: int = 32) -> np
     import torch
 
     from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat
-    from savo.train.losses import photometric_map
+    from savo.train.losses import photometric_map, window_valid
+    from savo.train.system import LossWeights
 
+    lw = LossWeights()  # the training loss's defaults: α, SSIM window and kernel, which pixels count
     images = torch.from_numpy(imgs).permute(0, 3, 1, 2).float() / 255
     depth = torch.from_numpy(np.where(depths > 0, depths, 1000.0)).float()[:, None]
     true_rel = torch.from_numpy(np.linalg.inv(poses[:-1]) @ poses[1:]).float()
@@ -108,7 +111,9 @@ def fit_poses(imgs, depths, K, poses, static, iters: int, chunk: int = 32) -> np
         opt = torch.optim.Adam([v], lr=3e-3)
         for _ in range(iters):
             warped, valid = inverse_warp(images[a:b], depth[a + 1:b + 1], pose_vec_to_mat(v), Kt)
-            err = photometric_map(images[a + 1:b + 1], warped)
+            err = photometric_map(images[a + 1:b + 1], warped, lw.ssim_alpha, lw.ssim_window, lw.ssim_kernel)
+            if lw.ssim_alpha > 0 and lw.ssim_valid == "window":
+                valid = window_valid(valid, lw.ssim_window)   # as appearance_loss: whole SSIM window in view
             w = valid * keep
             loss = ((err * w).flatten(1).sum(1) / w.flatten(1).sum(1).clamp_min(1)).sum()
             opt.zero_grad()
