@@ -4,7 +4,7 @@ Conventions: world frame x east, y north, metres (heights are the
 terrain's, :mod:`savo.synth.terrain`). Every road is a centre line sampled
 every ``DS`` metres with its heading (rad, 0 = +x) and arc length ``s``;
 ``d`` is the signed lateral offset (positive to the left of the direction of
-travel). Road 0 is the route: straight runs, curves (radius 15-200 m) and
+travel). Road 0 is the route: straight runs, curves (radius 15-120 m, see ``CURVE_RADIUS``) and
 junctions, where it goes straight on or turns 90 degrees left or right on an
 arc of 9-13 m; every junction has side streets ("arms", 40-100 m long,
 ended by a building) on the sides the route does not take, some left out
