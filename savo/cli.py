@@ -284,6 +284,9 @@ def eval_(**opts):
               show_default=True, help="Output folder: depth/, preview/ (and poses.txt, trajectory.png for --dir).")
 @click.option("--batch-size", type=int, default=8, show_default=True, help="Images per network pass.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--snippet-steps", type=click.Choice(["mean", "centre"]), default="mean", show_default=True,
+              help="sfmlearner, with --dir: each step the mean of every snippet's prediction of it, or only the "
+              "snippet centred on its target (as savo eval).")
 def predict(**opts):
     """Depth of your own images (and the trajectory of a folder of frames) with a trained checkpoint.
 

@@ -18,7 +18,8 @@ no calibration (an aspect ratio other than the training one is stretched, and
 said so). ``--dir`` treats the folder's images, in natural name order, as
 consecutive frames: sequential presets compute optical flow between neighbours
 with the flow backend and parameters the checkpoint records, carry the LSTM
-state along, and the relative poses compose into the trajectory. Single images
+state along, and the relative poses compose into the trajectory (a snippet
+model's step is read from its snippets as ``snippet_steps`` says). Single images
 (``IMAGES...``) are independent: they are run in batches of ``batch_size``, and a
 sequential preset sees each as the first frame of a sequence (no motion code,
 as the first frame of every training window).
@@ -161,8 +162,13 @@ def write_outputs(out: Path, path: Path, image: np.ndarray, disp: np.ndarray) ->
 
 def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folder: "Path | str | None" = None,
             out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
-            progress: bool = True, checkpoint_note: Optional[str] = None) -> PredictSummary:
-    """Depth of every image (and, for ``folder``, the trajectory) with a savo checkpoint; see the module docstring."""
+            progress: bool = True, checkpoint_note: Optional[str] = None,
+            snippet_steps: str = "mean") -> PredictSummary:
+    """Depth of every image (and, for ``folder``, the trajectory) with a savo checkpoint; see the module docstring.
+
+    ``snippet_steps`` (``savo.train.system.SNIPPET_STEPS``): how a snippet model's trajectory reads the
+    snippets' predictions of each step (as ``savo eval --snippet-steps``; only ``folder`` has a trajectory).
+    """
     import torch
     from tqdm import tqdm
 
@@ -171,8 +177,11 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     from savo.kitti.images import png_size
     from savo.prep.frames import resize_frame
 
+    from savo.train.system import check_snippet_steps
+
     if not isinstance(batch_size, int) or batch_size < 1:
         raise ConfigError(f"--batch-size {batch_size} is not a positive number of images; use e.g. 8.")
+    check_snippet_steps(snippet_steps)
     paths, notes = list_images(images, folder)
     out = Path(out)
     system, source = load(checkpoint, device)
@@ -183,7 +192,8 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     summary = PredictSummary(out, checkpoint_note or f"checkpoint {checkpoint}", len(paths), notes)
     bar = dict(unit="image", disable=not progress, dynamic_ncols=True)
     if folder is not None:
-        run = run_system(system, source, paths, want_depth=True, progress=progress, batch=batch_size)
+        run = run_system(system, source, paths, want_depth=True, progress=progress, batch=batch_size,
+                         snippet_steps=snippet_steps)
         for path, disp in tqdm(list(zip(paths, run.disps)), desc="savo predict: writing", **bar):
             write_outputs(out, path, read_image(path), disp)
         from savo.eval.run import plot_trajectories
@@ -213,10 +223,10 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
 def run_predict_command(*, images: Sequence[Path] = (), folder: Optional[Path] = None,
                         checkpoint: Optional[Path] = None, run: Optional[str] = None,
                         out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
-                        progress: bool = True, **_ignored) -> str:
+                        progress: bool = True, snippet_steps: str = "mean", **_ignored) -> str:
     """Body of ``savo predict``: pick the checkpoint (:func:`savo.defaults.choose_checkpoint`), predict, summarise."""
     from savo.defaults import choose_checkpoint
 
     choice = choose_checkpoint(checkpoint, run, command="savo predict")
     return str(predict(choice.path, images=tuple(images), folder=folder, out=out, batch_size=batch_size,
-                       device=device, progress=progress, checkpoint_note=choice.note))
+                       device=device, progress=progress, checkpoint_note=choice.note, snippet_steps=snippet_steps))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -276,12 +277,54 @@ def test_an_unknown_way_of_reading_snippets_is_refused(trained):
 
 
 def test_the_cli_offers_the_ways_of_reading_snippets_that_the_model_knows():
-    from savo.cli import eval_
+    from savo.cli import eval_, predict
     from savo.train.system import SNIPPET_STEPS
 
-    option = next(p for p in eval_.params if p.name == "snippet_steps")
-    assert tuple(option.type.choices) == SNIPPET_STEPS and option.default == SNIPPET_STEPS[0]
+    for command in (eval_, predict):
+        option = next(p for p in command.params if p.name == "snippet_steps")
+        assert tuple(option.type.choices) == SNIPPET_STEPS and option.default == SNIPPET_STEPS[0]
 
+
+
+@pytest.fixture(scope="session")
+def trained_sfmlearner(trained):
+    """A sfmlearner checkpoint (3-frame snippets) trained for one step on the shards of ``trained``."""
+    import torch
+
+    from savo.train.config import build_config
+    from savo.train.trainer import train
+
+    torch.manual_seed(0)
+    config = build_config(cli=dict(data=trained["data"], out=trained["base"] / "run_sfm", ablation="sfmlearner",
+                                   steps=1, batch_size=1, seq_len=SEQ_LEN, width_mult=0.25, device="cpu",
+                                   ckpt_every=1))
+    return train(config, progress=False).last_checkpoint
+
+
+def test_savo_predict_dir_reads_snippets_as_asked(trained_sfmlearner, stream01, tmp_path):
+    from savo.eval.infer import predict_trajectory
+    from savo.kitti import read_poses
+    from savo.predict import predict
+
+    folder = Path(stream01.image_paths[0]).parent
+    poses = {}
+    for way in ("mean", "centre"):
+        summary = predict(trained_sfmlearner, folder=folder, out=tmp_path / way, device="cpu", progress=False,
+                          snippet_steps=way)
+        poses[way] = read_poses(summary.poses)
+        np.testing.assert_allclose(poses[way], predict_trajectory(trained_sfmlearner, stream01, device="cpu",
+                                                                  progress=False, snippet_steps=way), atol=1e-6)
+    assert np.abs(poses["mean"][:, :3, 3] - poses["centre"][:, :3, 3]).max() > 1e-5  # the snippets disagree
+
+
+def test_savo_predict_refuses_an_unknown_way_of_reading_snippets(trained_sfmlearner, stream01, tmp_path):
+    from savo.errors import ConfigError
+    from savo.predict import predict
+
+    with pytest.raises(ConfigError, match="'middle' is not one of mean, centre"):
+        predict(trained_sfmlearner, folder=Path(stream01.image_paths[0]).parent, out=tmp_path / "p",
+                device="cpu", progress=False, snippet_steps="middle")
+    assert not (tmp_path / "p").exists()
 
 # --------------------------------------------------------------------------- against the batched model
 def _independent_inputs(trained, stream):
