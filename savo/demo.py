@@ -99,6 +99,7 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     """Wall-clock seconds of one generator step (forward + backward + Adam) of ``preset`` at the tier's size."""
     import torch
 
+    from savo.train.builders import adam
     from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
 
     W, H = tier["size"]
@@ -106,7 +107,7 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     B = tier["batch_size"]
     gen = torch.Generator().manual_seed(0)
     system = SavoSystem(preset, ModelConfig(width_mult=tier["width_mult"], size=(W, H), seq_len=L)).to(device)
-    opt = torch.optim.Adam(system.generator_parameters(), lr=1e-4)
+    opt = adam(system.generator_parameters(), lr=1e-4)  # as the trainer's
     K = torch.tensor([[0.58 * W, 0, W / 2], [0, 1.9 * H, H / 2], [0, 0, 1.0]])
     batch = {"rgb": torch.rand(B, L, 3, H, W, generator=gen).to(device),
              "flow": torch.zeros(B, L - 1, 2, H, W).to(device), "K": K.expand(B, 3, 3).contiguous().to(device)}

@@ -114,14 +114,27 @@ def loss_weights_from(description: Dict[str, Any]) -> LossWeights:
 
 
 # ---------------------------------------------------------------------- optimisation
+def adam(params, **options) -> torch.optim.Adam:
+    """``torch.optim.Adam(params, **options)`` through torch's fused kernel where this torch has one for the
+    parameters' device, else torch's default implementation. The fused kernel makes the same update up to
+    float rounding and is several times faster on a CPU than the per-tensor loop torch uses there by default
+    (docs/model.md, "The optimiser step"). A resumed run keeps the implementation its checkpoint was saved
+    with (torch restores it with the optimiser's state)."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, fused=True, **options)
+    except (RuntimeError, TypeError, ValueError):  # no fused Adam for these parameters in this torch
+        return torch.optim.Adam(params, **options)
+
+
 def make_generator_optimizer(config: TrainConfig, params) -> torch.optim.Optimizer:
-    """Adam on the depth, pose, flow-encoder and LSTM weights (lr, beta1, beta2, weight_decay)."""
-    return torch.optim.Adam(params, lr=config.lr, betas=(config.beta1, config.beta2),
-                            weight_decay=config.weight_decay)
+    """Adam on the depth, pose, flow-encoder and LSTM weights (lr, beta1, beta2, weight_decay; :func:`adam`)."""
+    return adam(params, lr=config.lr, betas=(config.beta1, config.beta2), weight_decay=config.weight_decay)
 
 
 def make_critic_optimizer(config: TrainConfig, gan: Optional[str], params) -> Optional[torch.optim.Optimizer]:
-    """RMSprop (WGAN) or Adam β1 = 0.5 (PatchGAN) unless ``critic_optimizer`` names one; None without a GAN."""
+    """RMSprop (WGAN) or Adam β1 = 0.5 (PatchGAN; :func:`adam`) unless ``critic_optimizer`` names one; None
+    without a GAN."""
     if gan is None:
         return None
     kind = config.critic_optimizer
@@ -132,7 +145,7 @@ def make_critic_optimizer(config: TrainConfig, gan: Optional[str], params) -> Op
         return torch.optim.RMSprop(params, lr=lr)
     if kind == "sgd":
         return torch.optim.SGD(params, lr=lr)
-    return torch.optim.Adam(params, lr=lr, betas=(0.5, config.beta2))
+    return adam(params, lr=lr, betas=(0.5, config.beta2))
 
 
 def final_lr_step(config: TrainConfig, total_steps: int) -> int:

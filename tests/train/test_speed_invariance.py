@@ -1,5 +1,5 @@
 """The same batch gives the same losses whatever the speed options: thread count, batched inference,
-torch.compile, and the code before and after the speed work of issue 13.
+the fused optimiser, torch.compile, and the code before and after the speed work of issue 13.
 
 The reference values were computed with savo at d964c58 (before issue 13's remaining speed changes),
 torch 2.13 on x86-64, one thread: a change to the networks or losses that moves them is a change to what
@@ -117,3 +117,36 @@ def test_compiled_networks_give_the_eager_losses(preset, plane):
     n = WINDOW[preset]
     system = compile_system(_system(preset, n))
     _same(_terms(system, _batch(n, plane)), BEFORE[preset])
+
+
+@pytest.mark.parametrize("preset", ["sfmlearner", "full"])
+def test_the_fused_optimiser_makes_the_steps_of_torchs_per_tensor_adam(preset, plane):
+    from savo.train.builders import make_generator_optimizer
+    from savo.train.config import TrainConfig
+
+    n = WINDOW[preset]
+    batch = _batch(n, plane)
+    runs = []
+    for fused in (True, False):
+        system = _system(preset, n)
+        params = [p for p in system.generator_parameters() if p.requires_grad]
+        config = TrainConfig(lr=1e-3, weight_decay=1e-4)
+        opt = (make_generator_optimizer(config, params) if fused else
+               torch.optim.Adam(params, lr=1e-3, betas=(0.9, 0.999), weight_decay=1e-4, foreach=False))
+        if fused:  # torch (2.4 and later) has a fused Adam for CPU tensors
+            assert opt.param_groups[0]["fused"] is True
+        losses = []
+        for _ in range(3):
+            out = compute_losses(system, batch)
+            opt.zero_grad(set_to_none=True)
+            out.total.backward()
+            opt.step()
+            losses.append(float(out.total.detach()))
+        runs.append((losses, [p.detach().clone() for p in params]))
+    (fused_losses, fused_params), (plain_losses, plain_params) = runs
+    assert fused_losses == pytest.approx(plain_losses, rel=1e-4, abs=1e-7)
+    moved = max(float((a - b).abs().max()) for a, b in zip(fused_params, [p.detach() for p in
+                                                                         _system(preset, n).generator_parameters()]))
+    assert moved > 1e-4  # three steps of lr 1e-3 move the weights
+    for a, b in zip(fused_params, plain_params):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
