@@ -176,7 +176,6 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     from savo.kitti import read_image
     from savo.kitti.images import png_size
     from savo.prep.frames import resize_frame
-
     from savo.train.system import check_snippet_steps
 
     if not isinstance(batch_size, int) or batch_size < 1:

@@ -285,7 +285,6 @@ def test_the_cli_offers_the_ways_of_reading_snippets_that_the_model_knows():
         assert tuple(option.type.choices) == SNIPPET_STEPS and option.default == SNIPPET_STEPS[0]
 
 
-
 @pytest.fixture(scope="session")
 def trained_sfmlearner(trained):
     """A sfmlearner checkpoint (3-frame snippets) trained for one step on the shards of ``trained``."""
