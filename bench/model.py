@@ -6,9 +6,12 @@
     python bench/model.py --sizes 128x64 --profile                  # torch.profiler top costs of one step
     git archive OLD savo | tar -x -C /tmp/old && python bench/model.py --before /tmp/old   # before / after rows
     python bench/model.py --sizes 128x64 --threads 1 --rounds 5    # medians of 5 interleaved rounds, ratio per round
+    python bench/model.py --sizes 128x64 --threads 1 --optimizer   # with the generator's Adam update in each step
 
 One step = ``compute_losses`` + backward of the total, plus the critic's loss
-and backward for GAN presets (no optimiser update). Inputs are random images
+and backward for GAN presets; no optimiser update unless ``--optimizer``, which
+adds the generator's Adam step as the trainer makes it (``savo.train.builders.adam``;
+``torch.optim.Adam`` for a ``--before`` tree that has none). Inputs are random images
 and flows (the cost does not depend on the content). Every measurement runs in
 a fresh subprocess whose torch threads are set (savo.runtime.set_threads)
 before its first torch operation; the memory column is that process's peak
@@ -46,8 +49,9 @@ def _batch(b: int, n: int, w: int, h: int, device: str):
 
 
 def measure(preset: str, device: str, size, batch: int, seq_len: int, width: float, reps: int,
-            warmup: int, compiled: bool = False, profile: bool = False) -> Dict[str, object]:
-    """Seconds per step (mean over ``reps``), peak memory (MiB) and, with ``profile``, the top costs of one step."""
+            warmup: int, compiled: bool = False, profile: bool = False, optimizer: bool = False) -> Dict[str, object]:
+    """Seconds per step (mean over ``reps``), peak memory (MiB) and, with ``profile``, the top costs of one step;
+    with ``optimizer`` each step ends with the generator's Adam update."""
     import torch
 
     from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
@@ -61,11 +65,20 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
         compile_system(system, device)
     weights = LossWeights()
     data = _batch(batch, seq_len, w, h, device)
+    opt = None
+    if optimizer:
+        try:
+            from savo.train.builders import adam
+        except ImportError:  # a --before tree from before the fused Adam
+            adam = torch.optim.Adam
+        opt = adam([p for p in system.generator_parameters() if p.requires_grad], lr=2e-4)
 
     def step() -> None:
         system.zero_grad(set_to_none=True)
         out = compute_losses(system, data, weights)
         out.total.backward()
+        if opt is not None:
+            opt.step()
         if system.discriminator is not None:
             critic_loss(system, data, out, weights).backward()
 
@@ -91,7 +104,8 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
     params = sum(p.numel() for p in system.parameters()) / 1e6
     row: Dict[str, object] = {"preset": preset, "device": device, "size": f"{w}x{h}", "seq_len": seq_len,
-                              "threads": torch.get_num_threads(), "compiled": compiled, "s_per_step": seconds,
+                              "threads": torch.get_num_threads(), "compiled": compiled, "optimizer": optimizer,
+                              "s_per_step": seconds,
                               "first_step_s": first, "peak_mib": peak, "params_m": params}
     if profile:
         from torch.profiler import ProfilerActivity
@@ -136,6 +150,7 @@ def _run_subprocess(preset: str, args: argparse.Namespace, size: str, threads: i
            "--warmup", str(args.warmup), "--threads", str(threads)]
     cmd += ["--compile"] if compiled else []
     cmd += ["--profile"] if profile else []
+    cmd += ["--optimizer"] if args.optimizer else []
     env = dict(os.environ, PYTHONPATH=tree) if tree else None
     out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     row = json.loads(out.stdout.strip().splitlines()[-1])
@@ -222,6 +237,8 @@ def main(argv: List[str] | None = None) -> None:
     p.add_argument("--presets", default="sfmlearner,full", help="comma-separated, or all")
     p.add_argument("--compile", action="store_true", help="also measure torch.compile'd networks")
     p.add_argument("--profile", action="store_true", help="torch.profiler top costs of one step (first size, 1 thread)")
+    p.add_argument("--optimizer", action="store_true", help="end every step with the generator's Adam update, "
+                   "as a training step does")
     p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
     p.add_argument("--before", help="also measure the savo package of this source tree (e.g. an older commit's "
                    "`git archive`), row by row beside this one")
@@ -241,7 +258,7 @@ def main(argv: List[str] | None = None) -> None:
 
         set_threads(int(args.threads))  # before the first torch operation of this process
         print(json.dumps(measure(args.one, args.device, sizes[0], args.batch, args.seq_len, args.width_mult,
-                                 args.reps, args.warmup, args.compile, args.profile)))
+                                 args.reps, args.warmup, args.compile, args.profile, args.optimizer)))
         return
     from savo.train.presets import PRESETS
 
@@ -253,7 +270,8 @@ def main(argv: List[str] | None = None) -> None:
         for name in presets:
             seq_len = args.sfm_seq_len if name == "sfmlearner" else args.seq_len
             for size in sizes:
-                rows.append(measure(name, "cuda", size, args.batch, seq_len, args.width_mult, args.reps, args.warmup))
+                rows.append(measure(name, "cuda", size, args.batch, seq_len, args.width_mult, args.reps, args.warmup,
+                                    optimizer=args.optimizer))
     else:
         for round_no in range(args.rounds):
             for size in args.sizes.split(","):
@@ -273,6 +291,7 @@ def main(argv: List[str] | None = None) -> None:
     import torch
 
     print(f"batch {args.batch}, width {args.width_mult}, reps {args.reps} after {args.warmup} warm-up, "
+          f"{'with' if args.optimizer else 'without'} the optimiser update, "
           f"torch {torch.__version__}, {os.cpu_count()} CPUs; load average before "
           f"{', '.join(f'{v:.2f}' for v in load_before)}, after {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     profiles = profile_text(rows) if args.profile else ""
