@@ -325,6 +325,7 @@ def test_savo_predict_refuses_an_unknown_way_of_reading_snippets(trained_sfmlear
                 device="cpu", progress=False, snippet_steps="middle")
     assert not (tmp_path / "p").exists()
 
+
 # --------------------------------------------------------------------------- against the batched model
 def _independent_inputs(trained, stream):
     """rgb 1×N×3×H×W and flow 1×(N−1)×2×H×W recomputed with cv2 and the manifest's parameters."""

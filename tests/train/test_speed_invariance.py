@@ -145,8 +145,19 @@ def test_the_fused_optimiser_makes_the_steps_of_torchs_per_tensor_adam(preset, p
         runs.append((losses, [p.detach().clone() for p in params]))
     (fused_losses, fused_params), (plain_losses, plain_params) = runs
     assert fused_losses == pytest.approx(plain_losses, rel=1e-4, abs=1e-7)
-    moved = max(float((a - b).abs().max()) for a, b in zip(fused_params, [p.detach() for p in
-                                                                         _system(preset, n).generator_parameters()]))
-    assert moved > 1e-4  # three steps of lr 1e-3 move the weights
+    start = [p.detach() for p in _system(preset, n).generator_parameters() if p.requires_grad]
+    assert len(start) == len(fused_params)
+    assert max(float((a - b).abs().max()) for a, b in zip(fused_params, start)) > 1e-4  # the steps moved them
     for a, b in zip(fused_params, plain_params):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_the_patchgan_critic_gets_the_fused_adam_and_wgan_keeps_rmsprop():
+    from savo.train.builders import make_critic_optimizer
+    from savo.train.config import TrainConfig
+
+    params = [torch.nn.Parameter(torch.randn(3, 3))]
+    adam = make_critic_optimizer(TrainConfig(), "patchgan", params)
+    assert isinstance(adam, torch.optim.Adam) and adam.param_groups[0]["fused"] is True
+    assert adam.param_groups[0]["betas"] == (0.5, 0.999)
+    assert isinstance(make_critic_optimizer(TrainConfig(), "wgan", params), torch.optim.RMSprop)
