@@ -31,7 +31,10 @@ resized image (pixel centres at integer coordinates), depth in metres along the 
 
     python bench/road.py [--kitti-root tests/data/kitti_odometry_snippet] [--size 128x64] [--zmax 10]
                          [--xmax 1.5] [--min-step 0.9] [--turn 1] [--seed 1000] [--drives 0,1]
-                         [--frames 400] [--supersample 3] [--iters 150] [--threads 2]
+                         [--frames 400] [--supersample 3] [--iters 150] [--threads 2] [--out bench_road]
+
+Writes ``<out>/road.md`` (the table it prints), ``road.json`` (every figure) and ``road.png`` (the lane's
+mean L1 as the translation turns sideways and vertically, KITTI beside savo synth).
 """
 
 from __future__ import annotations
@@ -174,6 +177,28 @@ def _contrast(images, mask) -> float:
     return float(total) / max(float(pairs_x.sum() + pairs_y.sum()), 1.0)
 
 
+CURVE_DEGREES = (-3.0, -2.0, -1.5, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0)
+
+
+def _turn_curve(warp, depth, mask, rel, turned) -> dict:
+    """The region's mean L1 with the translation turned by each of CURVE_DEGREES sideways and vertically
+    (one way negative, the other positive; rotation kept), in per cent above the true pose's, each over
+    the pixels valid in that warp and the true pose's."""
+    import torch
+
+    err0, valid0, _ = warp(depth, rel)
+    curve = {"degrees": list(CURVE_DEGREES), "sideways": [], "vertical": []}
+    for a in CURVE_DEGREES:
+        turns = [turned(r, abs(a)) for r in rel]         # each: left, right, up, down
+        for key, (plus, minus) in (("sideways", (1, 0)), ("vertical", (2, 3))):
+            T = np.stack([t[plus if a >= 0 else minus] for t in turns])
+            err, valid, _ = warp(depth, T)
+            w = mask * valid * valid0
+            with torch.no_grad():
+                curve[key].append(100 * float((err * w).sum() / (err0 * w).sum().clamp_min(1e-9) - 1))
+    return curve
+
+
 def road_figures(gray, K, poses, *, zmax: float, xmax: float, min_step: float, turn: float, iters: int,
                  moving=None, true_depth=None) -> list[dict]:
     """The figures of the module docstring for one sequence: a dict with the plane's depth, and a second
@@ -227,6 +252,7 @@ def road_figures(gray, K, poses, *, zmax: float, xmax: float, min_step: float, t
         rises = [100 * (s / sums[0] - 1) for s in sums[1:]]
         sums_m = [float((e * every).sum()) for e in matched]
         fitted = _translation_optimum(warp, depth, m, rel_k, iters)
+        curve = _turn_curve(warp, depth, m, rel_k, turned)
         with torch.no_grad():
             e_opt, valid_opt, _ = warp(depth, fitted)
             both = every * valid_opt
@@ -245,6 +271,7 @@ def road_figures(gray, K, poses, *, zmax: float, xmax: float, min_step: float, t
             "brightness_change_pct": 100 * float((gain.flatten() - 1).abs().mean()),
             "floor_matched": sums_m[0] / max(pixels, 1.0),
             "raise_matched_pct": float(np.mean([100 * (s / sums_m[0] - 1) for s in sums_m[1:]])),
+            "curve": curve,
         })
     return out
 
@@ -310,6 +337,7 @@ def main(argv=None) -> int:
     ap.add_argument("--supersample", type=int, default=3)
     ap.add_argument("--iters", type=int, default=150)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path("bench_road"), help="folder for road.md, road.json, road.png")
     args = ap.parse_args(argv)
     import torch
 
@@ -341,15 +369,59 @@ def main(argv=None) -> int:
         gray, K, poses, moving, depth = synthetic_drive(args.seed, drive, args.frames, size, args.supersample)
         rows += [(f"synth seed {args.seed} drive {drive:02d}", f)
                  for f in road_figures(gray, K, poses, moving=moving, true_depth=depth, **opts)]
-    print(f"the lane ahead at {size[0]}x{size[1]}: road depth <= {args.zmax:g} m, |x| <= {args.xmax:g} m; pairs with "
-          f"steps of at least {args.min_step:g} m; turned {args.turn:g}° ({time.perf_counter() - t0:.0f} s)")
-    print(f"| frames | depth | pairs | mean step (m) | pixels a pair | road pitch / roll (°) | contrast | mean L1: zero motion | true pose "
-          f"| raise, turned {args.turn:g}° (sideways, vertical) | direction error of the L1 optimum after {args.iters} steps (°) "
-          "| L1: true pose → optimum | brightness change a frame | true pose, brightness matched | raise, brightness matched |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, f in rows:
-        print(_row(name, f) if f["pairs"] else f"| {name} | {f['depth']} | 0 (no step of {args.min_step:g} m) |")
+    title = (f"the lane ahead at {size[0]}x{size[1]}: road depth <= {args.zmax:g} m, |x| <= {args.xmax:g} m; pairs "
+             f"with steps of at least {args.min_step:g} m; turned {args.turn:g}° ({time.perf_counter() - t0:.0f} s)")
+    table = "\n".join([
+        title,
+        f"| frames | depth | pairs | mean step (m) | pixels a pair | road pitch / roll (°) | contrast | mean L1: zero "
+        f"motion | true pose | raise, turned {args.turn:g}° (sideways, vertical) | direction error of the L1 optimum "
+        f"after {args.iters} steps (°) | L1: true pose → optimum | brightness change a frame | true pose, brightness "
+        "matched | raise, brightness matched |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *[_row(name, f) if f["pairs"] else f"| {name} | {f['depth']} | 0 (no step of {args.min_step:g} m) |"
+          for name, f in rows]])
+    print(table)
+    write_outputs(args.out, table, rows, vars(args), size)
     return 0
+
+
+def write_outputs(out: Path, table: str, rows: list, args: dict, size) -> None:
+    """``out``/road.md (the table), road.json (every figure, with the arguments) and road.png (the lane's L1
+    as the translation turns), each written whole under its final name."""
+    import io
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from savo.atomic import atomic_write_bytes, atomic_write_text
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "road.md", table + "\n")
+    atomic_write_text(out / "road.json", json.dumps(
+        {"args": {k: str(v) if isinstance(v, Path) else v for k, v in args.items()},
+         "rows": [{"frames": name, **f} for name, f in rows]}, indent=2))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for name, f in rows:
+        if not f["pairs"] or f["depth"] != "plane":
+            continue
+        style = "-" if name.startswith("KITTI") else "--"
+        for ax, key in zip(axes, ("sideways", "vertical")):
+            ax.plot(f["curve"]["degrees"], f["curve"][key], style, marker="o", ms=3,
+                    label=f"{name} ({f['mean_step_m']:.2f} m a frame)")
+    for ax, key in zip(axes, ("sideways", "vertical")):
+        ax.set(xlabel=f"translation turned {key} (degrees)", title=f"turned {key}")
+        ax.axhline(0, color="0.6", lw=0.8)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("lane's mean L1 above the true pose's (%)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"the lane ahead at {size[0]}x{size[1]}: real KITTI (solid) and savo synth (dashed)", fontsize=10)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(out / "road.png", buf.getvalue())
 
 
 if __name__ == "__main__":

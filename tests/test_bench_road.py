@@ -3,6 +3,7 @@ poses on the scale of the motion, its table, and its bad input."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -101,10 +102,19 @@ def test_real_kitti_poses_and_the_road_plane_agree_on_the_scale(bench_script):
         assert l1[0.9] > 1.05 * l1[1.0] and l1[1.1] > 1.05 * l1[1.0], (name, l1)
 
 
-def test_the_table_has_a_row_for_each_kitti_snippet(bench_script, capsys):
+def test_the_table_has_a_row_for_each_kitti_snippet(bench_script, capsys, tmp_path):
     road = bench_script("road")
-    assert road.main(["--drives", "", "--iters", "40", "--threads", "1", "--min-step", "0.5"]) == 0
+    out_dir = tmp_path / "road"
+    assert road.main(["--drives", "", "--iters", "40", "--threads", "1", "--min-step", "0.5", "--out", str(out_dir)]) == 0
     out = capsys.readouterr().out
+    assert (out_dir / "road.md").read_text().strip() in out and (out_dir / "road.png").stat().st_size > 0
+    saved = json.loads((out_dir / "road.json").read_text())["rows"]
+    assert [r["frames"] for r in saved] == ["KITTI s1 image_0", "KITTI s2 image_0"]
+    for r in saved:   # the curve: zero at the true pose, and the ±1° points average to the table's raise
+        c = r["curve"]
+        assert c["sideways"][c["degrees"].index(0.0)] == pytest.approx(0.0, abs=1e-6)
+        one = [c[k][c["degrees"].index(d)] for k in ("sideways", "vertical") for d in (-1.0, 1.0)]
+        assert np.mean(one) == pytest.approx(r["raise_pct"], abs=0.5)
     header = next(line for line in out.splitlines() if line.startswith("| frames"))
     rows = [line for line in out.splitlines() if line.startswith("| KITTI")]
     assert len(rows) == 2 and all(row.count("|") == header.count("|") for row in rows)
@@ -116,9 +126,9 @@ def test_the_table_has_a_row_for_each_kitti_snippet(bench_script, capsys):
 
 def test_bad_input_is_one_sentence_and_exit_2(bench_script, tmp_path, capsys):
     road = bench_script("road")
-    assert road.main(["--size", "128by64", "--drives", ""]) == 2
+    assert road.main(["--size", "128by64", "--drives", "", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("bench/road.py: error: --size") and err.count("\n") == 1
-    assert road.main(["--kitti-root", str(tmp_path), "--drives", ""]) == 2
+    assert road.main(["--kitti-root", str(tmp_path), "--drives", "", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert str(tmp_path) in err and err.count("\n") == 1
+    assert str(tmp_path) in err and err.count("\n") == 1 and not (tmp_path / "o").exists()
