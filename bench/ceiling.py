@@ -124,7 +124,9 @@ def fit_poses(imgs, depths, K, poses, static, iters: int, chunk: int = 32) -> np
 
 
 def turned(T: np.ndarray, degrees: float) -> list[np.ndarray]:
-    """T with its translation turned by ``degrees`` up, down, left and right of itself (rotation kept)."""
+    """T with its translation turned by ``degrees`` towards each of four perpendiculars (rotation kept), in
+    this order: left, right, down and up of it in the camera frame (x right, y down) for a translation
+    that points forward (the sideways axis is t × y, the vertical one that axis × t)."""
     t = T[:3, 3]
     n = np.linalg.norm(t)
     if n == 0:
@@ -148,7 +150,7 @@ STEP_BANDS = (0.1, 0.4, 0.7, 1.0, np.inf)                   # m a frame (10 Hz: 
 
 def turn_sensitivity(imgs, depths, K, poses, static, degrees: float, min_step: float = 0.1,
                      by_depth: dict | None = None, by_step: dict | None = None) -> tuple[float, list]:
-    """(mean L1 with the true pose, [mean L1 with the translation turned left, right, up, down by
+    """(mean L1 with the true pose, [mean L1 with the translation turned left, right, down, up by
     ``degrees``]), grey levels (of 255), over the pixels that are valid, static and inside in all five
     warps, pooled over the pairs that move at least ``min_step`` m. With ``by_depth`` (a dict), it is
     filled per band of DEPTH_BANDS (the target pixel's true depth) with ``{"pixels", "floor", "turned"}``

@@ -98,17 +98,25 @@ def lane_region(K, size, zmax: float, xmax: float):
     return ((z > 0) & (z <= zmax) & (x.abs() <= xmax)).float()
 
 
-def _warp(gray, depth, rel, K):
-    """(|target − warped source| B×1×H×W, valid, warped): frames gray[:-1] warped into gray[1:]."""
+def _pair_warp(src, tgt, K):
+    """warp(depth, T) → (|target − warped source| B×1×H×W, valid, warped) for the frames ``src`` (B×H×W)
+    warped into ``tgt`` with the target depth B×1×H×W and the poses T (B×4×4, source in target)."""
     import torch
 
     from savo.geometry import inverse_warp
 
-    src = torch.from_numpy(gray[:-1])[:, None]
-    tgt = torch.from_numpy(gray[1:])[:, None]
-    Kt = torch.from_numpy(K).float().expand(len(rel), 3, 3)
-    warped, valid = inverse_warp(src, depth, torch.as_tensor(rel).float(), Kt)
-    return (tgt - warped).abs(), valid, warped
+    src, tgt = torch.from_numpy(src)[:, None], torch.from_numpy(tgt)[:, None]
+    Kt = torch.from_numpy(K).float().expand(len(src), 3, 3)
+
+    def warp(depth, T):
+        warped, valid = inverse_warp(src, depth, torch.as_tensor(T).float(), Kt)
+        return (tgt - warped).abs(), valid, warped
+    return warp
+
+
+def _warp(gray, depth, rel, K):
+    """:func:`_pair_warp` of every consecutive pair: frames gray[:-1] warped into gray[1:]."""
+    return _pair_warp(gray[:-1], gray[1:], K)(depth, rel)
 
 
 def _per_pair_mean(err, w):
@@ -118,7 +126,7 @@ def _per_pair_mean(err, w):
 def fit_planes(gray, K, rel, mask, iters: int) -> np.ndarray:
     """B×3 road planes (pitch, roll, height) of the pairs: the height is the camera's, 1.65 m, and pitch and roll
     are fitted by ``iters`` Adam steps on the region's mean L1 with the true pose, first one plane for the
-    sequence (from the level road), then each pair's from it, kept within PAIR_BOUNDS of the sequence's (the
+    sequence (from the level road), then each pair's from it, kept within PAIR_BOUND of the sequence's (the
     car pitches and rolls a little on its springs; unbounded, a pair's plane wanders off to absorb a change of
     brightness). Over a lane 6–10 m ahead the height and the pitch are nearly one unknown, so the height is
     KITTI's known mounting height rather than fitted."""
@@ -181,15 +189,15 @@ CURVE_DEGREES = (-3.0, -2.0, -1.5, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0, 1.5, 
 
 
 def _turn_curve(warp, depth, mask, rel, turned) -> dict:
-    """The region's mean L1 with the translation turned by each of CURVE_DEGREES sideways and vertically
-    (one way negative, the other positive; rotation kept), in per cent above the true pose's, each over
-    the pixels valid in that warp and the true pose's."""
+    """The region's mean L1 with the translation turned by each of CURVE_DEGREES sideways (positive: to the
+    right) and vertically (positive: down, the camera's +y; rotation kept), in per cent above the true pose's,
+    each over the pixels valid in that warp and the true pose's."""
     import torch
 
     err0, valid0, _ = warp(depth, rel)
     curve = {"degrees": list(CURVE_DEGREES), "sideways": [], "vertical": []}
     for a in CURVE_DEGREES:
-        turns = [turned(r, abs(a)) for r in rel]         # each: left, right, up, down
+        turns = [turned(r, abs(a)) for r in rel]         # each: left, right, down, up
         for key, (plus, minus) in (("sideways", (1, 0)), ("vertical", (2, 3))):
             T = np.stack([t[plus if a >= 0 else minus] for t in turns])
             err, valid, _ = warp(depth, T)
@@ -205,8 +213,6 @@ def road_figures(gray, K, poses, *, zmax: float, xmax: float, min_step: float, t
     with the true depth on road pixels when ``true_depth`` (N×H×W, 0 = sky) is given. ``gray`` is N×H×W
     float32 grey levels, K 3×3 at that size, ``poses`` N×4×4 ``T_w_c``, ``moving`` N×H×W bool."""
     import torch
-
-    from savo.geometry import inverse_warp
 
     ceiling = _ceiling()
     turned, direction_error_deg = ceiling.turned, ceiling.direction_error_deg
@@ -227,13 +233,9 @@ def road_figures(gray, K, poses, *, zmax: float, xmax: float, min_step: float, t
     idx = np.flatnonzero(step >= min_step)     # the pairs compared: frames idx warped into idx + 1
     if len(idx) == 0:
         return [{"depth": name, "pairs": 0} for name, _, _ in sources]
-    src, tgt = torch.from_numpy(gray[idx])[:, None], torch.from_numpy(gray[idx + 1])[:, None]
-    Kt = torch.from_numpy(K).float().expand(len(idx), 3, 3)
+    tgt = torch.from_numpy(gray[idx + 1])[:, None]
     rel_k = rel[idx]
-
-    def warp(depth, T):
-        warped, valid = inverse_warp(src, depth, torch.as_tensor(T).float(), Kt)
-        return (tgt - warped).abs(), valid, warped
+    warp = _pair_warp(gray[idx], gray[idx + 1], K)
 
     out = []
     for name, depth, m in sources:
@@ -243,7 +245,7 @@ def road_figures(gray, K, poses, *, zmax: float, xmax: float, min_step: float, t
         gain = torch.tensor([float(torch.median(tgt[i][region[i]] / warped[i][region[i]].clamp_min(1.0)))
                              if region[i].any() else 1.0 for i in range(len(idx))])[:, None, None, None]
         errs, matched, every = [err], [(tgt - gain * warped).abs()], m * valid
-        for T in zip(*[turned(r, turn) for r in rel_k]):      # left, right, up, down
+        for T in zip(*[turned(r, turn) for r in rel_k]):      # left, right, down, up
             e, v, w = warp(depth, np.stack(T))
             errs.append(e)
             matched.append((tgt - gain * w).abs())             # the brightness change divided out
@@ -411,8 +413,8 @@ def write_outputs(out: Path, table: str, rows: list, args: dict, size) -> None:
         for ax, key in zip(axes, ("sideways", "vertical")):
             ax.plot(f["curve"]["degrees"], f["curve"][key], style, marker="o", ms=3,
                     label=f"{name} ({f['mean_step_m']:.2f} m a frame)")
-    for ax, key in zip(axes, ("sideways", "vertical")):
-        ax.set(xlabel=f"translation turned {key} (degrees)", title=f"turned {key}")
+    for ax, key, plus in zip(axes, ("sideways", "vertical"), ("right", "down")):
+        ax.set(xlabel=f"translation turned {key} (degrees, + {plus})", title=f"turned {key}")
         ax.axhline(0, color="0.6", lw=0.8)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("lane's mean L1 above the true pose's (%)")

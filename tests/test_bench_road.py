@@ -115,6 +115,8 @@ def test_the_table_has_a_row_for_each_kitti_snippet(bench_script, capsys, tmp_pa
         assert c["sideways"][c["degrees"].index(0.0)] == pytest.approx(0.0, abs=1e-6)
         one = [c[k][c["degrees"].index(d)] for k in ("sideways", "vertical") for d in (-1.0, 1.0)]
         assert np.mean(one) == pytest.approx(r["raise_pct"], abs=0.5)
+        v = dict(zip(c["degrees"], c["vertical"]))   # the road ahead pins the direction vertically on real KITTI
+        assert v[-3.0] > v[-1.0] > 0 and v[3.0] > v[1.0] > 0, v
     header = next(line for line in out.splitlines() if line.startswith("| frames"))
     rows = [line for line in out.splitlines() if line.startswith("| KITTI")]
     assert len(rows) == 2 and all(row.count("|") == header.count("|") for row in rows)
@@ -132,3 +134,17 @@ def test_bad_input_is_one_sentence_and_exit_2(bench_script, tmp_path, capsys):
     assert road.main(["--kitti-root", str(tmp_path), "--drives", "", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert str(tmp_path) in err and err.count("\n") == 1 and not (tmp_path / "o").exists()
+
+
+def test_the_turns_are_left_right_down_up_in_the_camera_frame(bench_script):
+    """bench/ceiling.py's ``turned`` (which road.py's curve labels read): for a forward step, by hand."""
+    road = bench_script("road")
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]   # a rotation, which the turns keep
+    T[:3, 3] = (0.0, 0.0, 2.0)                                         # 2 m forward, camera z
+    a = math.radians(30.0)
+    expected = {"left": (-1, 0), "right": (1, 0), "down": (0, 1), "up": (0, -1)}   # (x right, y down)
+    for out, (x, y) in zip(road._ceiling().turned(T, 30.0), expected.values()):
+        np.testing.assert_allclose(out[:3, 3], 2.0 * np.array([math.sin(a) * x, math.sin(a) * y, math.cos(a)]),
+                                   atol=1e-12)
+        np.testing.assert_array_equal(out[:3, :3], T[:3, :3])
