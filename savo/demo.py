@@ -96,11 +96,15 @@ def _window(seq_len: int, preset: str) -> int:
 
 
 def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
-    """Wall-clock seconds of one generator step (forward + backward + Adam) of ``preset`` at the tier's size."""
+    """Wall-clock seconds of one training step of ``preset`` at the tier's size: the generator's forward,
+    backward and Adam update and, for a GAN preset, the critic's step on the detached predictions, with
+    the optimisers the trainer builds."""
     import torch
 
-    from savo.train.builders import adam
-    from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+    from savo.train.builders import adam, make_critic_optimizer
+    from savo.train.config import TrainConfig
+    from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
+    from savo.train.trainer import detached_output
 
     W, H = tier["size"]
     L = _window(tier["seq_len"], preset)
@@ -108,6 +112,9 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     gen = torch.Generator().manual_seed(0)
     system = SavoSystem(preset, ModelConfig(width_mult=tier["width_mult"], size=(W, H), seq_len=L)).to(device)
     opt = adam(system.generator_parameters(), lr=1e-4)  # as the trainer's
+    critic = system.discriminator
+    critic_opt = (make_critic_optimizer(TrainConfig(), system.preset.gan, list(critic.parameters()))
+                  if critic is not None else None)
     K = torch.tensor([[0.58 * W, 0, W / 2], [0, 1.9 * H, H / 2], [0, 0, 1.0]])
     batch = {"rgb": torch.rand(B, L, 3, H, W, generator=gen).to(device),
              "flow": torch.zeros(B, L - 1, 2, H, W).to(device), "K": K.expand(B, 3, 3).contiguous().to(device)}
@@ -119,6 +126,11 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
         opt.zero_grad()
         out.total.backward()
         opt.step()
+        if critic_opt is not None:
+            critic_opt.zero_grad()
+            critic_loss(system, batch, detached_output(out), weights).backward()
+            critic_opt.step()
+            system.after_critic_step(weights)
         times.append(time.perf_counter() - t0)
     return float(min(times[1:]))
 

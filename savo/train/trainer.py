@@ -160,7 +160,8 @@ def _to_device(batch: Dict[str, torch.Tensor], device: torch.device) -> Dict[str
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
-def _detached(out: StepOutput) -> StepOutput:
+def detached_output(out: StepOutput) -> StepOutput:
+    """``out`` with its loss, terms and predictions detached from the generator's graph (what the critic sees)."""
     preds = {k: (v.detach() if torch.is_tensor(v) else v) for k, v in out.preds.items()}
     terms = {k: v.detach() for k, v in out.terms.items()}
     return dataclasses.replace(out, total=out.total.detach(), terms=terms, preds=preds)
@@ -386,7 +387,7 @@ class Trainer:
     def critic_step(self, batch: Dict[str, torch.Tensor], out: StepOutput) -> float:
         """``critic_steps`` updates of the discriminator on the detached predictions ``out``; the last loss."""
         value = 0.0
-        detached = _detached(out)
+        detached = detached_output(out)
         for _ in range(self.config.critic_steps):
             self.critic_opt.zero_grad(set_to_none=True)
             with self._autocast():
