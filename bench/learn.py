@@ -4,7 +4,8 @@
    ``--seed`` … ``--seed`` + ``--train-worlds`` − 1 (by default one drive of each of
    ``--train-drives`` worlds; drives numbered in that order)
    and ``--test-drives`` of ``--seed`` + 1000 (dense depth and poses beside
-   them) at ``--supersample`` times the training size; the training ones are
+   them; with ``--score-on val``, as many validation drives of ``--seed`` + 2000, on which
+   defaults are chosen before the held-out drives are scored) at ``--supersample`` times the training size; the training ones are
    prepped into shards at ``--size`` (``savo prep``: INTER_AREA resize, so each
    pixel averages N×N rendered samples as a camera pixel integrates light, and
    as KITTI's 1242×375 frames are prepped to 416×128; train split, one drive
@@ -302,6 +303,9 @@ def main() -> None:
                          "must divide --train-drives; default: one drive of each world, as many worlds as "
                          "--train-drives; 1: all drives of world --seed, the default before 2026-12-18)")
     ap.add_argument("--test-drives", type=int, default=2)
+    ap.add_argument("--score-on", choices=["heldout", "val"], default="heldout",
+                    help="drives to score: the held-out ones (seed + 1000, the figures reported) or validation "
+                         "drives of their own seed (seed + 2000, as many and as long), on which defaults are chosen")
     ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
     ap.add_argument("--test-frames", type=int, default=400,
                     help="frames of each held-out drive (long enough to hold curves and stops, as KITTI 09/10 do)")
@@ -360,7 +364,9 @@ def main() -> None:
     data = Path(args.data) if args.data else out
     size = tuple(int(v) for v in args.size.split("x"))
     render_size = (size[0] * args.supersample, size[1] * args.supersample)
-    synth, synth_test, cache = data / "synth", data / "synth_test", data / "cache"
+    synth, cache = data / "synth", data / "cache"
+    synth_test = data / ("synth_test" if args.score_on == "heldout" else "synth_val")
+    test_seed = args.seed + (1000 if args.score_on == "heldout" else 2000)
     if not (synth / "sequences").is_dir():
         render_training_drives(synth, worlds, per_world, args.frames, render_size, args.threads)
     recorded = json.loads((synth / "worlds.json").read_text()) if (synth / "worlds.json").is_file() else [args.seed]
@@ -369,7 +375,7 @@ def main() -> None:
                  "pass the --seed and --train-worlds it was rendered with, or another --data")
     if not (synth_test / "sequences").is_dir():  # another seed: other streets, never seen in training
         synthesize(out=synth_test, layout="odometry", drives=args.test_drives, frames=args.test_frames,
-                   size=render_size, seed=args.seed + 1000, workers=args.threads, progress=False)
+                   size=render_size, seed=test_seed, workers=args.threads, progress=False)
     train_streams = {s.sequence: s for s in find_odometry_sequences(synth)}
     test_streams = {s.sequence: s for s in find_odometry_sequences(synth_test)}
     train_names, test_names = sorted(train_streams), sorted(test_streams)
@@ -415,7 +421,8 @@ def main() -> None:
 
     budget_text = (f"{args.steps} steps" if args.steps else f"{args.minutes:g} min") + " per preset"
     runs_text = ", ".join(f"{k}: {v['steps']} steps in {v['seconds']:.0f} s" for k, v in budgets.items())
-    lines = [f"Held-out synthetic drives {', '.join(test_names)} of seed {args.seed + 1000} ({args.test_frames} frames "
+    scored = "Held-out" if args.score_on == "heldout" else "Validation"
+    lines = [f"{scored} synthetic drives {', '.join(test_names)} of seed {test_seed} ({args.test_frames} frames "
              f"each, total heading change {', '.join(f'{t:.0f}°' for t in turning)}; {size[0]}x{size[1]}, rendered at "
              f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of {worlds_text(worlds, per_world)} "
              f"({args.frames} frames each); {budget_text} on {args.threads} CPU threads, "

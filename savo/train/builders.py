@@ -93,14 +93,22 @@ LEGACY_MODEL_FIELDS = {"flow_norm": "batch", "critic_width": 1.0, "pose_disp_gra
                        "pose_scale": "free", "pose_out_scale": 0.01}
 
 
+#: The motion-context fields of a sequential preset's runs written before they existed: the report's context.
+LEGACY_CONTEXT_FIELDS = {"context_inject": "bottleneck", "flow_init": "xavier", "disp_flow": "none",
+                         "pose_context": False}
+
+
 def build_system(description: Dict[str, Any]) -> SavoSystem:
     """A fresh system (random initial weights from torch's RNG) of a run description.
 
-    A description written before a field of :data:`LEGACY_MODEL_FIELDS` existed gets the value it was trained
-    with (e.g. the flow encoder's BatchNorm), so its checkpoints still load."""
-    values = {**LEGACY_MODEL_FIELDS, **description["model_config"]}
+    A description written before a field of :data:`LEGACY_MODEL_FIELDS` (or, for a sequential preset,
+    :data:`LEGACY_CONTEXT_FIELDS`) existed gets the value it was trained with (e.g. the flow encoder's
+    BatchNorm), so its checkpoints still load."""
+    preset = description["preset"]["name"]
+    legacy = {**LEGACY_MODEL_FIELDS, **(LEGACY_CONTEXT_FIELDS if get_preset(preset).sequential else {})}
+    values = {**legacy, **description["model_config"]}
     model_cfg = _dataclass_from(ModelConfig, values, "model option", "model.")
-    return SavoSystem(description["preset"]["name"], model_cfg)
+    return SavoSystem(preset, model_cfg)
 
 
 #: LossWeights fields added after runs were written without them, with the value those runs used.

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from savo.atomic import atomic_path
-from savo.errors import CheckpointError, file_error
+from savo.errors import CheckpointError, ConfigError, file_error
 from savo.train.builders import build_system
 
 FORMAT = "savo-checkpoint"
@@ -131,6 +131,11 @@ def set_rng_state(state: Dict[str, Any]) -> None:
 
 
 # ---------------------------------------------------------------------- rebuilding a system
+def _first_line(text: str, limit: int = 200) -> str:
+    line = text.strip().splitlines()[0] if text.strip() else ""
+    return line if len(line) <= limit else line[:limit - 3] + "..."
+
+
 def load_system(checkpoint_path: Path, device: Any = "cpu") -> Tuple[torch.nn.Module, Dict[str, Any]]:
     """Rebuild the trained system of a checkpoint, in eval mode on ``device``.
 
@@ -139,11 +144,17 @@ def load_system(checkpoint_path: Path, device: Any = "cpu") -> Tuple[torch.nn.Mo
     """
     data = load_checkpoint(checkpoint_path, map_location="cpu")
     description = checkpoint_description(data)
-    system = build_system(description)
+    made_by = f"savo {description.get('savo_version', 'of unknown version')}"
+    try:
+        system = build_system(description)
+    except ConfigError as exc:
+        raise file_error(checkpoint_path, f"was written by {made_by} with networks this savo cannot build ({exc})",
+                         fix=f"load it with {made_by}, or retrain", cls=CheckpointError) from exc
     try:
         system.load_state_dict(data.get(Keys.EMA, data[Keys.MODELS]))
     except (RuntimeError, KeyError) as exc:
-        raise file_error(checkpoint_path, f"does not fit the networks of its own configuration ({exc})",
-                         fix="use the savo version that wrote it", cls=CheckpointError) from exc
+        raise file_error(checkpoint_path, f"was written by {made_by} and does not fit the networks of its own "
+                         f"configuration ({_first_line(str(exc))})", fix=f"load it with {made_by}, or retrain",
+                         cls=CheckpointError) from exc
     system.to(torch.device(device)).eval()
     return system, description

@@ -41,6 +41,7 @@ from savo.errors import ConfigError
 from savo.geometry import invert_se3, pose_vec_to_mat
 from savo.train import losses as L
 from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel, in_depth_units
+from savo.train.models.flow import flow_pixels
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
 from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, check_snippet_steps, chunks
 
@@ -52,15 +53,19 @@ class SequentialSystem(SavoSystem):
 
     def build_networks(self) -> None:
         w = self.cfg.width_mult
-        self.flow_encoder = FlowEncoder(w, self.cfg.flow_norm)
+        cfg = self.cfg
+        self.flow_encoder = FlowEncoder(w, cfg.flow_norm, cfg.flow_init)
         ctx_dim = self.flow_encoder.code_dim
         if self.preset.lstm:
-            self.sequence = SequenceModel(ctx_dim, self.cfg.lstm_hidden)
-            ctx_dim = self.cfg.lstm_hidden
+            self.sequence = SequenceModel(ctx_dim, cfg.lstm_hidden)
+            ctx_dim = cfg.lstm_hidden
         self.context_dim = ctx_dim
-        self.disp_net = DispNet(w, code_dim=ctx_dim, input_norm=self.cfg.input_norm, norm=self.cfg.disp_norm)
-        self.pose_net = PoseNet(w, self.cfg.explainability, self.cfg.input_norm, self.cfg.pose_disp_grad,
-                                self.cfg.pose_disp_input, self.cfg.pose_scale, self.cfg.pose_out_scale)
+        self.flow_channels = 2 if cfg.disp_flow == "pixels" else 0
+        self.disp_net = DispNet(w, code_dim=ctx_dim, input_norm=cfg.input_norm, norm=cfg.disp_norm,
+                                inject=cfg.context_inject, extra_channels=self.flow_channels)
+        self.pose_net = PoseNet(w, cfg.explainability, cfg.input_norm, cfg.pose_disp_grad, cfg.pose_disp_input,
+                                cfg.pose_scale, cfg.pose_out_scale, ctx_dim if cfg.pose_context else 0)
+        self.pose_takes_context = bool(cfg.pose_context)
 
     @property
     def history_frames(self) -> int:
@@ -71,6 +76,36 @@ class SequentialSystem(SavoSystem):
         if tuple(batch["flow"].shape) != (b, n - 1, 2, h, w):
             raise ConfigError(f"batch['flow'] must be B×(L−1)×2×H×W = {(b, n - 1, 2, h, w)}, "
                               f"got {tuple(batch['flow'].shape)}.")
+
+    def depth_input(self, rgb: torch.Tensor, flow_into: Optional[torch.Tensor]) -> torch.Tensor:
+        """DispNet's input of frames ``rgb`` N×3×H×W whose incoming flows (from the frame before) are
+        ``flow_into`` N×2×H×W (None: frames without one, such as a stream's first): the image, and with
+        ``model.disp_flow=pixels`` the flow channels of :func:`~savo.train.models.flow.flow_pixels` (zeros
+        without a flow)."""
+        if not self.flow_channels:
+            return rgb
+        if flow_into is None:
+            extra = rgb.new_zeros(rgb.shape[0], self.flow_channels, *rgb.shape[-2:])
+        else:
+            extra = flow_pixels(flow_into)
+        return torch.cat([rgb, extra], 1)
+
+    def pose_context(self, ctx: torch.Tensor) -> Optional[torch.Tensor]:
+        """The context PoseNet takes for targets whose contexts are ``ctx`` (None unless ``model.pose_context``)."""
+        return ctx if self.pose_takes_context else None
+
+    def window_depth_input(self, rgb: torch.Tensor, flow: torch.Tensor, first: int) -> torch.Tensor:
+        """DispNet's input (B·m)×C×H×W of window frames ``first``..L−1 (frame 0's flow input is zeros)."""
+        b, n = rgb.shape[:2]
+        frames = rgb[:, first:].flatten(0, 1)
+        if not self.flow_channels:
+            return frames
+        flows = flow if first == 1 else torch.cat([flow.new_zeros(b, 1, *flow.shape[2:]), flow], 1)
+        extra = flow_pixels(flows.flatten(0, 1))
+        if first == 0:  # frame 0 has no incoming flow: zeros, as a stream's first frame
+            extra = extra.reshape(b, n, *extra.shape[1:])
+            extra = torch.cat([torch.zeros_like(extra[:, :1]), extra[:, 1:]], 1).flatten(0, 1)
+        return torch.cat([frames, extra], 1)
 
     def contexts(self, flow: torch.Tensor) -> torch.Tensor:
         """Per-frame context B×L×D from flows B×(L−1)×2×H×W (frame 0 gets zeros)."""
@@ -91,11 +126,12 @@ class SequentialSystem(SavoSystem):
         both = weights.pair_warp == "both"
         first = 0 if weights.cycle > 0 or both else 1
         m = n - first
-        disps = self.disp_net(rgb[:, first:].flatten(0, 1), ctx[:, first:].flatten(0, 1))  # per scale (B·m)×1×h×w
-        disps_bl = [d.reshape(b, m, *d.shape[1:]) for d in disps]  # frames first..n−1
+        disps = self.disp_net(self.window_depth_input(rgb, flow, first), ctx[:, first:].flatten(0, 1))
+        disps_bl = [d.reshape(b, m, *d.shape[1:]) for d in disps]  # frames first..n−1, per scale
         prev, cur = rgb[:, :-1].flatten(0, 1), rgb[:, 1:].flatten(0, 1)
         disp_cur = [d[:, 1 - first:].flatten(0, 1) for d in disps_bl]
-        pose, masks = self.pose_net(prev, cur, disp_cur[0])
+        pose_ctx = self.pose_context(ctx[:, 1:].flatten(0, 1))
+        pose, masks = self.pose_net(prev, cur, disp_cur[0], context=pose_ctx)
         T = pose_vec_to_mat(pose)  # (B·(L−1))×4×4
         K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
         photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
@@ -107,14 +143,15 @@ class SequentialSystem(SavoSystem):
                  "smooth": smoothness_over_scales(disps, rgb[:, first:].flatten(0, 1), ns, weights)}
         T_bl = T.reshape(b, n - 1, 4, 4)
         if self.preset.trajectory:
-            terms["trajectory"] = self._trajectory(rgb, disps_bl[0], first, T_bl, weights)
+            terms["trajectory"] = self._trajectory(rgb, disps_bl[0], first, T_bl, weights, ctx)
         if weights.cycle > 0:
-            back, _ = self.pose_net(cur, prev, disps_bl[0][:, :-1].flatten(0, 1), with_mask=False)
+            back, _ = self.pose_net(cur, prev, disps_bl[0][:, :-1].flatten(0, 1), with_mask=False,
+                                    context=pose_ctx)
             terms["cycle"] = L.cycle_loss(T, pose_vec_to_mat(back))
         disp, disp_frames = disps_bl[0], list(range(first, n))
         if all_disps and first > 0:  # frame 0 for pictures and tests only (no gradients)
             with torch.no_grad():
-                disp0 = self.disp_net(rgb[:, 0], ctx[:, 0])[0]
+                disp0 = self.disp_net(self.depth_input(rgb[:, 0], None), ctx[:, 0])[0]
             disp, disp_frames = torch.cat([disp0[:, None], disp], 1), list(range(n))
         preds = {"disp": disp, "disp_frames": disp_frames, "T_src_tgt": T_bl,
                  "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:], "target_frames": list(range(1, n))}
@@ -122,10 +159,11 @@ class SequentialSystem(SavoSystem):
         return terms, preds
 
     def _trajectory(self, rgb: torch.Tensor, disp: torch.Tensor, first: int, T_cons: torch.Tensor,
-                    weights: LossWeights) -> torch.Tensor:
+                    weights: LossWeights, ctx: torch.Tensor) -> torch.Tensor:
         """Trajectory consistency over every interval k < L: PoseNet(t−k, t, disp t) vs composed T_{t−k,t}.
 
-        ``disp`` holds the finest disparities of frames ``first``..L−1 (B×(L−first)×1×H×W)."""
+        ``disp`` holds the finest disparities of frames ``first``..L−1 (B×(L−first)×1×H×W), ``ctx`` every
+        frame's context B×L×D (a PoseNet that takes one gets the target's)."""
         n = rgb.shape[1]
         ks = [k for k in weights.intervals if k < n]
         if not ks:
@@ -138,7 +176,8 @@ class SequentialSystem(SavoSystem):
             composed.append(L.compose_chain(T_cons, starts, k))  # B×(L−k)×4×4
         disp_tgt = disp[:, [t - first for t in tgt_i]]  # B×P×1×H×W
         direct, _ = self.pose_net(rgb[:, src_i].flatten(0, 1), rgb[:, tgt_i].flatten(0, 1),
-                                  disp_tgt.flatten(0, 1), with_mask=False)
+                                  disp_tgt.flatten(0, 1), with_mask=False,
+                                  context=self.pose_context(ctx[:, tgt_i].flatten(0, 1)))
         T_direct = pose_vec_to_mat(direct).reshape(rgb.shape[0], len(src_i), 4, 4)
         T_composed = torch.cat(composed, 1)
         if weights.trajectory_units == "depth":
@@ -167,12 +206,13 @@ class SequentialSystem(SavoSystem):
     def predict_step(self, prev_rgb: Optional[torch.Tensor], rgb: torch.Tensor, flow: Optional[torch.Tensor],
                      state: Dict[str, Any]) -> Tuple[torch.Tensor, torch.Tensor, Dict[str, Any]]:
         state = dict(state)
-        ctx = self._code(flow if prev_rgb is not None else None, state, rgb)
-        disp = self.disp_net(rgb, ctx)[0]
+        flow = flow if prev_rgb is not None else None
+        ctx = self._code(flow, state, rgb)
+        disp = self.disp_net(self.depth_input(rgb, flow), ctx)[0]
         if prev_rgb is None:
             eye = torch.eye(4, dtype=rgb.dtype, device=rgb.device).expand(rgb.shape[0], 4, 4).clone()
             return disp, eye, state
-        pose, _ = self.pose_net(prev_rgb, rgb, disp, with_mask=False)
+        pose, _ = self.pose_net(prev_rgb, rgb, disp, with_mask=False, context=self.pose_context(ctx))
         return disp, pose_vec_to_mat(pose), state
 
     @torch.no_grad()
@@ -197,17 +237,28 @@ class SequentialSystem(SavoSystem):
             first = prev is None  # this chunk starts the stream: its first frame has no flow, context 0
             flows = [f for _, f in chunk[1:]] if first else [f for _, f in chunk]
             ctx = rgb.new_zeros(b, n, self.context_dim)
+            flow_in = None
             if flows:
-                codes = self.flow_encoder(torch.stack(flows, 1).flatten(0, 1)).reshape(b, len(flows), -1)
+                flow_in = torch.stack(flows, 1)  # B×f×2×H×W, into the chunk's last f frames
+                codes = self.flow_encoder(flow_in.flatten(0, 1)).reshape(b, len(flows), -1)
                 if self.sequence is not None:
                     codes, state = self.sequence(codes, state)
                 ctx[:, n - len(flows):] = codes
-            disp = self.disp_net(rgb.flatten(0, 1), ctx.flatten(0, 1))[0].reshape(b, n, 1, *rgb.shape[-2:])
+            disp_in = rgb.flatten(0, 1)
+            if self.flow_channels:
+                extra = rgb.new_zeros(b, n, self.flow_channels, *rgb.shape[-2:])
+                if flow_in is not None:
+                    extra[:, n - len(flows):] = flow_pixels(flow_in.flatten(0, 1)).reshape(b, len(flows), 2,
+                                                                                             *rgb.shape[-2:])
+                disp_in = torch.cat([disp_in, extra.flatten(0, 1)], 1)
+            disp = self.disp_net(disp_in, ctx.flatten(0, 1))[0].reshape(b, n, 1, *rgb.shape[-2:])
             chain = rgb if first else torch.cat([prev[:, None], rgb], 1)  # frames with the one before each
             cur_disp = disp[:, 1:] if first else disp
+            cur_ctx = ctx[:, 1:] if first else ctx
             if chain.shape[1] > 1:
                 pose, _ = self.pose_net(chain[:, :-1].flatten(0, 1), chain[:, 1:].flatten(0, 1),
-                                        cur_disp.flatten(0, 1), with_mask=False)
+                                        cur_disp.flatten(0, 1), with_mask=False,
+                                        context=self.pose_context(cur_ctx.flatten(0, 1)))
                 steps.append(pose_vec_to_mat(pose).reshape(b, chain.shape[1] - 1, 4, 4).float().cpu())
             if want_depth:
                 disps.append(disp[:, :, 0].float().cpu())
@@ -219,4 +270,4 @@ class SequentialSystem(SavoSystem):
 
     @torch.no_grad()
     def first_frame_disparity(self, rgb: torch.Tensor) -> torch.Tensor:
-        return self.disp_net(rgb, rgb.new_zeros(rgb.shape[0], self.context_dim))[0]
+        return self.disp_net(self.depth_input(rgb, None), rgb.new_zeros(rgb.shape[0], self.context_dim))[0]

@@ -47,7 +47,9 @@ from savo.geometry import sample_at, subpixel_shift
 from savo.intrinsics import INTRINSICS_RULES
 from savo.train import losses as L
 from savo.train.models import POSE_SCALINGS, PatchGAN, WGANCritic
-from savo.train.models.common import FEATURE_NORMS, INPUT_NORMS
+from savo.train.models.common import FEATURE_NORMS, INPUT_NORMS, WEIGHT_INITS
+from savo.train.models.disp import CONTEXT_INJECTIONS
+from savo.train.models.flow import DISP_FLOWS
 from savo.train.presets import Preset, get_preset
 
 MIN_SIZE = 32  # PatchGAN and the 4-scale pyramid need at least 32 pixels each way
@@ -72,6 +74,11 @@ class ModelConfig:
     pose_out_scale: Optional[float] = None  # PoseNet's output factor; None: the kind's (POSE_OUT_SCALE; docs/learning.md)
     critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
     critic_norm: str = "batch"          # the WGAN critic's normalisation: batch | group | none (docs/model.md)
+    # the motion context of the sequential presets (None: the kind's, SEQUENTIAL_CONTEXT; docs/model.md)
+    context_inject: Optional[str] = None  # where DispNet takes the context: bottleneck (the report's) | film
+    flow_init: Optional[str] = None     # the flow encoder's weights: xavier (the report's) | he
+    disp_flow: Optional[str] = None     # DispNet's flow input: none | pixels (the flow field, median-normalised)
+    pose_context: Optional[bool] = None  # PoseNet also takes the current frame's context
 
     def __post_init__(self) -> None:
         self.size = tuple(int(v) for v in self.size)  # type: ignore[assignment]
@@ -99,6 +106,11 @@ class ModelConfig:
             raise ConfigError(f"pose_out_scale must be in (0, 10], got {self.pose_out_scale}; SfMLearner's is 0.01.")
         if self.input_norm not in INPUT_NORMS:
             raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
+        for name, allowed in (("context_inject", CONTEXT_INJECTIONS), ("flow_init", WEIGHT_INITS),
+                              ("disp_flow", DISP_FLOWS), ("pose_context", (True, False))):
+            value = getattr(self, name)
+            if value is not None and value not in allowed:
+                raise ConfigError(f"model.{name} must be one of {', '.join(map(str, allowed))}, got {value!r}.")
 
 
 GAN_REAL_VIEWS = ("warped", "resampled", "raw")
@@ -236,11 +248,28 @@ def check_snippet_steps(snippet_steps: Any) -> str:
 POSE_OUT_SCALE = {"snippet": 0.1, "sequential": 0.01}
 
 
+#: The motion context of the sequential presets where ``ModelConfig`` leaves it None (docs/model.md, "The motion
+#: context"). The snippet model (``sfmlearner``) has no context: there these options stay None.
+SEQUENTIAL_CONTEXT = {"context_inject": "bottleneck", "flow_init": "xavier", "disp_flow": "none",
+                      "pose_context": False}
+
+
 def resolve_model_config(preset: "str | Preset", cfg: ModelConfig) -> ModelConfig:
-    """``cfg`` with the options left to the preset's kind (``pose_out_scale`` None) filled in."""
-    if cfg.pose_out_scale is not None:
-        return cfg
-    return replace(cfg, pose_out_scale=POSE_OUT_SCALE["sequential" if get_preset(preset).sequential else "snippet"])
+    """``cfg`` with the options left to the preset's kind (None) filled in; ConfigError for a context option
+    set on a preset without a flow code."""
+    preset = get_preset(preset)
+    kind = "sequential" if preset.sequential else "snippet"
+    filled: Dict[str, Any] = {}
+    if cfg.pose_out_scale is None:
+        filled["pose_out_scale"] = POSE_OUT_SCALE[kind]
+    for name, value in SEQUENTIAL_CONTEXT.items():
+        given = getattr(cfg, name)
+        if preset.sequential and given is None:
+            filled[name] = value
+        elif not preset.sequential and given not in (None, False, "none"):
+            raise ConfigError(f"model.{name}={given} needs a preset with a flow code, and {preset.name!r} has none "
+                              "(it sees no flow); drop the option or pick a sequential preset such as flow-lstm.")
+    return replace(cfg, **filled) if filled else cfg
 
 
 def system_class(preset: "str | Preset") -> type:

@@ -62,11 +62,21 @@ def crop_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     return x[..., : ref.shape[-2], : ref.shape[-1]]
 
 
-def init_weights(module: nn.Module) -> None:
-    """Xavier-uniform weights and zero biases for every conv, transposed conv, linear and LSTM layer."""
+#: Initialisations of :func:`init_weights`: ``xavier`` (Xavier-uniform, the report's) or ``he`` (He-uniform
+#: for ReLU, which keeps the activations' variance through a stack of convs).
+WEIGHT_INITS = ("xavier", "he")
+
+
+def init_weights(module: nn.Module, kind: str = "xavier") -> None:
+    """``kind`` (WEIGHT_INITS) weights and zero biases for every conv, transposed conv, linear and LSTM layer."""
+    if kind not in WEIGHT_INITS:
+        raise ValueError(f"weight init must be one of {', '.join(WEIGHT_INITS)}, got {kind!r}")
     for m in module.modules():
         if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)):
-            nn.init.xavier_uniform_(m.weight)
+            if kind == "he":
+                nn.init.kaiming_uniform_(m.weight, nonlinearity="relu")
+            else:
+                nn.init.xavier_uniform_(m.weight)
             if m.bias is not None:
                 nn.init.zeros_(m.bias)
         elif isinstance(m, nn.LSTM):

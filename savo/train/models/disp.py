@@ -1,6 +1,7 @@
 """SfMLearner's DispNet (7 down / 7 up with skips, 4 disparity scales), optionally conditioned on a code.
 
-Conventions: input B×3×H×W in [0, 1]; outputs a list of 4 disparities
+Conventions: input B×3×H×W in [0, 1] (B×(3+E)×H×W with ``extra_channels`` E, e.g. a flow field);
+outputs a list of 4 disparities
 (1/depth, unit-less up to scale), finest first: scale s has the size of the
 encoder map at stride 2^s (scale 0 = the input size). Every disparity is
 ``10 · sigmoid(x) + 0.01``, so it lies in [0.01, 10.01]. Any input size
@@ -22,6 +23,9 @@ DISP_CHANNELS = (32, 64, 128, 256, 512, 512, 512)
 DISP_KERNELS = (7, 5, 3, 3, 3, 3, 3)
 UP_CHANNELS = (512, 512, 256, 128, 64, 32, 16)
 DISP_ALPHA, DISP_BETA = 10.0, 0.01
+#: Where a code-conditioned DispNet takes its code: ``bottleneck`` (the report's: projected and added to the
+#: deepest features) or ``film`` (a per-channel scale and shift of every decoder level).
+CONTEXT_INJECTIONS = ("bottleneck", "film")
 
 
 def down_blocks(c_in: int, width_mult: float, act: Optional[type] = None, norm: str = "none") -> nn.ModuleList:
@@ -38,21 +42,33 @@ def down_blocks(c_in: int, width_mult: float, act: Optional[type] = None, norm: 
 
 
 class DispNet(nn.Module):
-    """Depth (disparity) network; with ``code_dim`` the code is projected and added at the bottleneck.
+    """Depth (disparity) network, optionally conditioned on a code B×D (``code_dim``).
 
     ``forward(image, code=None) -> [disp0, disp1, disp2, disp3]``, each B×1×h×w. ``norm`` (one of
     FEATURE_NORMS) follows every conv and transposed conv but the disparity heads: ``none`` as in
-    SfMLearner's released code, ``batch`` as its paper describes.
+    SfMLearner's released code, ``batch`` as its paper describes. ``inject`` (CONTEXT_INJECTIONS):
+    ``bottleneck`` adds ``Linear(code)`` to the deepest features; ``film`` multiplies every decoder
+    level's features by ``1 + γ`` and adds ``β``, ``(γ, β) = Linear(code)`` per level, so the code
+    reaches the levels the disparity heads read (docs/model.md, "The motion context"). ``extra_channels``
+    are input channels after the image (the flow field of ``ModelConfig.disp_flow``); they pass through
+    no input normalisation.
     """
 
     def __init__(self, width_mult: float = 1.0, code_dim: Optional[int] = None, input_norm: str = "none",
-                 norm: str = "none") -> None:
+                 norm: str = "none", inject: str = "bottleneck", extra_channels: int = 0) -> None:
         super().__init__()
+        if inject not in CONTEXT_INJECTIONS:
+            raise ValueError(f"inject must be one of {', '.join(CONTEXT_INJECTIONS)}, got {inject!r}")
         self.input_norm = input_norm
+        self.inject = inject
+        self.extra_channels = extra_channels
         enc = [scaled(c, width_mult) for c in DISP_CHANNELS]
         up = [scaled(c, width_mult) for c in UP_CHANNELS]
-        self.encoder = down_blocks(3, width_mult, norm=norm)
-        self.code_proj = nn.Linear(code_dim, enc[6]) if code_dim else None
+        self.encoder = down_blocks(3 + extra_channels, width_mult, norm=norm)
+        self.code_proj = nn.Linear(code_dim, enc[6]) if code_dim and inject == "bottleneck" else None
+        self.film = (nn.ModuleList([nn.Linear(code_dim, 2 * c) for c in up]) if code_dim and inject == "film"
+                     else None)
+        self.code_dim = code_dim
         self.upconvs = nn.ModuleList()
         self.iconvs = nn.ModuleList()
         c_prev = enc[6]
@@ -67,24 +83,30 @@ class DispNet(nn.Module):
         init_weights(self)
 
     def forward(self, image: torch.Tensor, code: Optional[torch.Tensor] = None) -> List[torch.Tensor]:
-        image = normalise_input(image, self.input_norm)
-        feats, x = [], image
+        if image.shape[1] != 3 + self.extra_channels:
+            raise ValueError(f"this DispNet takes {3 + self.extra_channels} input channels, got {image.shape[1]}")
+        if self.code_dim and code is None:
+            raise ValueError("this DispNet is conditioned on a code; pass code=B×D")
+        rgb = normalise_input(image[:, :3], self.input_norm)
+        x = torch.cat([rgb, image[:, 3:]], 1) if self.extra_channels else rgb
+        feats, inp = [], x
         for block in self.encoder:
             x = block(x)
             feats.append(x)
         if self.code_proj is not None:
-            if code is None:
-                raise ValueError("this DispNet is conditioned on a code; pass code=B×D")
             x = x + self.code_proj(code)[:, :, None, None]
         disps: List[torch.Tensor] = []
         for i in range(7):
-            ref = feats[5 - i] if i < 6 else image
+            ref = feats[5 - i] if i < 6 else inp
             x = crop_like(self.upconvs[i](x), ref)
             parts = [x] + ([ref] if i < 6 else [])
             if i >= 4:
                 parts.append(crop_like(F.interpolate(disps[-1], scale_factor=2.0, mode="bilinear",
                                                      align_corners=False), ref))
             x = self.iconvs[i](torch.cat(parts, 1))
+            if self.film is not None:
+                gamma, beta = self.film[i](code)[:, :, None, None].chunk(2, 1)
+                x = x * (1.0 + gamma) + beta
             if i >= 3:
                 disps.append(DISP_ALPHA * torch.sigmoid(self.heads[i - 3](x)) + DISP_BETA)
         return disps[::-1]

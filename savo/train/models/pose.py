@@ -52,10 +52,13 @@ def in_depth_units(T: torch.Tensor, mean_disp: torch.Tensor) -> torch.Tensor:
 
 
 class _PoseExpBackbone(nn.Module):
-    """7 stride-2 convs + pose head (``n_poses`` × 6, times ``out_scale``) + optional mask decoder (``n_poses`` channels)."""
+    """7 stride-2 convs + pose head (``n_poses`` × 6, times ``out_scale``) + optional mask decoder (``n_poses`` channels).
+
+    With ``context_dim`` a code B×D scales and shifts the deepest features before the pose head
+    (``h · (1 + γ) + β``, ``(γ, β) = Linear(code)``)."""
 
     def __init__(self, c_in: int, n_poses: int, width_mult: float, explainability: bool,
-                 out_scale: float = POSE_SCALE) -> None:
+                 out_scale: float = POSE_SCALE, context_dim: int = 0) -> None:
         super().__init__()
         if not out_scale > 0:
             raise ValueError(f"pose output scale must be positive, got {out_scale}")
@@ -67,6 +70,7 @@ class _PoseExpBackbone(nn.Module):
             c_prev = c
         self.encoder = nn.ModuleList(layers)
         self.pose_head = nn.Conv2d(enc[6], 6 * n_poses, 1)
+        self.film = nn.Linear(context_dim, 2 * enc[6]) if context_dim else None
         self.n_poses = n_poses
         self.explainability = explainability
         if explainability:
@@ -79,12 +83,17 @@ class _PoseExpBackbone(nn.Module):
             self.mask_heads = nn.ModuleList([nn.Conv2d(c, n_poses, 3, padding=1) for c in up[1:]])
         init_weights(self)
 
-    def forward(self, x: torch.Tensor, with_mask: bool = True
+    def forward(self, x: torch.Tensor, with_mask: bool = True, context: Optional[torch.Tensor] = None
                 ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
         feats, h = [], x
         for layer in self.encoder:
             h = layer(h)
             feats.append(h)
+        if self.film is not None:
+            if context is None:
+                raise ValueError("this PoseNet is conditioned on a context; pass context=B×D")
+            gamma, beta = self.film(context)[:, :, None, None].chunk(2, 1)
+            h = h * (1.0 + gamma) + beta
         pose = self.out_scale * self.pose_head(h).mean(dim=(2, 3)).reshape(-1, self.n_poses, 6)
         if not (with_mask and self.explainability):
             return pose, None
@@ -111,11 +120,13 @@ class PoseNet(nn.Module):
     With ``scaling="depth"`` the translation is in units of the current frame's mean
     depth (:func:`scale_translation`; the disparity passes undetached there, since the
     warp is then invariant to its scale); ``"free"`` (SfMLearner's) leaves it as predicted.
+    With ``context_dim`` it also takes the current frame's motion context B×D (``context=``), which
+    scales and shifts its deepest features.
     """
 
     def __init__(self, width_mult: float = 1.0, explainability: bool = True, input_norm: str = "none",
                  disp_grad: bool = False, disp_input: bool = True, scaling: str = "free",
-                 out_scale: float = POSE_SCALE) -> None:
+                 out_scale: float = POSE_SCALE, context_dim: int = 0) -> None:
         super().__init__()
         if scaling not in POSE_SCALINGS:
             raise ValueError(f"pose scaling must be one of {', '.join(POSE_SCALINGS)}, got {scaling!r}")
@@ -123,18 +134,18 @@ class PoseNet(nn.Module):
         self.disp_grad = disp_grad
         self.disp_input = disp_input
         self.scaling = scaling
-        self.net = _PoseExpBackbone(7 if disp_input else 6, 1, width_mult, explainability, out_scale)
+        self.net = _PoseExpBackbone(7 if disp_input else 6, 1, width_mult, explainability, out_scale, context_dim)
 
-    def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True
-                ) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
+    def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor, with_mask: bool = True,
+                context: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, Optional[List[torch.Tensor]]]:
         prev_n, cur_n = normalise_input(prev, self.input_norm), normalise_input(cur, self.input_norm)
         if self.disp_input:
             # depth enters as an input only; without disp_grad no pose gradient reaches DispNet through it
             d_in = disp if self.disp_grad else disp.detach()
             disp_n = d_in / d_in.mean(dim=(1, 2, 3), keepdim=True).clamp_min(1e-6)
-            pose, masks = self.net(torch.cat([prev_n, cur_n, disp_n], 1), with_mask)
+            pose, masks = self.net(torch.cat([prev_n, cur_n, disp_n], 1), with_mask, context)
         else:
-            pose, masks = self.net(torch.cat([prev_n, cur_n], 1), with_mask)
+            pose, masks = self.net(torch.cat([prev_n, cur_n], 1), with_mask, context)
         pose = pose[:, 0]
         if self.scaling == "depth":
             pose = scale_translation(pose, disp)
