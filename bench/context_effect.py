@@ -47,11 +47,13 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     rows = []
-    print(f"{'checkpoint':60s} {'|ctx|':>8s} {'code':>9s} {'flow':>9s} {'both':>9s}   (disparity change, fraction)")
+    print(f"{'checkpoint':60s} {'|ctx|':>6s} {'code':>9s} {'flow':>9s} {'both':>9s} | {'code':>9s} {'flow':>9s} "
+          f"{'both':>9s}   (disparity change, fraction | of the median-scaled disparity)")
     for ck in args.checkpoints:
         r = probe(ck, args.seq, args.frames, args.shift)
         rows.append(r)
-        print(f"{str(ck)[-60:]:60s} {r['code_size']:8.2g} {r['code']:9.2e} {r['flow']:9.2e} {r['both']:9.2e}")
+        print(f"{str(ck)[-60:]:60s} {r['code_size']:6.2g} {r['code']:9.2e} {r['flow']:9.2e} {r['both']:9.2e} | "
+              f"{r['code_shape']:9.2e} {r['flow_shape']:9.2e} {r['both_shape']:9.2e}")
     if args.json:
         from savo.atomic import atomic_write_text
 

@@ -204,7 +204,8 @@ def test_context_effect_is_zero_without_a_path_for_the_context_and_positive_with
     for layer in system.disp_net.film:  # no path from the code to depth: exactly no change
         torch.nn.init.zeros_(layer.weight)
         torch.nn.init.zeros_(layer.bias)
-    assert context_effect(system, rgb, flows, shift=3)["code"] == 0.0
+    still = context_effect(system, rgb, flows, shift=3)
+    assert still["code"] == 0.0 and still["code_shape"] == 0.0 and still["flow_shape"] > 1e-3
     plain = SavoSystem("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=5)).eval()
     assert context_effect(plain, rgb, flows, shift=3)["flow"] == 0.0
     with pytest.raises(ConfigError, match="no motion context"):

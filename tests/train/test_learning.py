@@ -109,3 +109,21 @@ def test_a_tiny_run_learns_depth_and_the_direction_of_motion(learnt, preset):
     rho, direction, steps = learnt[preset]
     assert rho >= MIN_RHO, f"{preset}: depth rank correlation {rho:+.2f} after {steps} steps (want ≥ {MIN_RHO})"
     assert direction <= MAX_DIRECTION_DEG, f"{preset}: motion direction off by {direction:.1f}° after {steps} steps"
+
+
+#: Least mean relative change of ``full``'s disparity when each frame gets another frame's motion context
+#: (:func:`savo.eval.context.context_effect`): float rounding moves it by about 1e-7, the report's bottleneck
+#: context moved trained checkpoints by 1e-7 too (docs/model.md, "The motion context").
+MIN_CONTEXT_EFFECT = 1e-3
+
+
+def test_the_motion_context_moves_the_depth_of_a_tiny_trained_model(learnt, drive):
+    from savo.eval.context import context_effect
+
+    system, source = infer.load(drive / "runs" / "full" / "checkpoints" / "last.pt", "cpu")
+    stream = find_odometry_sequences(drive / "synth")[0]
+    items = list(source.sequence(stream.image_paths[:41], progress=False))[1:]
+    import torch
+
+    effect = context_effect(system, torch.cat([x for x, _ in items]), torch.cat([f for _, f in items]), shift=10)
+    assert effect["both"] >= MIN_CONTEXT_EFFECT, f"another frame's context moves full's depth by {effect}"
