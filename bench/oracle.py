@@ -12,7 +12,7 @@ Everything else is the same run (preset, options, seed, steps, data), so the dif
 ``oracle`` and ``zeros`` bounds what a global code can add, and ``flow`` shows how much of it the flow code
 reaches. The ground truth enters here only: savo's trainer and inference read frames, flow and intrinsics.
 
-    python bench/oracle.py --data bench_learn [--contexts flow,oracle,zeros] [--preset flow-lstm] [--steps 1500]
+    python bench/oracle.py --data bench_learn [--arm NAME=CONTEXT[,KEY=VALUE...] ...] [--preset flow-lstm] [--steps 1500]
                            [--seeds 0,1] [--score-on val|heldout] [--set KEY=VALUE ...] [--out bench_oracle]
 
 ``--data`` is a folder that bench/learn.py prepared (synth/, cache/, and synth_val/ or synth_test/:
@@ -177,11 +177,28 @@ def predictor(trainer, system, context: str, scorer):
     return predict
 
 
+def parse_arm(text: str):
+    """``NAME=CONTEXT[,KEY=VALUE...]`` → (name, context, [KEY=VALUE, ...])."""
+    name, _, rest = text.partition("=")
+    context, *sets = rest.split(",")
+    if not name or context not in CONTEXTS:
+        raise ValueError(f"--arm {text!r}: write NAME=CONTEXT[,KEY=VALUE...] with CONTEXT one of {', '.join(CONTEXTS)}")
+    return name, context, sets
+
+
+def spread_cell(values, fmt: str) -> str:
+    """``mean ± half range`` of the seeds' values."""
+    values = np.asarray(values, dtype=float)
+    return f"{values.mean():{fmt}} ± {(values.max() - values.min()) / 2:{fmt}}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a folder bench/learn.py prepared (synth/, cache/)")
     ap.add_argument("--out", default="bench_oracle")
-    ap.add_argument("--contexts", default="flow,oracle,zeros")
+    ap.add_argument("--arm", action="append", default=[], metavar="NAME=CONTEXT[,KEY=VALUE...]",
+                    help="a run per seed with this context source and these training options (repeatable; "
+                         "default: flow, oracle and zeros with no options)")
     ap.add_argument("--preset", default="flow-lstm")
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--seeds", default="0,1")
@@ -190,17 +207,19 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--seq-len", type=int, default=5)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="an option of every arm")
     args = ap.parse_args()
-    contexts = [c for c in args.contexts.split(",") if c]
-    if any(c not in CONTEXTS for c in contexts):
-        ap.error(f"--contexts takes {', '.join(CONTEXTS)}")
+    try:
+        arms = [parse_arm(a) for a in (args.arm or ["flow=flow", "oracle=oracle", "zeros=zeros"])]
+    except ValueError as exc:
+        ap.error(str(exc))
     seeds = [int(s) for s in args.seeds.split(",")]
 
     from learn import Scorer
 
     from savo.atomic import atomic_write_text
-    from savo.eval.infer import DENSE_CROP
+    from savo.eval.context import context_effect
+    from savo.eval.infer import DENSE_CROP, FrameSource, frame_prep
     from savo.kitti import find_odometry_sequences
     from savo.train.config import build_config
 
@@ -214,35 +233,53 @@ def main() -> None:
         ap.error(f"{data} holds no {scored.name}/; render it with `python bench/learn.py --out {data} --presets '' "
                  f"--score-on {args.score_on}`")
     scorer = Scorer({s.sequence: s for s in find_odometry_sequences(scored)}, DENSE_CROP)
+    probe_stream = scorer.streams[scorer.names[0]]
     intervals = [k for k in (2, 4, 8) if k < args.seq_len]
     rows = []
     out.mkdir(parents=True, exist_ok=True)
     for seed in seeds:
-        for context in contexts:
-            run = out / "runs" / f"{context}_seed{seed}"
+        for name, context, sets in arms:
+            run = out / "runs" / f"{name}_seed{seed}"
             cli = {"data": cache, "out": run, "ablation": args.preset, "batch_size": args.batch,
                    "seq_len": args.seq_len, "width_mult": args.width_mult, "device": "cpu", "seed": seed,
                    "log_every": 25, "val_every": 500, "ckpt_every": 500, "val_batches": 10, "steps": args.steps,
                    "threads": args.threads, "tensorboard": "off", "resume": (run / "config.json").is_file()}
-            config = build_config(cli=cli, overrides=[f"loss.intervals={intervals}"] + list(args.set))
+            config = build_config(cli=cli, overrides=[f"loss.intervals={intervals}"] + list(args.set) + sets)
             t0 = time.perf_counter()
             trainer, result = train_context(context, config)
             seconds = time.perf_counter() - t0
-            row = scorer.score(f"{context} seed {seed}", predictor(trainer, result.system, context, scorer))
-            row.update(context=context, seed=seed, steps=result.steps, seconds=seconds)
+            row = scorer.score(f"{name} seed {seed}", predictor(trainer, result.system, context, scorer))
+            row.update(arm=name, context=context, options=list(args.set) + sets, seed=seed, steps=result.steps,
+                       seconds=seconds)
+            if context == "flow":  # the first 80 frames of the first scored drive, another frame's context 20 on
+                source = FrameSource(frame_prep(trainer.description, trainer.out), "cpu")
+                items = list(source.sequence(probe_stream.image_paths[:81], progress=False))[1:]
+                row["context_effect"] = context_effect(result.system.eval(), torch.cat([x for x, _ in items]),
+                                                       torch.cat([f for _, f in items]), shift=20)
             rows.append(row)
             d = row["depth"]
-            print(f"{context} seed {seed}: {result.steps} steps in {seconds:.0f} s, 5-frame ATE {row['ate5']:.4f}, "
+            print(f"{name} seed {seed}: {result.steps} steps in {seconds:.0f} s, 5-frame ATE {row['ate5']:.4f}, "
                   f"Abs Rel {d['abs_rel']:.4f}, δ<1.25 {d['a1']:.3f}, ρ {d['spearman']:+.3f}", flush=True)
     lines = [f"{args.preset}, {args.steps} steps a run, width {args.width_mult}, batch {args.batch}, windows of "
              f"{args.seq_len}, {args.threads} thread(s)" + (f", {' '.join(args.set)}" if args.set else "")
-             + f"; scored on the {args.score_on} drives {', '.join(scorer.names)}.", "",
-             "| context | seed | 5-frame ATE (m) | Abs Rel | Sq Rel | RMSE | δ<1.25 | depth ρ |",
+             + f"; scored on the {args.score_on} drives {', '.join(scorer.names)}; seeds {args.seeds}, "
+             "mean ± half the range of the seeds. Context effect: mean relative change of the disparity when each "
+             "frame gets the context of the frame 20 on (all of it / of the median-scaled disparity).", "",
+             "| arm | context | options | 5-frame ATE (m) | Abs Rel | δ<1.25 | depth ρ | context effect |",
              "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        d = r["depth"]
-        lines.append(f"| {r['context']} | {r['seed']} | {r['ate5']:.4f} | {d['abs_rel']:.4f} | {d['sq_rel']:.3f} | "
-                     f"{d['rmse']:.3f} | {d['a1']:.3f} | {d['spearman']:+.3f} |")
+    for name, context, sets in arms:
+        mine = [r for r in rows if r["arm"] == name]
+        effect = ""
+        if all("context_effect" in r for r in mine):
+            effect = (spread_cell([r["context_effect"]["both"] for r in mine], ".2f") + " / "
+                      + spread_cell([r["context_effect"]["both_shape"] for r in mine], ".2f"))
+        lines.append(f"| {name} | {context} | {' '.join(sets) or '–'} | {spread_cell([r['ate5'] for r in mine], '.4f')} "
+                     f"| {spread_cell([r['depth']['abs_rel'] for r in mine], '.3f')} "
+                     f"| {spread_cell([r['depth']['a1'] for r in mine], '.3f')} "
+                     f"| {spread_cell([r['depth']['spearman'] for r in mine], '+.3f')} | {effect} |")
+    lines += ["", "| run | 5-frame ATE (m) | Abs Rel | δ<1.25 | depth ρ |", "|---|---|---|---|---|"]
+    lines += [f"| {r['method']} | {r['ate5']:.4f} | {r['depth']['abs_rel']:.4f} | {r['depth']['a1']:.3f} | "
+              f"{r['depth']['spearman']:+.3f} |" for r in rows]
     table = "\n".join(lines)
     print(table)
     atomic_write_text(out / "oracle.md", table + "\n")

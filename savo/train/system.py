@@ -250,8 +250,7 @@ POSE_OUT_SCALE = {"snippet": 0.1, "sequential": 0.01}
 
 #: The motion context of the sequential presets where ``ModelConfig`` leaves it None (docs/model.md, "The motion
 #: context"). The snippet model (``sfmlearner``) has no context: there these options stay None.
-SEQUENTIAL_CONTEXT = {"context_inject": "bottleneck", "flow_init": "xavier", "disp_flow": "none",
-                      "pose_context": False}
+SEQUENTIAL_CONTEXT = {"context_inject": "film", "flow_init": "he", "disp_flow": "none", "pose_context": True}
 
 
 def resolve_model_config(preset: "str | Preset", cfg: ModelConfig) -> ModelConfig:

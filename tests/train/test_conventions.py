@@ -44,7 +44,7 @@ class FixedPose(nn.Module):
         super().__init__()
         self.vec = vec[:, None] if snippet else vec  # SfMPoseNet: B×S×6 for S sources
 
-    def forward(self, *inputs, with_mask: bool = True):
+    def forward(self, *inputs, with_mask: bool = True, context=None):
         return self.vec, None
 
 

@@ -44,10 +44,14 @@ def _system(preset, n):
     # normalisation's scale and shift free of the weight clipping) moves the WGAN presets' gan term on
     # purpose (tests/train/test_losses.py: a clipped critic without it cannot learn), so the speed
     # check keeps the network BEFORE was computed with; likewise PoseNet's output factor, 0.01 for every
-    # kind then, 0.1 for sfmlearner since 2026-12-21 (docs/learning.md, "PoseNet's output factor, by kind")
+    # kind then, 0.1 for sfmlearner since 2026-12-21 (docs/learning.md, "PoseNet's output factor, by kind");
+    # and the report's motion context of the sequential presets (bottleneck code, Xavier flow encoder, no
+    # context for PoseNet), which savo's default replaced on purpose (docs/model.md, "The motion context")
     torch.manual_seed(0)
+    context = ({} if preset == "sfmlearner" else
+               {"context_inject": "bottleneck", "flow_init": "xavier", "pose_context": False})
     return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none",
-                                          pose_out_scale=0.01)).train()
+                                          pose_out_scale=0.01, **context)).train()
 
 
 def _terms(system, batch):

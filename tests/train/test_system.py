@@ -85,7 +85,8 @@ def test_sequential_pairing_is_previous_into_current(plane):
     with torch.no_grad():
         out = compute_losses(system, batch)
         disp2 = out.preds["disp"][:, out.preds["disp_frames"].index(2)]
-        pose, _ = system.pose_net(batch["rgb"][:, 1], batch["rgb"][:, 2], disp2, with_mask=False)
+        ctx2 = system.contexts(batch["flow"])[:, 2]  # frame 2's context: the LSTM after flows 0→1 and 1→2
+        pose, _ = system.pose_net(batch["rgb"][:, 1], batch["rgb"][:, 2], disp2, with_mask=False, context=ctx2)
     torch.testing.assert_close(out.preds["T_src_tgt"][:, 1], pose_vec_to_mat(pose), atol=1e-6, rtol=1e-5)
     torch.testing.assert_close(out.preds["target"], batch["rgb"][:, 1:])
 
