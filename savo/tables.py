@@ -34,12 +34,16 @@ MEASURED = ("savo", "baseline")
 
 @dataclass
 class Row:
-    """One table row: label, kind (savo, baseline, published, seed report), values and ± std per column key."""
+    """One table row: label, kind (savo, baseline, published, report), values, ± std and ± spread per column key.
+
+    ``std`` is a spread within one result (e.g. over snippets), ``spread`` half the range over seeds.
+    """
 
     label: str
     kind: str
     values: Dict[str, Any]
     std: Dict[str, Any] = field(default_factory=dict)
+    spread: Dict[str, Any] = field(default_factory=dict)
 
 
 def is_number(value: Any) -> bool:
@@ -54,39 +58,56 @@ def format_number(value: Any, missing: str = "") -> str:
     return f"{value:.4f}" if abs(value) < 10 else f"{value:.2f}"
 
 
-def best_values(rows: Sequence[Row], keys: Iterable[str]) -> Dict[str, float]:
-    """Per column key, the best value among the measured rows (max for δ thresholds, min otherwise)."""
-    best = {}
+def _interval(row: Row, key: str) -> Tuple[float, float]:
+    value, spread = row.values[key], row.spread.get(key)
+    half = spread if is_number(spread) else 0.0
+    return value - half, value + half
+
+
+def separated_best(rows: Sequence[Row], keys: Iterable[str]) -> Dict[str, int]:
+    """Per column key, the index of the measured row with the best value (max for δ thresholds, min otherwise),
+    only where its interval value ± spread is disjoint from every other measured row's (a row without a
+    spread is a point)."""
+    marked = {}
     for key in keys:
-        vals = [r.values[key] for r in rows if r.kind in MEASURED and is_number(r.values.get(key))]
-        if vals:
-            best[key] = max(vals) if key.split("_")[0] in HIGHER_IS_BETTER else min(vals)
-    return best
+        found = [i for i, r in enumerate(rows) if r.kind in MEASURED and is_number(r.values.get(key))]
+        if not found:
+            continue
+        higher = key.split("_")[0] in HIGHER_IS_BETTER
+        pick = (max if higher else min)(found, key=lambda i: rows[i].values[key])
+        lo, hi = _interval(rows[pick], key)
+        if all((lo > _interval(rows[i], key)[1]) if higher else (hi < _interval(rows[i], key)[0])
+               for i in found if i != pick):
+            marked[key] = pick
+    return marked
 
 
 def markdown_table(columns: Columns, rows: Sequence[Row], *, first: str = "method", missing: str = "",
                    mark_best: bool = False) -> str:
     """A Markdown table of ``rows`` over ``columns`` = [(key, heading)], headed ``first`` over the labels.
 
-    A row's ``std`` of a column is written after its value (``0.0210 ± 0.0170``). With
-    ``mark_best`` the best measured value of each column (:func:`best_values`) is bold.
+    A row's ``std`` or ``spread`` of a column is written after its value (``0.0210 ± 0.0170``). With
+    ``mark_best`` the best measured value of each column is bold where it is separated from the
+    others (:func:`separated_best`).
     """
-    best = best_values(rows, [k for k, _ in columns]) if mark_best else {}
+    best = separated_best(rows, [k for k, _ in columns]) if mark_best else {}
 
-    def cell(row: Row, key: str) -> str:
+    def cell(i: int, row: Row, key: str) -> str:
         value = row.values.get(key)
         text = format_number(value, missing)
-        if is_number(value) and is_number(row.std.get(key)):
-            text += f" ± {format_number(row.std[key])}"
-        return f"**{text}**" if row.kind in MEASURED and key in best and value == best[key] else text
+        extra = row.std.get(key) if is_number(row.std.get(key)) else row.spread.get(key)
+        if is_number(value) and is_number(extra):
+            text += f" ± {format_number(extra)}"
+        return f"**{text}**" if best.get(key) == i else text
 
     lines = [f"| {first} | " + " | ".join(h for _, h in columns) + " |", "|---|" + "---|" * len(columns)]
-    lines += [f"| {r.label} | " + " | ".join(cell(r, k) for k, _ in columns) + " |" for r in rows]
+    lines += [f"| {r.label} | " + " | ".join(cell(i, r, k) for k, _ in columns) + " |" for i, r in enumerate(rows)]
     return "\n".join(lines)
 
 
 def tables_csv(tables: Sequence[Tuple[str, Columns, Sequence[Row]]]) -> str:
-    """One CSV of every ``(name, columns, rows)`` table: table, kind, method, then each key and ``<key>_std``.
+    """One CSV of every ``(name, columns, rows)`` table: table, kind, method, then each key, ``<key>_spread``
+    and ``<key>_std``.
 
     Values are written in full (``repr``), blank where a row has none.
     """
@@ -97,7 +118,7 @@ def tables_csv(tables: Sequence[Tuple[str, Columns, Sequence[Row]]]) -> str:
                 keys.append(k)
     header = ["table", "kind", "method"]
     for k in keys:
-        header += [k, f"{k}_std"]
+        header += [k, f"{k}_spread", f"{k}_std"]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(header)
@@ -105,7 +126,7 @@ def tables_csv(tables: Sequence[Tuple[str, Columns, Sequence[Row]]]) -> str:
         for r in rows:
             cells = [name, r.kind, r.label]
             for k in keys:
-                cells += [_full(r.values.get(k)), _full(r.std.get(k))]
+                cells += [_full(r.values.get(k)), _full(r.spread.get(k)), _full(r.std.get(k))]
             writer.writerow(cells)
     return buf.getvalue()
 
