@@ -331,13 +331,17 @@ def config():
 @click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
               help="Prep output folder (shards) every preset trains on.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Results folder: <out>/<preset>/ runs and evaluations, tables.md, tables.csv.")
-@click.option("--steps", type=int, default=None, help="Generator steps of every preset.")
+              help="Results folder: <out>/<preset>/seed<k>/ runs and evaluations, tables.md, tables.csv, "
+              "ablation.json, ablation.png.")
+@click.option("--minutes", type=float, default=None,
+              help="Wall-clock budget of each preset and seed (per process), in minutes.")
+@click.option("--steps", type=int, default=None, help="Step budget of each preset and seed (generator steps).")
+@click.option("--seeds", default="0", show_default=True,
+              help="Comma-separated seeds: each preset trains once per seed.")
 @click.option("--test-root", type=click.Path(file_okay=False, path_type=Path), help="Odometry tree to score pose on.")
 @click.option("--seqs", default="09,10", show_default=True, help="Test sequences.")
 @click.option("--presets", default=None, help="Comma-separated subset of presets [default: all].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--batch-size", type=int, default=None)
 @click.option("--seq-len", type=int, default=None, help="Frames per training window.")
 @_size_option(None, "Training image size WxH (default: the shards' size).")
@@ -353,20 +357,46 @@ def config():
 @click.option("--segment-lengths", default=None,
               help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--orb/--no-orb", default=True, show_default=True, help="Add the ORB baseline row.")
+@click.option("--jobs", type=int, default=1, show_default=True,
+              help="Trainings at once, each in its own process.")
 @click.option("--threads", type=int, default=None,
-              help="CPU threads of torch [default: all cores].")
+              help="CPU threads of torch per training [default: the cores // --jobs].")
 def ablate(**opts):
-    """Train every preset with one budget and seed, and print the paper's two tables.
+    """Train every preset once per seed under a budget; the paper's tables as mean ± spread, its claims, a plot.
 
     \b
-    Example:
-      savo ablate --data cache/kitti --out runs/ablate --steps 20000 --test-root ~/kitti/odometry
-      savo ablate --data cache/synth --out runs/ab --steps 200 --test-root synth --seqs 01 --presets sfmlearner,full
+    With --minutes and --steps both, each run trains until it has both and both snapshots are
+    scored (two tables). Runs already complete are reused, partial ones resumed.
+
+    \b
+    Examples:
+      savo ablate --data cache/kitti --out runs/ablate --minutes 20 --seeds 0,1 --test-root ~/kitti/odometry
+      savo ablate --data cache/synth --out runs/ab --minutes 20 --steps 1500 --seeds 0,1 --jobs 2 --threads 1 \\
+          --test-root synth --seqs 01 --presets sfmlearner,full
     """
     _settings()
     from savo.ablate import run_ablate_command
 
-    click.echo(run_ablate_command(**opts))
+    click.echo(run_ablate_command(**opts, command_line=_command_line(click.get_current_context())))
+
+
+def _command_line(ctx: click.Context) -> str:
+    """``savo <command>`` with every option given on the command line or by savo.toml, quoted for a shell."""
+    import shlex
+
+    words = ["savo", ctx.info_name or ""]
+    for param in ctx.command.params:
+        source = ctx.get_parameter_source(param.name)
+        value = ctx.params.get(param.name)
+        if source in (None, click.core.ParameterSource.DEFAULT) or value is None:
+            continue
+        if isinstance(param, click.Option) and param.is_flag:
+            words.append(param.opts[0] if value else param.secondary_opts[0])
+            continue
+        for item in value if param.multiple else [value]:
+            text = f"{item[0]}x{item[1]}" if isinstance(item, tuple) else str(item)
+            words += [param.opts[0], text]
+    return " ".join(shlex.quote(w) for w in words)
 
 
 # --------------------------------------------------------------------------- demo
