@@ -7,7 +7,7 @@ fields (docs/conventions.md "Shard format")::
 
     {"format": FORMAT_VERSION, "savo_version", "config": {prep configuration}, "config_hash",
      "complete": bool, "tasks": {...}, "shards": [{"path", "split", "sequence", "camera", "frames",
-     "sha256", "bytes", "task"}], "summary": {...}}
+     "sha256", "bytes", "task"}], "excluded": {reason: [drives left out]}, "summary": {...}}
 
 :data:`FORMAT_VERSION` is the shard format version: the manifest's ``format``
 and every shard's ``format`` attribute carry it.
@@ -16,7 +16,6 @@ and every shard's ``format`` attribute carry it.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any, Dict
 
@@ -49,14 +48,16 @@ def read_manifest(folder: "Path | str") -> Dict[str, Any]:
 
 
 def write_manifest(folder: "Path | str", manifest: Dict[str, Any]) -> None:
-    """Write ``<folder>/manifest.json`` atomically (prep's temporary name in the same folder, then rename)."""
+    """Write ``<folder>/manifest.json`` atomically and durably (prep's temporary name in the same folder, synced,
+    then renamed: :func:`savo.atomic.durable_replace`)."""
+    from savo.atomic import durable_replace
     from savo.prep.shards import disk_full_error, is_disk_full, temp_path
 
     path = Path(folder) / MANIFEST
     tmp = temp_path(path)
     try:
         tmp.write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
-        os.replace(tmp, path)
+        durable_replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         if is_disk_full(exc):

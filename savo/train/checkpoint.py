@@ -20,8 +20,9 @@ The trainer fills and reads these (``Trainer.state_dict`` / ``load_state_dict``)
 :func:`load_system` needs only ``config`` and ``models`` (and takes ``ema`` instead of ``models``
 where it exists: savo.train.ema). A file of another
 ``format`` or ``version`` is refused with a CheckpointError. Files are written
-to a temporary name in the same folder and renamed, so a checkpoint under its
-final name is always whole.
+to a temporary name in the same folder, synced to disk and renamed
+(:func:`savo.atomic.durable_replace`), so a checkpoint under its final name is
+always whole and the previous one stays until the new one is on disk.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def save_checkpoint(path: Path, payload: Dict[str, Any]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = {Keys.FORMAT: FORMAT, Keys.VERSION: VERSION, **payload}
-    with atomic_path(path) as tmp:
+    with atomic_path(path, durable=True) as tmp:
         torch.save(data, tmp)
     return path
 
