@@ -5,6 +5,9 @@ Three rates, in training windows (``--seq-len`` frames, default 9) per second:
 - shards: :class:`savo.train.data.ShardWindows` over a `savo prep` output, with
   the training augmentation (flip, colour jitter), random windows, through a
   DataLoader with ``--workers`` workers (0 = the training process itself);
+  and the same shards copied without their fletcher32 checksums (as savo wrote
+  them before), measured in turn with them ``--trials`` times (medians), which
+  gives what HDF5's check on every read costs;
 - on the fly: what the shards replace, for the same windows: decode the
   ``seq_len`` PNGs, resize to the stored size, convert to gray and run
   Farnebäck on the ``seq_len - 1`` pairs (prep's code path, one process);
@@ -25,8 +28,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -38,7 +43,9 @@ def shard_rate(cache: Path, seq_len: int, windows: int, workers: int) -> float:
 
     from savo.train.data import Augment, ShardWindows, WindowSampler, collate_windows
 
-    ds = ShardWindows(cache, "test", seq_len, augment=Augment())
+    with warnings.catch_warnings():  # the copy without checksums says what it lacks
+        warnings.simplefilter("ignore")
+        ds = ShardWindows(cache, "test", seq_len, augment=Augment())
     sampler = WindowSampler(len(ds), seed=0)
     loader = torch.utils.data.DataLoader(ds, batch_size=1, sampler=sampler, num_workers=workers,
                                          collate_fn=collate_windows)
@@ -52,6 +59,24 @@ def shard_rate(cache: Path, seq_len: int, windows: int, workers: int) -> float:
                 break
         epoch += 1
     return served / (time.perf_counter() - t0)
+
+
+def without_checksums(cache: Path, out: Path) -> Path:
+    """A copy of the shard set ``cache`` whose datasets carry no fletcher32 checksum (chunks and bytes as they are)."""
+    import shutil
+
+    import h5py
+
+    shutil.copytree(cache, out)
+    for path in sorted(out.rglob("*.h5")):
+        plain = path.with_suffix(".plain")
+        with h5py.File(path, "r") as src, h5py.File(plain, "w") as dst:
+            for key in src:
+                ds = src[key]
+                dst.create_dataset(key, data=ds[()], chunks=ds.chunks, maxshape=ds.maxshape)
+            dst.attrs.update(dict(src.attrs))
+        plain.replace(path)
+    return out
 
 
 def on_the_fly_rate(seq_len: int, size, windows: int, data: Path = SNIPPET) -> float:
@@ -112,6 +137,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the main process")
+    ap.add_argument("--trials", type=int, default=3, help="shard rates with and without checksums: median of N")
     args = ap.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
 
@@ -125,16 +151,23 @@ def main() -> None:
         cache = Path(tmp) / "cache"
         prep(PrepConfig(data_root=args.data, layout="odometry", out=cache, split="test", size=size, workers=1),
              progress=False)
-        shards = shard_rate(cache, args.seq_len, args.windows, args.workers)
+        plain = without_checksums(cache, Path(tmp) / "plain")
+        pairs = [(shard_rate(cache, args.seq_len, args.windows, args.workers),
+                  shard_rate(plain, args.seq_len, args.windows, args.workers)) for _ in range(args.trials)]
+        shards, unchecked = (statistics.median(col) for col in zip(*pairs))
+        check_cost = statistics.median(b / a for a, b in pairs)  # time with checksums over time without
         fly = on_the_fly_rate(args.seq_len, size, args.windows, args.data)
         model = model_rate(cache, args.preset, args.seq_len, args.width_mult, args.batch, args.steps)
     print(f"windows of {args.seq_len} frames at {size[0]}x{size[1]}, torch threads {torch.get_num_threads()}, "
           f"{os.cpu_count()} cores")
     print(f"| source | windows/s | vs on the fly |\n|---|---|---|")
     print(f"| shards (ShardWindows, augment, {args.workers} workers) | {shards:.1f} | {shards / fly:.1f}x |")
+    print(f"| the same shards without checksums | {unchecked:.1f} | {unchecked / fly:.1f}x |")
     print(f"| on the fly (PNG decode + resize + Farneback) | {fly:.2f} | 1.0x |")
     print(f"| model consumes ({args.preset}, width {args.width_mult}, batch {args.batch}) | {model:.2f} | "
           f"{model / fly:.1f}x |")
+    print(f"reading with fletcher32 checksums takes {check_cost:.3f}x the time without (median of {args.trials} "
+          "pairs)")
 
 
 if __name__ == "__main__":

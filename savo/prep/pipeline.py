@@ -15,7 +15,7 @@ import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from savo import __version__
 from savo.errors import ShardError, file_error
 from savo.prep.config import PrepConfig, config_hash
 from savo.prep.manifest import FORMAT_VERSION, MANIFEST, read_manifest, write_manifest
-from savo.prep.shards import TEMP_MARK
+from savo.prep.shards import TEMP_MARK, sha256_file
 from savo.prep.parallel import TaskRunner, resolve_backend
 from savo.prep.worker import Task, WorkerOptions
 
@@ -44,6 +44,7 @@ class PrepSummary:
     seconds: float
     frames_processed: int
     excluded: Dict[str, List[str]] = field(default_factory=dict)
+    rebuilt: List[str] = field(default_factory=list)   # "<shard>: why" for each finished task written again
 
     @property
     def frames_per_second(self) -> float:
@@ -61,6 +62,7 @@ class PrepSummary:
                  f"  time: {self.seconds:.1f} s, {self.frames_per_second:.1f} frames/s"]
         for reason, names in self.excluded.items():
             lines.append(f"  left out ({reason}): {', '.join(names)}")
+        lines += [f"  rebuilt {why}" for why in self.rebuilt]
         return "\n".join(lines)
 
 
@@ -130,16 +132,23 @@ def _start_manifest(config: PrepConfig, record: Dict[str, Any], chash: str) -> D
     return fresh
 
 
-def _is_done(task: Task, manifest: Dict[str, Any], out: Path) -> bool:
+def _why_redo(task: Task, manifest: Dict[str, Any], by_path: Dict[str, Dict[str, Any]], out: Path) -> Optional[str]:
+    """None when the manifest records ``task`` as finished and each of its shards is there with the size and
+    sha256 the manifest records; else "<shard>: why it is rebuilt" ("" for a task not finished before)."""
     done = manifest["tasks"].get(task.task_id)
     if done is None:
-        return False
-    by_path = {s["path"]: s for s in manifest["shards"]}
+        return ""
     for rel in done["shards"]:
         entry, path = by_path.get(rel), out / rel
-        if entry is None or not path.is_file() or path.stat().st_size != entry["bytes"]:
-            return False
-    return True
+        if entry is None:
+            return f"{rel}: not listed among the shards of {MANIFEST}"
+        if not path.is_file():
+            return f"{rel}: missing"
+        if path.stat().st_size != entry["bytes"]:
+            return f"{rel}: {path.stat().st_size} bytes, {MANIFEST} records {entry['bytes']}"
+        if sha256_file(path) != entry["sha256"]:
+            return f"{rel}: its sha256 differs from the one {MANIFEST} records"
+    return None
 
 
 def _record(manifest: Dict[str, Any], task: Task, result: Dict[str, Any], out: Path) -> None:
@@ -156,7 +165,7 @@ def _record(manifest: Dict[str, Any], task: Task, result: Dict[str, Any], out: P
 
 def _start_output(config: PrepConfig, record: Dict[str, Any], chash: str, tasks: List[Task]):
     """Create ``config.out``, drop leftovers of killed runs and tasks of frames no longer in the tree, and write
-    the manifest as incomplete; return (out, manifest, the tasks still to run)."""
+    the manifest as incomplete; return (out, manifest, the tasks still to run, why finished ones are rebuilt)."""
     out = Path(config.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -169,10 +178,13 @@ def _start_output(config: PrepConfig, record: Dict[str, Any], chash: str, tasks:
     task_ids = {t.task_id for t in tasks}
     manifest["tasks"] = {k: v for k, v in manifest["tasks"].items() if k in task_ids}
     manifest["shards"] = [s for s in manifest["shards"] if s.get("task") in task_ids]
-    pending = [t for t in tasks if not _is_done(t, manifest, out)]
+    by_path = {s["path"]: s for s in manifest["shards"]}
+    why = {t.task_id: _why_redo(t, manifest, by_path, out) for t in tasks}
+    pending = [t for t in tasks if why[t.task_id] is not None]
+    rebuilt = [why[t.task_id] for t in pending if why[t.task_id]]
     manifest["complete"] = False
     write_manifest(out, manifest)
-    return out, manifest, pending
+    return out, manifest, pending, rebuilt
 
 
 def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
@@ -203,9 +215,10 @@ def _prep(config: PrepConfig, runner: TaskRunner, backend, distributed, progress
     try:
         selection = select_streams(config)
         tasks = plan_tasks(config, selection)
-        out, manifest, pending = _start_output(config, record, chash, tasks)
+        out, manifest, pending, rebuilt = _start_output(config, record, chash, tasks)
     finally:
         runner.ready()
+    manifest["excluded"] = selection.excluded  # reason -> drives left out (written with the next manifest)
     task_ids = {t.task_id for t in tasks}
     reused = task_ids - {t.task_id for t in pending}
     opts = WorkerOptions(size=tuple(config.size), flow=config.flow, flow_params=dict(backend.params),
@@ -239,4 +252,4 @@ def _prep(config: PrepConfig, runner: TaskRunner, backend, distributed, progress
                        shards_reused=sum(len(manifest["tasks"][i]["shards"]) for i in reused),
                        bytes_on_disk=sum(s["bytes"] for s in manifest["shards"]),
                        seconds=time.perf_counter() - start, frames_processed=processed,
-                       excluded=selection.excluded)
+                       excluded=selection.excluded, rebuilt=rebuilt)

@@ -3,10 +3,11 @@
 A shard holds one contiguous run of kept frames of one stream:
 ``rgb`` uint8 (N, H, W, 3), ``flow`` float16 (N-1, H, W, 2), ``K`` float32
 (3, 3), ``frame_index`` int32 (N), ``timestamps`` float64 (N), and
-optionally ``poses`` float64 (N, 4, 4) T_w_c; frame-sized chunks. It is
-written in blocks of frames to a temporary name in the same folder and
-renamed when complete, so memory stays at one block and a file under its
-final name is whole.
+optionally ``poses`` float64 (N, 4, 4) T_w_c; frame-sized chunks, each with
+HDF5's fletcher32 checksum (checked by HDF5 on every read, so a corrupted
+chunk is a read error, never wrong pixels). It is written in blocks of frames
+to a temporary name in the same folder, synced to disk and renamed when
+complete, so memory stays at one block and a file under its final name is whole.
 """
 
 from __future__ import annotations
@@ -132,14 +133,16 @@ class ShardWriter:
         self.file = h5py.File(self.tmp, "w", track_order=True)
         for key, value in attrs.items():
             self.file.attrs[key] = value
-        self.file.create_dataset("K", data=np.asarray(K, np.float32))
-        self.rgb = self.file.create_dataset("rgb", (0, h, w, 3), np.uint8, maxshape=(None, h, w, 3), chunks=(1, h, w, 3))
+        check = {"fletcher32": True}  # every dataset chunked with a checksum (module docstring)
+        self.file.create_dataset("K", data=np.asarray(K, np.float32), chunks=(3, 3), **check)
+        self.rgb = self.file.create_dataset("rgb", (0, h, w, 3), np.uint8, maxshape=(None, h, w, 3), chunks=(1, h, w, 3),
+                                            **check)
         self.flow = self.file.create_dataset("flow", (0, h, w, 2), np.float16, maxshape=(None, h, w, 2),
-                                             chunks=(1, h, w, 2))
-        self.index = self.file.create_dataset("frame_index", (0,), np.int32, maxshape=(None,), chunks=(256,))
-        self.times = self.file.create_dataset("timestamps", (0,), np.float64, maxshape=(None,), chunks=(256,))
-        self.poses = (self.file.create_dataset("poses", (0, 4, 4), np.float64, maxshape=(None, 4, 4), chunks=(64, 4, 4))
-                      if with_poses else None)
+                                             chunks=(1, h, w, 2), **check)
+        self.index = self.file.create_dataset("frame_index", (0,), np.int32, maxshape=(None,), chunks=(256,), **check)
+        self.times = self.file.create_dataset("timestamps", (0,), np.float64, maxshape=(None,), chunks=(256,), **check)
+        self.poses = (self.file.create_dataset("poses", (0, 4, 4), np.float64, maxshape=(None, 4, 4), chunks=(64, 4, 4),
+                                               **check) if with_poses else None)
 
     def append(self, rgb: np.ndarray, flow: Optional[np.ndarray], frame: int, time: float,
                pose: Optional[np.ndarray]) -> None:
@@ -185,12 +188,16 @@ class ShardWriter:
         self._written, self._pending, self._flows_pending = end, [], 0
 
     def commit(self) -> Dict[str, Any]:
-        """Close, rename to the final name, and return ``{"path", "frames", "sha256", "bytes"}``."""
+        """Close, sync and rename to the final name (:func:`savo.atomic.durable_replace`), and return
+        ``{"path", "frames", "sha256", "bytes"}``."""
+        from savo.atomic import durable_replace
+
         self._flush()
         self.file.close()
-        os.replace(self.tmp, self.final)
-        return {"file": self.final.name, "frames": self.n, "sha256": sha256_file(self.final),
-                "bytes": self.final.stat().st_size}
+        record = {"file": self.final.name, "frames": self.n, "sha256": sha256_file(self.tmp),
+                  "bytes": self.tmp.stat().st_size}
+        durable_replace(self.tmp, self.final)
+        return record
 
     def discard(self) -> None:
         """Close and remove the temporary file (a close that fails, e.g. on a full disk, is ignored)."""

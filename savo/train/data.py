@@ -10,7 +10,10 @@ them and the intrinsics::
 
 HDF5 files are opened read-only and lazily, in the process that reads them
 (each DataLoader worker has its own handles), and only the window's frames are
-read, never a whole shard.
+read, never a whole shard. HDF5 checks each frame's fletcher32 checksum as it
+reads it; a corrupted frame is a ShardError naming the shard and ``savo prep
+--verify``. Shards written without those checksums still load, with one
+SavoWarning saying so.
 
 Keys: the dataset accepts any integer ``key``; the window is ``key % len(self)``
 and the augmentation draws come from ``numpy.random.default_rng([seed, key])``.
@@ -32,7 +35,7 @@ import os
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -108,6 +111,7 @@ class ShardWindows(Dataset):
         stored: Optional[Tuple[int, int]] = None
         longest = 0
         first = 0
+        unchecked: List[Path] = []  # shards whose frames carry no fletcher32 checksum
         for entry in sorted(entries, key=lambda s: s["path"]):
             path = self.data_dir / entry["path"]
             if not path.is_file():
@@ -123,6 +127,8 @@ class ShardWindows(Dataset):
                     if c != 3 or f["flow"].shape != (n - 1, h, w, 2) or f["K"].shape != (3, 3):
                         raise file_error(path, "has rgb/flow/K datasets of unexpected shapes",
                                          fix="re-run `savo prep` to rewrite it", cls=ShardError)
+                    if not (f["rgb"].fletcher32 and f["flow"].fletcher32):
+                        unchecked.append(path)
             except ShardError:
                 raise
             except (OSError, KeyError, ValueError) as exc:
@@ -143,6 +149,8 @@ class ShardWindows(Dataset):
                              f"(the longest has {longest})",
                              fix=f"pass --seq-len {max(2, longest)} or less, or prep longer drives", cls=ShardError)
         assert stored is not None
+        if unchecked:
+            _warn_unchecked(self.data_dir, split, unchecked, len(entries))
         self.shards = shards
         self.stored_size = stored
         self.size = tuple(size) if size is not None else stored
@@ -195,10 +203,18 @@ class ShardWindows(Dataset):
         index = key % self._length
         shard = bisect.bisect_right(self._starts, index) - 1
         start = index - self._starts[shard]
-        f = self._file(shard)
-        rgb_u8 = torch.from_numpy(f["rgb"][start:start + self.seq_len]).permute(0, 3, 1, 2)
-        flow_f16 = torch.from_numpy(f["flow"][start:start + self.seq_len - 1]).permute(0, 3, 1, 2)
-        K = torch.from_numpy(np.asarray(f["K"], dtype=np.float32))
+        try:
+            f = self._file(shard)
+            rgb_np = f["rgb"][start:start + self.seq_len]
+            flow_np = f["flow"][start:start + self.seq_len - 1]
+            K = torch.from_numpy(np.asarray(f["K"], dtype=np.float32))
+        except (OSError, KeyError) as exc:  # a checksum that does not match, or a damaged file
+            raise file_error(self.shards[shard].path, f"cannot be read at frames {start}-{start + self.seq_len - 1} "
+                             f"(HDF5: {exc}), so it is damaged",
+                             fix=f"check the shard set with `savo prep --verify {self.data_dir}` and rebuild what it "
+                                 "names by running the same savo prep command again", cls=ShardError) from None
+        rgb_u8 = torch.from_numpy(rgb_np).permute(0, 3, 1, 2)
+        flow_f16 = torch.from_numpy(flow_np).permute(0, 3, 1, 2)
         rgb = torch.empty(rgb_u8.shape, dtype=torch.float32).copy_(rgb_u8).div_(255.0)
         flow = torch.empty(flow_f16.shape, dtype=torch.float32).copy_(flow_f16)
         if self.size != self.stored_size:
@@ -207,6 +223,18 @@ class ShardWindows(Dataset):
             rng = np.random.default_rng([self.seed, key])
             rgb, flow, K = augment_window(rgb, flow, K, self.augment, rng)
         return {"rgb": rgb.contiguous(), "flow": flow.contiguous(), "K": K}
+
+
+def _warn_unchecked(data_dir: Path, split: str, unchecked: List[Path], total: int) -> None:
+    """One SavoWarning for shards written without per-frame checksums (before savo wrote them)."""
+    import warnings
+
+    from savo.errors import SavoWarning
+
+    warnings.warn(f"{len(unchecked)} of the {total} {split} shards of {data_dir} (e.g. {unchecked[0].name}) carry no "
+                  "per-frame checksums, so a corrupted byte in them would be read as a wrong pixel; check them with "
+                  f"`savo prep --verify {data_dir}`, or re-prep with --overwrite to add the checksums.",
+                  SavoWarning, stacklevel=3)
 
 
 # ---------------------------------------------------------------------- geometry-keeping transforms
@@ -340,6 +368,21 @@ class WindowSampler(Sampler[int]):
 
     def __len__(self) -> int:
         return self.per_rank() - self.skip
+
+
+def served(loader: Iterable[Dict[str, torch.Tensor]]) -> Iterator[Dict[str, torch.Tensor]]:
+    """The batches of ``loader``; a SavoError raised in one of its worker processes (which torch re-raises
+    with the worker's traceback in the message) is raised again as its own one sentence."""
+    from savo.errors import SavoError
+
+    try:
+        yield from loader
+    except SavoError as exc:
+        text = str(exc)
+        if not text.startswith("Caught "):
+            raise
+        last = text.strip().splitlines()[-1]
+        raise type(exc)(last.split(": ", 1)[1] if ": " in last else last) from None
 
 
 def collate_windows(items: Sequence[Dict[str, torch.Tensor]]) -> Dict[str, torch.Tensor]:

@@ -79,8 +79,11 @@ def plane_sequence(frames: int, size: Tuple[int, int] = SIZE, seed: int = 0) -> 
 
 
 def write_shard_set(root: Path, shards: List[Tuple[str, int, int]], size: Tuple[int, int] = SIZE,
-                    fmt: int = FORMAT_VERSION) -> Path:
-    """Write a shard set: ``shards`` = [(split, frames, seed), ...]; returns ``root``."""
+                    fmt: int = FORMAT_VERSION, checksums: bool = True) -> Path:
+    """Write a shard set: ``shards`` = [(split, frames, seed), ...]; returns ``root``.
+
+    ``checksums``: frames with HDF5's fletcher32 checksums, as savo prep writes them (False: as it wrote them
+    before it added them)."""
     import h5py
 
     entries = []
@@ -91,8 +94,8 @@ def write_shard_set(root: Path, shards: List[Tuple[str, int, int]], size: Tuple[
         path.parent.mkdir(parents=True, exist_ok=True)
         w, h = size
         with h5py.File(path, "w") as f:
-            f.create_dataset("rgb", data=seq["rgb"], chunks=(1, h, w, 3))
-            f.create_dataset("flow", data=seq["flow"].astype(np.float16), chunks=(1, h, w, 2))
+            f.create_dataset("rgb", data=seq["rgb"], chunks=(1, h, w, 3), fletcher32=checksums)
+            f.create_dataset("flow", data=seq["flow"].astype(np.float16), chunks=(1, h, w, 2), fletcher32=checksums)
             f.create_dataset("K", data=seq["K"])
             f.create_dataset("frame_index", data=np.arange(frames, dtype=np.int32))
             f.create_dataset("timestamps", data=np.arange(frames) * 0.1)
