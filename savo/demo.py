@@ -190,9 +190,10 @@ def _synth(root: Path, layout: str, drives: int, frames: int, size, seed: int, l
 def _prep(plan: DemoPlan, data_root: Path, cache: Path, log) -> None:
     from savo.prep import PrepConfig, prep
 
+    # every drive of the synthetic tree is a training drive, also the ones named like KITTI's test scenes
     config = PrepConfig(data_root=data_root, layout="raw", out=cache, split="train", size=plan.size,
                         flow="farneback", window=plan.seq_len, val_fraction=0.25, seed=plan.seed,
-                        min_flow=0.5 if plan.size[0] >= 128 else 0.25)
+                        min_flow=0.5 if plan.size[0] >= 128 else 0.25, include_test_drives=True)
     log(str(prep(config)))
 
 

@@ -4,7 +4,9 @@ Conventions: a *drive* is a raw drive (``2011_09_26_drive_0001``) or an
 odometry sequence (``09``); a *stream* is one camera of it. Raw drives give
 ``image_02`` and ``image_03`` as two monocular streams; an odometry sequence
 gives the first of ``image_2``, ``image_0`` that exists. The validation share
-is drawn over drives, so both cameras of a drive land on the same side.
+is drawn over drives, so both cameras of a drive land on the same side. A
+train split leaves out the test drives (:mod:`savo.prep.heldout`) unless
+``include_test_drives``.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import Dict, List, Tuple
 
 from savo.errors import ConfigError, file_error
 from savo.prep.config import TEST_DRIVES_RAW, TEST_SEQUENCES_ODOMETRY, PrepConfig
+from savo.prep.heldout import EIGEN_REASON, eigen_test_scenes
 
 RAW_CAMERAS = ("image_02", "image_03")
 ODOMETRY_CAMERAS = ("image_2", "image_0")
@@ -93,9 +96,14 @@ def select_streams(config: PrepConfig) -> Selection:
         tests = set(TEST_DRIVES_RAW if config.layout == "raw" else TEST_SEQUENCES_ODOMETRY)
         excluded["test drive (odometry 09/10)"] = sorted(keep & tests)
         keep -= tests
+        if config.layout == "raw":
+            eigen = set(eigen_test_scenes())
+            excluded[EIGEN_REASON] = sorted(keep & eigen)
+            keep -= eigen
     if not keep:
         raise ConfigError(f"no drive under {root} is left after selection ({_why(excluded)}); "
-                          "widen --seqs/--drives or --exclude-scenes.")
+                          "widen --seqs/--drives or --exclude-scenes, or keep the test drives with "
+                          "--include-test-drives.")
 
     split_of = assign_splits(sorted(keep), config)
     chosen = [(s, split_of[drive_name(s)]) for s in streams if drive_name(s) in keep]

@@ -9,7 +9,8 @@ from savo.prep.config import parse_seqs, read_scene_list
 
 from prep_helpers import make_raw_tree, positions
 
-DRIVES = ["2011_09_26_drive_0001", "2011_09_26_drive_0002", "2011_09_26_drive_0005", "2011_09_26_drive_0009",
+# none of these is a scene of the Eigen depth test split (tests/prep/test_prep_heldout.py has those)
+DRIVES = ["2011_09_26_drive_0001", "2011_09_26_drive_0003", "2011_09_26_drive_0005", "2011_09_26_drive_0011",
           "2011_09_30_drive_0020", "2011_09_30_drive_0033"]
 
 
@@ -46,15 +47,15 @@ def test_validation_by_drive_and_test_drives_left_out(raw_root, tmp_path):
 
 def test_drive_patterns_and_scene_file(raw_root, tmp_path):
     scenes = tmp_path / "eigen.txt"
-    scenes.write_text("# Eigen-style lines\n2011_09_26/2011_09_26_drive_0002_sync 0000000069 l\n"
-                      "2011_09_26/2011_09_26_drive_0002_sync 0000000070 r\n\n")
-    assert read_scene_list(scenes) == ("2011_09_26_drive_0002",)
+    scenes.write_text("# Eigen-style lines\n2011_09_26/2011_09_26_drive_0003_sync 0000000069 l\n"
+                      "2011_09_26/2011_09_26_drive_0003_sync 0000000070 r\n\n")
+    assert read_scene_list(scenes) == ("2011_09_26_drive_0003",)
     s = prep(PrepConfig(data_root=raw_root, layout="raw", out=tmp_path / "o", size=(64, 20), val_fraction=0,
                         drive_patterns=("2011_09_26_*",), exclude_scenes=read_scene_list(scenes), workers=1,
                         min_flow=0.5), progress=False)
     assert set(_splits(tmp_path / "o")) == {"2011_09_26_drive_0001", "2011_09_26_drive_0005",
-                                            "2011_09_26_drive_0009"}
-    assert s.excluded["in --exclude-scenes"] == ["2011_09_26_drive_0002"]
+                                            "2011_09_26_drive_0011"}
+    assert s.excluded["in --exclude-scenes"] == ["2011_09_26_drive_0003"]
 
 
 def test_missing_calibration_names_the_file(raw_root, tmp_path):

@@ -53,8 +53,9 @@ def test_odometry_flow_agrees_with_exact_flow(tmp_path):
 def test_raw_stereo_drives_split_by_drive(tmp_path):
     root = tmp_path / "raw"
     synthesize(out=root, layout="raw", drives=3, frames=10, size=(128, 40), seed=1, stereo=True, progress=False)
+    # synthetic drive 2011_09_26_drive_0002 is named like an Eigen test scene: kept here on purpose
     s = prep(PrepConfig(data_root=root, layout="raw", out=tmp_path / "o", size=(64, 20), val_fraction=0.34,
-                        min_flow=0.0, workers=2), progress=False)
+                        min_flow=0.0, workers=2, include_test_drives=True), progress=False)
     assert s.drives == {"train": 2, "val": 1} and s.streams == 6
     side = {}
     for path in (tmp_path / "o" / "shards").rglob("*.h5"):
