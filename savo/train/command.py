@@ -25,7 +25,8 @@ from savo.errors import ConfigError, file_error
 #: config.json fields that say how a run is executed, not what it is: not compared.
 _RUNTIME_FIELDS = ("resume", "device", "workers", "out", "threads", "compile")
 #: What a run folder holds (trainer.py); ``--overwrite`` deletes these and nothing else.
-RUN_FILES = ("config.json", "metrics.csv", "loss_curves.png", "samples.png", "checkpoints", "tb")
+RUN_FILES = ("config.json", "config_history.json", "metrics.csv", "loss_curves.png", "samples.png", "checkpoints",
+             "tb")
 
 
 def run_train_command(*, data: Optional[Path] = None, ablation: Optional[str] = None,

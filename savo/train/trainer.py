@@ -4,8 +4,10 @@
 writes the run folder::
 
     <out>/config.json          the run description (savo.train.builders)
+    <out>/config_history.json  every description the run was trained with, in order (savo.train.history)
     <out>/metrics.csv          step, one column per loss term, val_* columns, lr
-    <out>/checkpoints/last.pt  every ckpt_every steps and at the end
+    <out>/checkpoints/last.pt  every ckpt_every steps and at the end (durable: the previous one stays until the
+                               new one is on disk)
     <out>/checkpoints/best.pt  lowest validation total without the adversarial term (:func:`selection_loss`;
                                the training total's when there is no val split)
     <out>/loss_curves.png, <out>/samples.png, <out>/tb/ (TensorBoard: see TrainConfig.tensorboard)
@@ -40,16 +42,16 @@ from typing import Any, Dict, Optional, Tuple
 import numpy as np
 import torch
 
-from savo.atomic import atomic_write_bytes
 from savo.errors import CheckpointError, ConfigError, SavoError, file_error
 from savo.prep.manifest import prep_record, read_manifest
 from savo.train import builders
 from savo.train.checkpoint import Keys, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from savo.train.config import TrainConfig
-from savo.train.data import Augment, ShardWindows, WindowSampler, available_splits, collate_windows
+from savo.train.data import Augment, ShardWindows, WindowSampler, available_splits, collate_windows, served
 from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_buffers,
                                     broadcast_module, broadcast_object, cleanup, mean_values, setup)
 from savo.train.ema import WeightAverage
+from savo.train.history import HISTORY, record_configuration
 from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
 from savo.train.system import LossWeights, StepOutput, compute_losses, critic_loss
 
@@ -210,11 +212,21 @@ class Trainer:
                     raise file_error(self.out, "already holds a training run",
                                      fix="pass --resume to continue it, --overwrite to start over, or choose "
                                          "another --out", cls=ConfigError)
+                self._remove_leftovers()
             except SavoError as exc:
                 problem = exc
         problem = broadcast_object(problem, self.ctx)  # every rank stops, not only the one that writes
         if problem is not None:
             raise problem
+
+    def _remove_leftovers(self) -> None:
+        """Delete the temporary files of checkpoints and configurations whose writer was killed before its rename."""
+        from savo.atomic import leftovers
+
+        finals = [self.ckpt_dir / "last.pt", self.ckpt_dir / "best.pt", self.out / "config.json",
+                  self.out / HISTORY]
+        for path in (p for final in finals for p in leftovers(final)):
+            path.unlink(missing_ok=True)
 
     def _open_data(self) -> None:
         """The training windows (this rank's share) and validation windows; errors here come before training."""
@@ -302,8 +314,9 @@ class Trainer:
         """Continue from ``checkpoints/last.pt`` when ``config.resume`` and it exists; True if it did.
 
         The checkpoint must be of this preset, image size and network options
-        (CheckpointError naming the option to pass otherwise). A run stopped
-        before its first checkpoint restarts from step 0.
+        (CheckpointError naming the option to pass otherwise). The best watched
+        loss so far is the one ``best.pt`` was saved with (it may be later than
+        last.pt). A run stopped before its first checkpoint restarts from step 0.
         """
         path = self.ckpt_dir / "last.pt"
         if not (self.config.resume and path.exists()):
@@ -311,6 +324,14 @@ class Trainer:
         data = load_checkpoint(path)
         self._check_compatible(path, data)
         self.load_state_dict(data)
+        best = self.ckpt_dir / "best.pt"
+        if best.exists():
+            try:
+                self.state.best = float(load_checkpoint(best)[Keys.LOOP]["best"])
+            except CheckpointError:
+                raise file_error(best, "is not a readable savo checkpoint, so the best validation loss so far is "
+                                 "unknown", fix="delete it to resume without it (the next better validation writes "
+                                 "it again)", cls=CheckpointError) from None
         self.first_step = self.state.step
         return True
 
@@ -440,7 +461,7 @@ class Trainer:
         broadcast_module(self.system, ctx)
         resumed = self._resumed_rng is not None
         if ctx.is_main:
-            atomic_write_bytes(self.out / "config.json", (json.dumps(self.description, indent=2) + "\n").encode())
+            record_configuration(self.out, self.description, self.state.step)  # config.json and its history
             self.metrics = MetricsLog(self.out / "metrics.csv", resume_step=self.state.step if resumed else None)
             self.metrics.flush()
             self.tb = TensorBoardLog(self.out / "tb", purge_step=self.state.step + 1 if resumed else None,
@@ -462,7 +483,7 @@ class Trainer:
             while self.state.step < self.total_steps:
                 epoch, done = divmod(self.state.step, self.steps_per_epoch)
                 self.sampler.set_epoch(epoch, skip=done * config.batch_size)
-                for batch in loader:
+                for batch in served(loader):
                     self.train_step(batch)
                     self._end_of_step()
                     step = self.state.step
