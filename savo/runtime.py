@@ -7,9 +7,13 @@ the same way: ``auto`` is CUDA when torch sees a GPU, else the CPU; ``cuda``
 without a GPU is a :class:`~savo.errors.ConfigError` before any work starts.
 
 ``savo train``, ``eval``, ``ablate`` and ``demo`` set their threads here
-(:func:`set_threads`, default all cores) before the first torch operation;
-0, a negative number or more than the machine's cores is a ConfigError naming
-``--threads``.
+(:func:`set_threads`) before the first torch operation; 0, a negative number
+or more than the machine's cores is a ConfigError naming ``--threads``.
+Without ``--threads`` the machine decides (:func:`resolve_threads`):
+OMP_NUM_THREADS, else MKL_NUM_THREADS (the variables torch itself reads), else
+SLURM_CPUS_PER_TASK, else every core, the last two shared among the processes
+torchrun starts on the machine (LOCAL_WORLD_SIZE); counts above the cores
+this process may use are capped at them.
 """
 
 from __future__ import annotations
@@ -52,15 +56,62 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def default_threads() -> int:
-    """All cores, shared among the processes torchrun starts on this machine (LOCAL_WORLD_SIZE)."""
+#: Environment variables that set the thread count, in the order they are honoured (module docstring).
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "SLURM_CPUS_PER_TASK")
+
+
+def _env_count(name: str) -> "int | None":
+    """The positive count an environment variable gives (OpenMP's ``4,2`` nesting: its first level), None when
+    unset or empty; ConfigError naming the variable when it is not a positive whole number."""
+    import os
+
+    from savo.errors import ConfigError
+
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return None
+    first = text.split(",")[0].strip()
+    if not first.isdigit() or int(first) < 1:
+        raise ConfigError(f"{name}={text!r} is not a positive whole number of threads; set it to e.g. 1, unset "
+                          "it, or pass --threads.")
+    return int(first)
+
+
+def _local_processes() -> int:
     import os
 
     try:
-        local = max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+        return max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
     except ValueError:
-        local = 1
-    return max(1, available_cores() // local)
+        return 1
+
+
+def resolve_threads(n=None) -> "tuple[int, str]":
+    """(thread count, what decided it) for ``--threads n`` (None: the machine, module docstring).
+
+    The source is ``--threads``, ``OMP_NUM_THREADS=4`` (or another variable, with ``, capped at the N cores
+    this process may use`` when it asks for more), or ``all N cores`` (``/ LOCAL_WORLD_SIZE=k`` under torchrun).
+    """
+    if n is not None:
+        return check_threads(n), "--threads"
+    cores, local = available_cores(), _local_processes()
+    shared = f" / LOCAL_WORLD_SIZE={local}" if local > 1 else ""
+    for name in THREAD_VARIABLES:
+        count = _env_count(name)
+        if count is None:
+            continue
+        source = f"{name}={count}"
+        if name == "SLURM_CPUS_PER_TASK":
+            count, source = max(1, count // local), source + shared
+        if count > cores:
+            count, source = cores, f"{source}, capped at the {cores} cores this process may use"
+        return count, source
+    return max(1, cores // local), f"all {cores} cores{shared}"
+
+
+def default_threads() -> int:
+    """The thread count without ``--threads`` (:func:`resolve_threads`)."""
+    return resolve_threads(None)[0]
 
 
 def check_threads(n) -> int:
@@ -79,7 +130,7 @@ def check_threads(n) -> int:
 
 
 def set_threads(n=None) -> int:
-    """Make torch use ``n`` threads (None: all cores, :func:`default_threads`); return the number set.
+    """Make torch use ``n`` threads (None: as the machine says, :func:`resolve_threads`); return the number set.
 
     Call it before the first torch operation of a command: ``torch.set_num_threads``
     (intra-op) applies at once; ``torch.set_num_interop_threads`` can be set only once
@@ -97,9 +148,16 @@ def set_threads(n=None) -> int:
     return n
 
 
-def thread_record() -> dict:
-    """What a run records about its threads: ``{"threads", "interop_threads", "cores"}``."""
+def thread_record(requested=None) -> dict:
+    """What a run records about its threads: ``{"threads", "threads_from", "interop_threads", "cores"}``.
+
+    ``threads_from`` says what decided torch's count: the source :func:`resolve_threads` gives for
+    ``requested`` (the run's ``--threads``) when torch runs that many, else ``torch.set_num_threads``
+    (the caller of the library set torch's threads itself).
+    """
     import torch
 
-    return {"threads": torch.get_num_threads(), "interop_threads": torch.get_num_interop_threads(),
-            "cores": available_cores()}
+    count, source = resolve_threads(requested)
+    threads = torch.get_num_threads()
+    return {"threads": threads, "threads_from": source if threads == count else "torch.set_num_threads",
+            "interop_threads": torch.get_num_interop_threads(), "cores": available_cores()}

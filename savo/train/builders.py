@@ -74,7 +74,7 @@ def run_description(config: TrainConfig, size: Sequence[int], prep: Dict[str, An
     cfg["resume"] = False  # an action of one invocation, not part of the run's configuration
     from savo.runtime import thread_record
 
-    runtime = {**thread_record(), "compile": bool(config.compile), "torch": torch.__version__}
+    runtime = {**thread_record(config.threads), "compile": bool(config.compile), "torch": torch.__version__}
     return {"savo_version": __version__, "config": cfg, "preset": dataclass_dict(get_preset(config.ablation)),
             "model_config": dataclass_dict(make_model_config(config, size)),
             "loss_weights": dataclass_dict(make_loss_weights(config)), "prep": dict(prep), "runtime": runtime}

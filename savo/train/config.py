@@ -76,7 +76,7 @@ class TrainConfig:
     amp: bool = True                    # mixed precision (CUDA only)
     skip_nonfinite: bool = False        # skip (and count) batches with a non-finite loss
     tensorboard: str = "auto"           # <out>/tb: auto (when tensorboard is installed) | on (required) | off
-    threads: Optional[int] = None       # torch CPU threads; None = all cores (savo.runtime.set_threads)
+    threads: Optional[int] = None       # torch CPU threads; None = as the machine says (savo.runtime.resolve_threads)
     compile: bool = False               # torch.compile the networks (docs/model.md "Cost")
     resume: bool = False
 

@@ -21,19 +21,30 @@ from savo.train.trainer import Trainer
 TINY = dict(batch_size=1, seq_len=3, width_mult=0.25, log_every=1)
 
 
-def test_threads_are_set_and_recorded_in_config_json(one_window, tmp_path):
+def test_threads_are_set_and_recorded_in_config_json(one_window, tmp_path, monkeypatch):
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "SLURM_CPUS_PER_TASK", "LOCAL_WORLD_SIZE"):
+        monkeypatch.delenv(name, raising=False)  # the machine says nothing: every core
     run_train_command(data=one_window, out=tmp_path / "run", ablation="sfmlearner", steps=1, threads=1,
                       progress=False, **TINY)
     assert torch.get_num_threads() == 1
     description = json.loads((tmp_path / "run" / "config.json").read_text())
     assert description["config"]["threads"] == 1 and description["config"]["compile"] is False
     assert description["runtime"]["threads"] == 1 and description["runtime"]["cores"] == available_cores()
+    assert description["runtime"]["threads_from"] == "--threads"
     assert description["runtime"]["compile"] is False and description["runtime"]["torch"] == torch.__version__
     # the default is every core
     run_train_command(data=one_window, out=tmp_path / "all", ablation="sfmlearner", steps=1, progress=False, **TINY)
     assert torch.get_num_threads() == available_cores()
     description = json.loads((tmp_path / "all" / "config.json").read_text())
     assert description["config"]["threads"] is None and description["runtime"]["threads"] == available_cores()
+    assert description["runtime"]["threads_from"] == f"all {available_cores()} cores"
+    # OMP_NUM_THREADS decides when --threads is not given, and config.json says so
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    run_train_command(data=one_window, out=tmp_path / "omp", ablation="sfmlearner", steps=1, progress=False, **TINY)
+    assert torch.get_num_threads() == 1
+    runtime = json.loads((tmp_path / "omp" / "config.json").read_text())["runtime"]
+    assert (runtime["threads"], runtime["threads_from"]) == (1, "OMP_NUM_THREADS=1")
+    monkeypatch.delenv("OMP_NUM_THREADS")
     # a thread count says how a run executes, not what it is: another one continues the same run
     note = run_train_command(data=one_window, out=tmp_path / "all", ablation="sfmlearner", steps=1, threads=1,
                              progress=False, **TINY)
