@@ -142,7 +142,8 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, m
 @click.option("--shard-frames", type=int, default=1000, show_default=True,
               help="Most frames per task and shard; longer streams are split.")
 @click.option("--include-test-drives", is_flag=True,
-              help="Keep raw 2011_09_30_drive_0033/0034 and odometry 09/10 in a train split.")
+              help="Keep the test drives in a train split: on raw, the 28 scenes of the Eigen depth test split "
+                   "and 2011_09_30_drive_0033/0034 (odometry 09/10); on odometry, 09 and 10.")
 @click.option("--val-fraction", type=float, default=0.1, show_default=True, help="Share of drives for validation.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the validation split.")
 @click.option("--skip-bad-frames", is_flag=True, help="Cut a run at an unreadable frame instead of failing.")
@@ -200,7 +201,8 @@ def prep(**opts):
 @click.option("--ckpt-every", type=int, default=None, help="Steps between checkpoints [default: 500].")
 @click.option("--workers", type=int, default=None, help="DataLoader workers per process [default: 0].")
 @click.option("--threads", type=int, default=None,
-              help="CPU threads of torch per process [default: all cores, shared among torchrun's processes].")
+              help="CPU threads of torch per process [default: OMP_NUM_THREADS, else SLURM_CPUS_PER_TASK, else "
+                   "all cores; shared among torchrun's processes].")
 @click.option("--compile", "compile", is_flag=True, default=None,
               help="torch.compile the networks (off by default; see docs/model.md for when it pays).")
 @click.option("--skip-nonfinite", is_flag=True, default=None,
@@ -245,12 +247,16 @@ def train(**opts):
 @click.option("--segment-lengths", default=None,
               help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-@click.option("--threads", type=int, default=None, help="CPU threads of torch [default: all cores].")
+@click.option("--threads", type=int, default=None,
+              help="CPU threads of torch [default: OMP_NUM_THREADS, else SLURM_CPUS_PER_TASK, else all cores].")
 @click.option("--batch", type=int, default=16, show_default=True,
               help="Frames per DispNet pass of a checkpoint's inference (results do not depend on it).")
 @click.option("--snippet-steps", type=click.Choice(["mean", "centre"]), default="mean", show_default=True,
               help="sfmlearner: each step the mean of every snippet's prediction of it, or only the snippet "
               "centred on its target (savo before 2026-12-24).")
+@click.option("--allow-train-overlap", is_flag=True,
+              help="Score frames of drives the checkpoint was trained on (refused by default); the results "
+                   "JSON records them.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path),
               help="Results folder [default: results/<run> for a run's checkpoint, else results].")
 def eval_(**opts):
@@ -354,7 +360,7 @@ def config():
               help="KITTI segment lengths in metres, e.g. 10,20,40 for short sequences [default: 100,...,800].")
 @click.option("--orb/--no-orb", default=True, show_default=True, help="Add the ORB baseline row.")
 @click.option("--threads", type=int, default=None,
-              help="CPU threads of torch [default: all cores].")
+              help="CPU threads of torch [default: OMP_NUM_THREADS, else SLURM_CPUS_PER_TASK, else all cores].")
 def ablate(**opts):
     """Train every preset with one budget and seed, and print the paper's two tables.
 
@@ -376,7 +382,7 @@ def ablate(**opts):
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--fresh", is_flag=True, help="Start over instead of reusing what --out holds.")
 @click.option("--threads", type=int, default=None,
-              help="CPU threads of torch [default: all cores].")
+              help="CPU threads of torch [default: OMP_NUM_THREADS, else SLURM_CPUS_PER_TASK, else all cores].")
 def demo(out, minutes, device, fresh, threads):
     """Render a synthetic KITTI, prep it, train, evaluate and report, on one machine.
 

@@ -2,8 +2,9 @@
 
 Submodules: :mod:`savo.eval.pose` (numpy trajectory metrics), :mod:`savo.eval.depth`
 (Eigen depth protocol), :mod:`savo.eval.orb` (ORB monocular VO), :mod:`savo.eval.run`
-(scoring and reports), :mod:`savo.eval.command` (the command and its defaults). Heavy
-modules are imported only when a command runs.
+(scoring and reports), :mod:`savo.eval.overlap` (no scoring of drives a run trained on),
+:mod:`savo.eval.command` (the command and its defaults). Heavy modules are imported only
+when a command runs.
 """
 
 from __future__ import annotations

@@ -11,6 +11,10 @@ sequence (uint16 PNG, depth × 256, 0 = none: what ``savo synth`` writes beside 
 images, or KITTI's annotated depth) from the folder beside the images or
 ``--depth-dir`` (``depth_<seq>.json``).
 
+A checkpoint is not scored on drives its run was trained or validated on
+(:mod:`savo.eval.overlap`) unless ``--allow-train-overlap``; the results JSON
+records the check (``train_overlap``).
+
 The first line printed names the tree and the checkpoint and why they were chosen.
 """
 
@@ -31,10 +35,12 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
                      depth_dir: Optional[Path] = None, align: str = "sim3", device: str = "auto",
                      out: "Path | str | None" = None, segment_lengths: "str | Sequence[float] | None" = None,
                      settings: Optional["Settings"] = None, threads: Optional[int] = None,
-                     batch: Optional[int] = None, snippet_steps: str = "mean", **_ignored) -> str:
+                     batch: Optional[int] = None, snippet_steps: str = "mean", allow_train_overlap: bool = False,
+                     **_ignored) -> str:
     """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths).
 
-    ``threads``: torch's CPU threads (None: all cores), set before anything else;
+    ``threads``: torch's CPU threads (None: as the machine says, savo.runtime.resolve_threads), set before
+    anything else; ``allow_train_overlap``: score drives the checkpoint was trained on (module docstring);
     ``batch``: frames per network pass of a checkpoint's inference (None: savo.eval.infer.DEFAULT_BATCH);
     ``snippet_steps``: how a snippet model's trajectory combines its snippets (savo.train.system.SNIPPET_STEPS).
     """
@@ -61,15 +67,15 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
                 raise ConfigError("--depth-dir goes with --depth --seq; the Eigen split (--split-file) is scored "
                                   "against LiDAR, so drop one of them.")
             return _depth_split(kitti_tree(settings, data_root, "raw", "savo eval --depth"), split_file, choice,
-                                out, device, batch)
+                                out, device, batch, allow_train_overlap)
         return _depth_dense(kitti_tree(settings, data_root, "odometry", "savo eval --depth"), seq, depth_dir,
-                            choice, out, device, batch)
+                            choice, out, device, batch, allow_train_overlap)
     if seq is None:
         raise ConfigError("savo eval needs --seq (the odometry sequence to score, e.g. 09); pass it.")
     if depth_dir is not None or split_file is not None:
         raise ConfigError("--split-file and --depth-dir go with --depth; add --depth or drop them.")
     return _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
-                 batch, snippet_steps)
+                 batch, snippet_steps, allow_train_overlap)
 
 
 def _speed(result) -> list:
@@ -82,8 +88,14 @@ def _speed(result) -> list:
                 f"({result['frames_per_s']:.1f} frames/s{batch}{threads})"]
 
 
+def _stream_drive(stream) -> str:
+    """The drive a stream of find_sequence belongs to (raw: its drive; odometry: the sequence)."""
+    return stream.drive or stream.sequence
+
+
 def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
-          batch, snippet_steps) -> str:
+          batch, snippet_steps, allow_train_overlap) -> str:
+    from savo.eval.overlap import check_overlap
     from savo.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.run import (evaluate_sequence, find_sequence, format_table, parse_lengths,
                                predictor_for)
@@ -101,13 +113,18 @@ def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, devic
     tree = kitti_tree(settings, data_root, "odometry", "savo eval")
     stream = find_sequence(tree.value, seq)
     out = Path(out) if out is not None else results_folder(choice)
+    overlap = (check_overlap(checkpoint, [_stream_drive(stream)], allow_train_overlap, f"sequence {stream.sequence}")
+               if checkpoint is not None else None)
     lines = [_where(tree, choice)]
-    result = evaluate_sequence(stream, predictor, name, out, align, lengths)
+    result = evaluate_sequence(stream, predictor, name, out, align, lengths,
+                               extra={"train_overlap": overlap.record()} if overlap else None)
     lines += [f"sequence {stream.sequence} ({stream.camera}, {result['frames']} frames, "
               f"{result['gt_length_m']:.1f} m), {align} alignment", "", format_table({name: result})]
     if result["kitti_note"]:
         lines += ["", f"note: {result['kitti_note']}."]
     lines += _speed(result)
+    if overlap is not None and overlap.note():
+        lines += ["", overlap.note()]
     lines += ["", f"wrote {out / (stream.sequence + '.json')}, {out / ('pred_' + stream.sequence + '.txt')}, "
                   f"{out / ('trajectory_' + stream.sequence + '.png')}"]
     return "\n".join(lines)
@@ -118,28 +135,41 @@ def _where(tree, choice) -> str:
     return f"{what}; {choice.note}." if choice is not None else f"{what}."
 
 
-def _depth_split(tree, split_file, choice, out: Path, device: str, batch: int) -> str:
+def _notes(overlap) -> list:
+    return ["", overlap.note()] if overlap.note() else []
+
+
+def _depth_split(tree, split_file, choice, out: Path, device: str, batch: int, allow_train_overlap: bool) -> str:
+    from savo.eval.depth import parse_split_file
+    from savo.eval.overlap import check_overlap
     from savo.eval.run import depth_predictor, format_depth_bands, format_depth_table, run_depth_eval
 
-    result = run_depth_eval(tree.value, split_file, depth_predictor(choice.path, device, batch), out)
+    drives = dict.fromkeys(entry.folder for entry in parse_split_file(split_file))
+    overlap = check_overlap(choice.path, drives, allow_train_overlap, f"the split file {split_file}")
+    result = run_depth_eval(tree.value, split_file, depth_predictor(choice.path, device, batch), out,
+                            extra={"train_overlap": overlap.record()})
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of {split_file}, {result['crop']} crop, median scaling",
                       "", format_depth_table(result, choice.path.name), "",
                       format_depth_bands(result, choice.path.name), *_speed({**result, "inference_batch": batch}),
-                      "", f"wrote {out / 'depth.json'}"])
+                      *_notes(overlap), "", f"wrote {out / 'depth.json'}"])
 
 
-def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, device: str, batch: int) -> str:
+def _depth_dense(tree, seq: str, depth_dir: Optional[Path], choice, out: Path, device: str, batch: int,
+                 allow_train_overlap: bool) -> str:
     from savo.eval.infer import evaluate_depth_on_stream
+    from savo.eval.overlap import check_overlap
     from savo.eval.run import find_sequence, format_depth_bands, format_depth_table, write_json
 
     stream = find_sequence(tree.value, seq)
+    overlap = check_overlap(choice.path, [_stream_drive(stream)], allow_train_overlap, f"sequence {stream.sequence}")
     result = evaluate_depth_on_stream(choice.path, stream, depth_dir=depth_dir, device=device, batch=batch)
     result["checkpoint"] = str(choice.path)
+    result["train_overlap"] = overlap.record()
     target = out / f"depth_{stream.sequence}.json"
     write_json(target, result)
     return "\n".join([_where(tree, choice),
                       f"depth, {result['images']} frames of sequence {stream.sequence} against the dense depth in "
                       f"{result['depth_dir']}, {result['crop']} crop, median scaling",
                       "", format_depth_table(result, choice.path.name), "", format_depth_bands(result, choice.path.name),
-                      *_speed(result), "", f"wrote {target}"])
+                      *_speed(result), *_notes(overlap), "", f"wrote {target}"])

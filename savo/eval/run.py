@@ -252,8 +252,10 @@ def plot_trajectories(path: Path, gt: Optional[np.ndarray], aligned: Mapping[str
 
 
 def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: "Path | str",
-                      align: str = "sim3", segment_lengths: Sequence[float] = KITTI_LENGTHS) -> Dict[str, object]:
-    """Predict, score and write ``<seq>.json``, ``pred_<seq>.txt``, ``trajectory_<seq>.png``; return the metrics."""
+                      align: str = "sim3", segment_lengths: Sequence[float] = KITTI_LENGTHS,
+                      extra: Optional[Mapping[str, object]] = None) -> Dict[str, object]:
+    """Predict, score and write ``<seq>.json``, ``pred_<seq>.txt``, ``trajectory_<seq>.png``; return the metrics
+    (with ``extra``'s entries, which the JSON records too)."""
     from savo.kitti import write_poses
 
     out = Path(out)
@@ -267,6 +269,7 @@ def evaluate_sequence(stream, predictor: TrajectoryPredictor, method: str, out: 
     result = {"sequence": stream.sequence, "method": method, "camera": stream.camera}
     result.update(score_trajectory(gt, pred, align, segment_lengths))
     result.update(info)
+    result.update(extra or {})
     seq = stream.sequence
     out.mkdir(parents=True, exist_ok=True)
     write_poses(out / f"pred_{seq}.txt", pred)
@@ -314,8 +317,10 @@ def format_depth_bands(result: Mapping[str, object], label: str = "depth") -> st
 
 
 def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_depth: DepthPredictor,
-                   out: "Path | str", crop: str = "garg") -> Dict[str, object]:
-    """Eigen depth protocol over a split file with ``predict_depth``; writes ``<out>/depth.json``.
+                   out: "Path | str", crop: str = "garg",
+                   extra: Optional[Mapping[str, object]] = None) -> Dict[str, object]:
+    """Eigen depth protocol over a split file with ``predict_depth``; writes ``<out>/depth.json`` (with ``extra``'s
+    entries).
 
     A predictor with a ``many(paths)`` method (savo's checkpoint predictor) is given the test
     frames in groups of its ``batch``; any other is called once per frame. The result adds
@@ -346,5 +351,6 @@ def run_depth_eval(data_root: "Path | str", split_file: "Path | str", predict_de
     result["by_depth"] = abs_rel_by_depth(gts, preds, crop=crop)
     result.update({"split_file": str(split_file), "crop": crop, "inference_frames": len(preds),
                    "inference_s": seconds, "frames_per_s": len(preds) / seconds if seconds > 0 else float("nan")})
+    result.update(extra or {})
     write_json(Path(out) / "depth.json", result)
     return result
