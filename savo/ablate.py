@@ -114,15 +114,19 @@ def check_budgets(steps: Optional[int], minutes: Optional[float]) -> None:
 
 
 def jobs_threads(jobs: int, threads: Optional[int]) -> Tuple[int, int]:
-    """(jobs, threads per job): threads default to the cores // jobs; ConfigError when they oversubscribe."""
-    from savo.runtime import available_cores, check_threads
+    """(jobs, threads per job): threads default to the machine's threads (:func:`savo.runtime.resolve_threads`)
+    // jobs; ConfigError when they oversubscribe the cores."""
+    from savo.runtime import available_cores, check_threads, default_threads
 
     if threads is not None:
         check_threads(threads)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"--jobs {jobs} is not a positive number of trainings at once; pass e.g. --jobs 2.")
     cores = available_cores()
-    per_job = threads if threads is not None else cores // jobs
+    if threads is None and default_threads() < jobs:
+        raise ConfigError(f"--jobs {jobs} needs at least {jobs} threads and this machine gives savo "
+                          f"{default_threads()} (OMP_NUM_THREADS or its cores); lower --jobs or raise the thread count.")
+    per_job = threads if threads is not None else default_threads() // jobs
     if per_job < 1 or jobs * per_job > cores:
         raise ConfigError(f"--jobs {jobs} with {per_job} thread{'s' if per_job != 1 else ''} each needs "
                           f"{jobs * max(per_job, 1)} cores and savo has {cores} here; lower --jobs or --threads.")
@@ -457,7 +461,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
                        jobs: int = 1, threads: Optional[int] = None, command_line: Optional[str] = None) -> str:
     """Body of ``savo ablate``: train, evaluate, write the outputs and return the tables (module docstring).
 
-    ``jobs`` trainings run at once, each with ``threads`` torch threads (None: the cores // jobs).
+    ``jobs`` trainings run at once, each with ``threads`` torch threads (None: the machine's threads // jobs).
     ``command_line`` is recorded in ablation.json as given.
     """
     from savo.runtime import set_threads
