@@ -1,5 +1,10 @@
 """The camera's drive along the route: speed, lane, and a car's attitude on the terrain, at 10 Hz.
 
+Frame rates of ``m`` × 10 Hz (``subframes`` m) sample the same drive at ``m``
+frames per 10 Hz frame: every m-th frame is the 10 Hz drive's, exactly, and the
+frames between are interpolated along the driver model's 100 Hz steps (speed,
+arc length, acceleration) and between 10 Hz frames (the body's roll).
+
 Conventions: poses are ``T_w_c`` (camera-to-world, 4x4 float64) in KITTI
 camera axes (x right, y down, z forward); the world frame is that of
 :mod:`savo.synth.world` (x east, y north, z up). The car follows the route
@@ -136,8 +141,22 @@ def _stops(rng: np.random.Generator, rng_traffic: np.random.Generator, net: Road
     return sorted(stops)
 
 
-def plan_motion(seed: tuple, net: RoadNet, lanes: Lanes, frames: int):
-    """Route arc length s, speed v along the car's own path and longitudinal acceleration a of the frames.
+def resample(values: np.ndarray, num: int, den: int, count: int) -> np.ndarray:
+    """Rows ``j · num / den`` (j < ``count``) of ``values``: row i exactly where the position is a whole i,
+    else linear between its two neighbours (NaN where one of them is)."""
+    j = np.arange(count) * num
+    i0, r = j // den, j % den
+    out = np.array(values[i0], dtype=np.float64)
+    part = r > 0
+    if part.any():
+        w = (r[part] / den).reshape(-1, *([1] * (values.ndim - 1)))
+        out[part] = values[i0[part]] + w * (values[i0[part] + 1] - values[i0[part]])
+    return out
+
+
+def plan_motion(seed: tuple, net: RoadNet, lanes: Lanes, frames: int, subframes: int = 1):
+    """Route arc length s, speed v along the car's own path and longitudinal acceleration a of the frames
+    (``frames`` at 10 Hz; with ``subframes`` m, the ``(frames − 1)·m + 1`` frames at m × 10 Hz).
 
     A driver model at 100 Hz: the wanted speed is the street's cruising speed (varied by +-10 % over
     tens of seconds), never above the bends' limit where the car will be ``LOOKAHEAD`` s later, and
@@ -159,11 +178,11 @@ def plan_motion(seed: tuple, net: RoadNet, lanes: Lanes, frames: int):
     v = float(min(rng.uniform(4.0, 10.0), np.interp(s, grid, cap)))
     dt = 1.0 / RATE_HZ / SUBSTEPS
     hold = 0.0
-    out = np.empty((frames, 3))
+    trace = np.empty(((frames - 1) * SUBSTEPS + 1, 3))   # the state before every 100 Hz step
     time = 0.0
     for k in range(frames):
-        out[k] = s, v, a
-        for _ in range(SUBSTEPS if k < frames - 1 else 0):
+        for step in range(SUBSTEPS if k < frames - 1 else 0):
+            trace[k * SUBSTEPS + step] = s, v, a
             time += dt
             if hold > 0:                                   # standing still: exactly the same pose
                 hold -= dt
@@ -184,6 +203,8 @@ def plan_motion(seed: tuple, net: RoadNet, lanes: Lanes, frames: int):
             a = float(np.clip(a, -A_MAX, a_max))
             v = max(v + a * dt, 0.0)
             s += v * dt / float(np.interp(s, fine, stretch))
+    trace[-1] = s, v, a
+    out = resample(trace, SUBSTEPS, subframes, (frames - 1) * subframes + 1)
     return out[:, 0], out[:, 1], out[:, 2]
 
 
@@ -198,15 +219,16 @@ class Bounce:
     def draw(rng: np.random.Generator) -> "Bounce":
         return Bounce(rng.uniform(1.0, 2.2, 4), rng.uniform(0, 2 * np.pi, 4))
 
-    def at(self, k: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(height offset m, pitch rad) at frames k with speeds v."""
-        w = np.sin(2 * np.pi * self.freq * (np.asarray(k)[:, None] / RATE_HZ) + self.phase)
+    def at(self, k: np.ndarray, v: np.ndarray, rate: float = RATE_HZ) -> tuple[np.ndarray, np.ndarray]:
+        """(height offset m, pitch rad) at frames k (at ``rate`` Hz) with speeds v."""
+        w = np.sin(2 * np.pi * self.freq * (np.asarray(k)[:, None] / rate) + self.phase)
         return BOUNCE * v * 0.5 * (w[:, 0] + w[:, 1]), BOUNCE_PITCH * v * 0.5 * (w[:, 2] + w[:, 3])
 
 
 def camera_poses(net: RoadNet, terrain: Terrain, lanes: Lanes, s: np.ndarray, v: np.ndarray,
-                 a: np.ndarray, bounce: Bounce | None = None) -> np.ndarray:
-    """``T_w_c`` of the frames at route arc lengths s with speeds v and accelerations a."""
+                 a: np.ndarray, bounce: Bounce | None = None, subframes: int = 1) -> np.ndarray:
+    """``T_w_c`` of the frames (at ``subframes`` × 10 Hz) at route arc lengths s with speeds v and
+    accelerations a."""
     d, dd = lanes.offset(s)
     centre, h = net.route_point(s, np.zeros_like(s))
     left_c = np.stack([-np.sin(h), np.cos(h)], 1)
@@ -220,13 +242,16 @@ def camera_poses(net: RoadNet, terrain: Terrain, lanes: Lanes, s: np.ndarray, v:
     up /= np.linalg.norm(up, axis=1, keepdims=True)
     fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
     lft = np.cross(up, fwd)
-    lift, nod = bounce.at(np.arange(len(s)), v) if bounce is not None else (0.0, 0.0)
+    lift, nod = bounce.at(np.arange(len(s)), v, RATE_HZ * subframes) if bounce is not None else (0.0, 0.0)
     beta = PITCH_PER_ACC * a + nod                               # nose up when accelerating
-    lateral = v ** 2 * kappa / np.maximum(1 - kappa * d, 0.3)
-    gamma = np.zeros(len(s))                                     # lean out of the bend, with the body's lag
+    lateral = (v ** 2 * kappa / np.maximum(1 - kappa * d, 0.3))[::subframes]
+    base_v = v[::subframes]
+    gamma = np.zeros(len(base_v))                                # lean out of the bend, with the body's lag
     keep = 1.0 - np.exp(-1.0 / (RATE_HZ * ROLL_LAG))
-    for k in range(1, len(s)):                                   # frozen while the car stands still
-        gamma[k] = gamma[k - 1] + (-ROLL_PER_ACC * lateral[k] - gamma[k - 1]) * keep * (v[k] > 0)
+    for k in range(1, len(base_v)):                              # frozen while the car stands still
+        gamma[k] = gamma[k - 1] + (-ROLL_PER_ACC * lateral[k] - gamma[k - 1]) * keep * (base_v[k] > 0)
+    if subframes > 1:                                            # the 10 Hz frames' roll, interpolated between
+        gamma = resample(gamma, 1, subframes, len(s))
     f2 = np.cos(beta)[:, None] * fwd + np.sin(beta)[:, None] * up
     u1 = -np.sin(beta)[:, None] * fwd + np.cos(beta)[:, None] * up
     u2 = np.cos(gamma)[:, None] * u1 + np.sin(gamma)[:, None] * lft

@@ -36,7 +36,8 @@ from savo import kitti
 from savo.atomic import atomic_write_text
 from savo.errors import ConfigError, file_error
 from savo.synth import calib
-from savo.synth.drive import Drive, make_drive, render_frame
+from savo.synth.drive import Drive, make_drive, render_frame, subframes_of
+from savo.synth.path import RATE_HZ
 from savo.synth.sensors import OXTS_DATAFORMAT, oxts_packets, scan
 
 COARSE_TEXTURE = 0.3            # m: paving stones, window frames, groups of brick courses
@@ -92,10 +93,10 @@ def _depth_png(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(depth.astype(np.float64) * 256.0), 0, 65535).astype(np.uint16)
 
 
-def _frame_times(seed: int, drive: int, n: int) -> np.ndarray:
-    """POSIX seconds of the frames: 10 Hz with sub-millisecond seeded jitter, drives 10 min apart."""
+def _frame_times(seed: int, drive: int, n: int, fps: float) -> np.ndarray:
+    """POSIX seconds of the frames: ``fps`` Hz with sub-millisecond seeded jitter, drives 10 min apart."""
     jitter = np.random.default_rng([seed, drive, 4]).uniform(-3e-4, 3e-4, n)
-    return _START_POSIX + 600.0 * drive + 25.0 + np.arange(n) * 0.1 + jitter
+    return _START_POSIX + 600.0 * drive + 25.0 + np.arange(n) * (1.0 / fps) + jitter
 
 
 def _render_chunk(d: Drive, cams: tuple[int, ...], indices: list[int]) -> list[dict]:
@@ -127,7 +128,8 @@ def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], masks: bool, ba
     for f in (*folders.values(), tmp / "depth_02" / "data", tmp / "oxts" / "data", tmp / "velodyne_points" / "data",
               *extra):
         f.mkdir(parents=True)
-    times = _frame_times(d.seed, d.drive, n)
+    fps = frame_rate(d)
+    times = _frame_times(d.seed, d.drive, n, fps)
     for i, views in _render_all(d, cams, bar, pool):
         name = f"{i:010d}"
         for c, (rgb, _, _) in views.items():
@@ -137,7 +139,7 @@ def _write_raw_drive(tmp: Path, d: Drive, cams: tuple[int, ...], masks: bool, ba
         if masks:
             kitti.write_png(tmp / "moving_02" / "data" / f"{name}.png", _mask_png(moving2))
         kitti.write_velodyne(tmp / "velodyne_points" / "data" / f"{name}.bin", scan(depth2, rgb2, d.size))
-    for i, packet in enumerate(oxts_packets(d.T_w_c2, d.size, d.seed, d.drive)):
+    for i, packet in enumerate(oxts_packets(d.T_w_c2, d.size, d.seed, d.drive, rate_hz=fps)):
         kitti.write_oxts(tmp / "oxts" / "data" / f"{i:010d}.txt", packet)
     atomic_write_text(tmp / "oxts" / "dataformat.txt", OXTS_DATAFORMAT)
     for sub in [f"image_0{c}" for c in cams] + ["depth_02", "oxts", "velodyne_points"] + (["moving_02"] if masks else []):
@@ -155,13 +157,21 @@ def _write_odometry_sequence(tmp: Path, d: Drive, cams: tuple[int, ...], masks: 
         if masks:
             kitti.write_png(tmp / "moving_2" / f"{i:06d}.png", _mask_png(views[2][2]))
     kitti.write_odometry_calib(tmp / "calib.txt", calib.odometry_calib(d.size))
-    kitti.write_times(tmp / "times.txt", np.arange(len(d.T_w_c2)) * 0.1)
+    kitti.write_times(tmp / "times.txt", np.arange(len(d.T_w_c2)) * (1.0 / frame_rate(d)))
+
+
+def frame_rate(d: Drive) -> float:
+    """Frames per second of a drive."""
+    return RATE_HZ * d.subframes
 
 
 def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, size=(1242, 375), seed: int = 0,
                stereo: bool = False, overwrite: bool = False, progress: bool = True,
-               workers: int = 1, masks: bool = False) -> SynthSummary:
+               workers: int = 1, masks: bool = False, fps: float = 10.0) -> SynthSummary:
     """Render ``drives`` drives of ``frames`` frames at ``size`` = (W, H) and write them under ``out``.
+
+    ``fps`` (a multiple of 10) samples the same drives that often: at 30 fps, frames 0, 3, 6, … are the
+    10 fps frames 0, 1, 2, … (savo.synth.drive); times and OXTS follow the rate.
 
     ``workers`` > 1 renders frames in that many processes (files are still written in order,
     so the bytes do not depend on it). ``masks`` also writes the moving-object mask of every
@@ -174,6 +184,7 @@ def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, siz
 
     out = Path(out)
     W, H = _check(out, layout, drives, frames, size, overwrite)
+    subframes_of(fps)
     if workers < 1:
         raise ConfigError(f"--workers {workers} is not a number of processes; give 1 or more.")
     if out.is_dir() and overwrite:
@@ -192,7 +203,7 @@ def synthesize(out, layout: str = "raw", drives: int = 1, frames: int = 100, siz
             kitti.write_velo_to_cam(date_dir / "calib_velo_to_cam.txt", calib.T_cam0_velo())
             kitti.write_imu_to_velo(date_dir / "calib_imu_to_velo.txt", calib.T_velo_imu())
         for k in range(drives):
-            d = make_drive(seed, k, frames, (W, H))
+            d = make_drive(seed, k, frames, (W, H), fps)
             if layout == "raw":
                 name = f"{RAW_DATE}_drive_{k + 1:04d}_sync"
                 final = out / RAW_DATE / name
