@@ -88,7 +88,9 @@ def _settings():
 @click.option("--layout", type=click.Choice(["raw", "odometry"]), default="raw", show_default=True,
               help="KITTI layout to write.")
 @click.option("--drives", type=int, default=1, show_default=True, help="Number of drives / sequences.")
-@click.option("--frames", type=int, default=100, show_default=True, help="Frames per drive (10 Hz).")
+@click.option("--frames", type=int, default=100, show_default=True, help="Frames per drive (at --fps).")
+@click.option("--fps", type=float, default=10.0, show_default=True,
+              help="Frame rate, a multiple of 10: at 30, frames 0, 3, 6, ... are the 10 fps drive's frames.")
 @_size_option("1242x375", "Image size WxH.")
 @click.option("--seed", type=int, default=0, show_default=True, help="World seed; same seed, same bytes.")
 @click.option("--stereo", is_flag=True, help="Also render the right camera (image_03 / image_3).")
@@ -98,7 +100,7 @@ def _settings():
 @click.option("--masks", is_flag=True,
               help="Also write a mask of the independently moving cars beside each depth map "
                    "(moving_02/ or moving_2/, 255 = moving).")
-def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, masks):
+def synth(out, layout, drives, frames, fps, size, seed, stereo, overwrite, workers, masks):
     """Render a synthetic street world in a real KITTI layout, with exact ground truth.
 
     \b
@@ -110,18 +112,34 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, m
     from savo.synth import synthesize
 
     summary = synthesize(out=out, layout=layout, drives=drives, frames=frames, size=size,
-                         seed=seed, stereo=stereo, overwrite=overwrite, workers=workers, masks=masks)
+                         seed=seed, stereo=stereo, overwrite=overwrite, workers=workers, masks=masks, fps=fps)
     click.echo(str(summary))
 
 
 # --------------------------------------------------------------------------- prep
 @cli.command()
-@click.option("--data-root", type=click.Path(file_okay=False, path_type=Path),
+@click.option("--data-root", type=click.Path(path_type=Path),
               help="Root of a KITTI raw or odometry tree (or savo synth output) [default: the configured raw "
-                   "tree, else odometry; see savo config].")
-@click.option("--layout", type=click.Choice(["raw", "odometry"]), help="Layout of --data-root [default: detected].")
+                   "tree, else odometry; see savo config]; with --layout frames/video your own footage.")
+@click.option("--layout", type=click.Choice(["raw", "odometry", "frames", "video"]),
+              help="Layout of --data-root: a KITTI tree [default: detected], or your own footage: frames (a folder "
+                   "of frames, or of such folders), video (a video file or a folder of videos).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path),
-              help="Output folder [default: cache/kitti (raw) or cache/kitti_odometry; _test added for --split test].")
+              help="Output folder [default: cache/kitti (raw) or cache/kitti_odometry; _test added for --split test; "
+                   "cache/<name> for frames/video].")
+@click.option("--intrinsics", type=click.Path(dir_okay=False, path_type=Path),
+              help="frames/video: the camera's calibration: OpenCV YAML/XML/JSON (camera_matrix, "
+                   "distortion_coefficients), a KITTI calib.txt, or the 9 numbers of K.")
+@click.option("--fx", type=float, default=None, help="frames/video: focal length x in pixels (with --fy --cx --cy).")
+@click.option("--fy", type=float, default=None, help="frames/video: focal length y in pixels.")
+@click.option("--cx", type=float, default=None, help="frames/video: principal point x in pixels.")
+@click.option("--cy", type=float, default=None, help="frames/video: principal point y in pixels.")
+@click.option("--guess-intrinsics", type=float, default=None, metavar="FOV_DEG",
+              help="frames/video without a calibration: assume this horizontal field of view in degrees "
+                   "(principal point at the centre, no distortion), accepting the error.")
+@click.option("--fps-stride", type=int, default=None, help="frames/video: keep every Nth frame (e.g. 3 for 30 fps).")
+@click.option("--target-fps", type=float, default=None,
+              help="video: keep the frames that bring it nearest this rate (e.g. 10, KITTI's).")
 @click.option("--split", type=click.Choice(["train", "test"]), default="train", show_default=True,
               help="train drops static frames and sets aside validation drives; test keeps every frame.")
 @click.option("--seqs", default=None, help="Sequences: 00-08, 09,10 or names.")
@@ -155,7 +173,7 @@ def synth(out, layout, drives, frames, size, seed, stereo, overwrite, workers, m
               help="Re-read every shard of this prep output and check it.")
 @click.option("--list-flows", is_flag=True, help="List the installed flow backends.")
 def prep(**opts):
-    """Turn a KITTI tree into HDF5 shards of frames, optical flow and intrinsics.
+    """Turn a KITTI tree, or your own frames or video, into HDF5 shards of frames, optical flow and intrinsics.
 
     \b
     Examples:
@@ -163,6 +181,8 @@ def prep(**opts):
       savo prep --data-root ~/kitti/raw --layout raw --out cache/kitti --flow farneback
       savo prep --data-root ~/kitti/odometry --layout odometry --split test --seqs 09,10 --out cache/odo_test
       savo prep --data-root ~/kitti/raw --layout raw --out cache/big --backend dask --scheduler tcp://head:8786
+      savo prep --data-root my_drive.mp4 --layout video --intrinsics calib.yaml --target-fps 10
+      savo prep --data-root my_frames/ --layout frames --intrinsics K.txt --fps-stride 3
       savo prep --verify cache/kitti
       savo prep --list-flows
     """

@@ -2,7 +2,9 @@
 
 Without --data-root, --layout or --out the defaults of :mod:`savo.defaults` apply
 (the configured KITTI tree, its detected layout, ``cache/kitti``); the first line
-printed says which tree, layout and output folder were used.
+printed says which tree, layout and output folder were used. Own footage
+(``--layout frames`` or ``video``) needs --data-root; its --out defaults to
+``cache/<name of the folder or video>``.
 """
 
 from __future__ import annotations
@@ -36,10 +38,14 @@ def run_prep_command(*, data_root: Optional[Path] = None, layout: Optional[str] 
         return str(verify(verify_dir))
     from savo.defaults import prep_inputs
     from savo.prep.pipeline import prep
+    from savo.prep.sources import OWN_LAYOUTS
     from savo.settings import load_settings
 
-    chosen = prep_inputs(settings if settings is not None else load_settings(), data_root, layout, out,
-                         split=options.get("split") or "train")
+    if layout in OWN_LAYOUTS:
+        chosen = own_inputs(data_root, layout, out)
+    else:
+        chosen = prep_inputs(settings if settings is not None else load_settings(), data_root, layout, out,
+                             split=options.get("split") or "train")
     config = PrepConfig(data_root=chosen.data_root, layout=chosen.layout, out=chosen.out, seqs=parse_seqs(seqs),
                         drive_patterns=tuple(drive_patterns),
                         exclude_scenes=read_scene_list(exclude_scenes) if exclude_scenes else (),
@@ -48,3 +54,18 @@ def run_prep_command(*, data_root: Optional[Path] = None, layout: Optional[str] 
                         **({"min_flow": min_flow} if min_flow is not None else {}),
                         **{k: v for k, v in options.items() if v is not None})
     return chosen.note + "\n" + str(prep(config, progress=progress))
+
+
+def own_inputs(data_root: Optional[Path], layout: str, out: Optional[Path]):
+    """--data-root (required) and --out (default ``cache/<name>``) of own footage, with the line saying so."""
+    from savo.defaults import PrepInputs
+    from savo.errors import ConfigError
+
+    if data_root is None:
+        what = "a video file or a folder of videos" if layout == "video" else "a folder of frames (or of such folders)"
+        raise ConfigError(f"--layout {layout} needs --data-root: {what}.")
+    name = Path(data_root).stem if Path(data_root).is_file() else Path(data_root).name
+    target = Path(out) if out is not None else Path("cache") / name
+    note = (f"{layout} {data_root} (--layout {layout}), writing {target}"
+            f"{'' if out is not None else ' (the default --out)'}.")
+    return PrepInputs(Path(data_root), layout, target, note)

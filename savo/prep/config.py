@@ -20,12 +20,16 @@ TEST_DRIVES_RAW = ("2011_09_30_drive_0033", "2011_09_30_drive_0034")
 #: Odometry sequences used for pose evaluation: left out of training by default.
 TEST_SEQUENCES_ODOMETRY = ("09", "10")
 
+#: Layouts of --data-root: KITTI trees, and your own footage (savo.prep.sources).
+LAYOUTS = ("raw", "odometry", "frames", "video")
 #: How the tasks run (savo.prep.parallel).
 BACKENDS = ("auto", "fork", "loky", "dask")
 #: Fields that say how the work is run, not what is written: not recorded.
 _RUNTIME = ("out", "workers", "backend", "scheduler", "overwrite")
 #: Fields that are recorded in the manifest but do not change any shard byte.
 _UNHASHED = ("skip_bad_frames",)
+#: Options of your own footage (``--layout frames`` or ``video``); not recorded for KITTI trees.
+OWN_FIELDS = ("intrinsics", "fx", "fy", "cx", "cy", "guess_intrinsics", "fps_stride", "target_fps")
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,10 @@ class PrepConfig:
     Sizes are (W, H) pixels of the stored frames; ``min_flow`` is the median
     flow magnitude in stored pixels below which a train/val frame counts as
     static; ``window`` is the shortest run written on the train/val splits.
+    Layouts ``frames`` and ``video`` (your own footage, savo.prep.sources) take
+    the camera from ``intrinsics`` (a file), ``fx fy cx cy`` or ``guess_intrinsics``
+    (a horizontal field of view, degrees) and keep every ``fps_stride``-th frame
+    (or the stride that brings each video to ``target_fps``).
     """
 
     data_root: Path
@@ -59,10 +67,19 @@ class PrepConfig:
     backend: str = "auto"
     scheduler: Optional[str] = None
     overwrite: bool = False
+    intrinsics: Optional[Path] = None
+    fx: Optional[float] = None
+    fy: Optional[float] = None
+    cx: Optional[float] = None
+    cy: Optional[float] = None
+    guess_intrinsics: Optional[float] = None
+    fps_stride: Optional[int] = None
+    target_fps: Optional[float] = None
 
     def __post_init__(self) -> None:
-        if self.layout not in ("raw", "odometry"):
-            raise ConfigError(f"--layout must be raw or odometry, not {self.layout!r}.")
+        if self.layout not in LAYOUTS:
+            raise ConfigError(f"--layout must be raw, odometry, frames or video, not {self.layout!r}.")
+        _check_own_options(self)
         if self.split not in ("train", "test"):
             raise ConfigError(f"--split must be train or test, not {self.split!r}.")
         if not 0.0 <= self.val_fraction < 1.0:
@@ -96,9 +113,46 @@ class PrepConfig:
         rec["drive_patterns"] = list(self.drive_patterns)
         rec["exclude_scenes"] = sorted(self.exclude_scenes)
         rec["flow_params"] = dict(sorted(flow_params.items()))
+        if self.layout in ("raw", "odometry"):
+            for key in OWN_FIELDS:
+                rec.pop(key)
+        elif self.intrinsics is not None:
+            rec["intrinsics"] = str(Path(self.intrinsics).resolve())
         if self.split == "test":  # a test split keeps every frame: these do not apply
             rec.update(min_flow=None, window=None, val_fraction=None)
         return rec
+
+
+def _check_own_options(config: PrepConfig) -> None:
+    """ConfigError for options of own footage that do not fit together (or are given for a KITTI tree)."""
+    from savo.calibration import HOW_TO_CALIBRATE
+
+    values = [config.fx, config.fy, config.cx, config.cy]
+    given = [f"--{k.replace('_', '-')}" for k in OWN_FIELDS if getattr(config, k) is not None]
+    if config.layout in ("raw", "odometry"):
+        if given:
+            raise ConfigError(f"{', '.join(given)} appl{'y' if len(given) > 1 else 'ies'} to --layout frames or "
+                              f"video; a KITTI {config.layout} tree brings its own calibration and frame rate.")
+        return
+    if config.camera is not None:
+        raise ConfigError(f"--camera applies to KITTI trees; --layout {config.layout} reads one camera.")
+    ways = (config.intrinsics is not None) + any(v is not None for v in values) + (config.guess_intrinsics is not None)
+    if ways == 0:
+        raise ConfigError(f"--layout {config.layout} needs the camera's intrinsics, since savo learns depth and "
+                          "motion by warping frames through them and a wrong K bends both; "
+                          f"{HOW_TO_CALIBRATE}, or accept the error of a stated horizontal field of view with "
+                          "--guess-intrinsics DEGREES.")
+    if ways > 1:
+        raise ConfigError("give the camera one way: --intrinsics FILE, --fx --fy --cx --cy, or --guess-intrinsics.")
+    if any(v is not None for v in values) and None in values:
+        missing = [n for n, v in zip(("--fx", "--fy", "--cx", "--cy"), values) if v is None]
+        raise ConfigError(f"--fx --fy --cx --cy go together; {', '.join(missing)} missing (pixels of the frames).")
+    if config.fps_stride is not None and config.target_fps is not None:
+        raise ConfigError("give --fps-stride N or --target-fps F, not both.")
+    if config.fps_stride is not None and config.fps_stride < 1:
+        raise ConfigError(f"--fps-stride {config.fps_stride} is below 1; use e.g. 3 to keep every third frame.")
+    if config.target_fps is not None and not config.target_fps > 0:
+        raise ConfigError(f"--target-fps {config.target_fps} is not a frame rate; use e.g. 10 (KITTI's).")
 
 
 def config_hash(record: Dict[str, Any]) -> str:

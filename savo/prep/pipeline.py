@@ -81,21 +81,24 @@ def _stream_info(stream):
 
 def plan_tasks(config: PrepConfig, selection) -> List[Task]:
     """Split every selected stream into tasks of at most ``shard_frames`` frames (near-equal parts)."""
-    from savo.prep.frames import scale_intrinsics
+    from savo.prep.frames import ImageFiles, scale_intrinsics
+    from savo.prep.sources import OwnStream
 
     tasks = []
     out = Path(config.out)
     for stream, split in selection.streams:
-        K, orig, times, poses = _stream_info(stream)
-        n = len(stream.image_paths)
+        own = isinstance(stream, OwnStream)
+        K, orig, times, poses = stream.info() if own else _stream_info(stream)
+        n = len(stream.frame_numbers)
         parts = -(-n // config.shard_frames)
         bounds = np.linspace(0, n, parts + 1).round().astype(int)
-        source = os.path.relpath(Path(stream.image_paths[0]).parent, stream.root)
+        source = stream.record()["path"] if own else os.path.relpath(Path(stream.image_paths[0]).parent, stream.root)
         for a, b in zip(bounds[:-1], bounds[1:]):
             tasks.append(Task(
                 task_id=f"{split}/{stream.sequence}_{stream.camera}_{stream.frame_numbers[a]:06d}",
                 split=split, sequence=stream.sequence, camera=stream.camera, source=source,
-                image_paths=tuple(stream.image_paths[a:b]), frame_numbers=tuple(stream.frame_numbers[a:b]),
+                frames=stream.frames(a, b) if own else ImageFiles(tuple(stream.image_paths[a:b])),
+                frame_numbers=tuple(stream.frame_numbers[a:b]),
                 timestamps=times[a:b], poses=None if poses is None else poses[a:b],
                 K=scale_intrinsics(K, orig, config.size), orig_size=orig, shard_dir=out / "shards" / split))
     return tasks
@@ -198,10 +201,10 @@ def _prep(config: PrepConfig, runner: TaskRunner, backend, distributed, progress
 
     from savo.prep.select import drive_name, select_streams
 
-    record = config.record(backend.params)
-    chash = config_hash(record)
     try:
         selection = select_streams(config)
+        record = {**config.record(backend.params), **selection.record}  # own footage: its camera and sources
+        chash = config_hash(record)
         tasks = plan_tasks(config, selection)
         out, manifest, pending = _start_output(config, record, chash, tasks)
     finally:
@@ -214,7 +217,7 @@ def _prep(config: PrepConfig, runner: TaskRunner, backend, distributed, progress
                          single_thread=runner.separate_processes)
     by_id = {t.task_id: t for t in pending}
     processed = 0
-    with tqdm(total=sum(len(t.image_paths) for t in pending), unit="frame", desc="prep",
+    with tqdm(total=sum(len(t.frames) for t in pending), unit="frame", desc="prep",
               disable=not progress) as bar:
         try:
             for result in runner.run(pending, opts, distributed):

@@ -1,5 +1,9 @@
 """Scanning and selection: which streams (one camera of a drive) go to which split.
 
+Own footage (layouts ``frames`` and ``video``, savo.prep.sources): each sequence
+is a drive of one stream; on a train split with a single sequence, its last
+``val_fraction`` of frames is the validation part.
+
 Conventions: a *drive* is a raw drive (``2011_09_26_drive_0001``) or an
 odometry sequence (``09``); a *stream* is one camera of it. Raw drives give
 ``image_02`` and ``image_03`` as two monocular streams; an odometry sequence
@@ -23,7 +27,7 @@ ODOMETRY_CAMERAS = ("image_2", "image_0")
 
 
 def drive_name(stream) -> str:
-    """Name of the drive a stream belongs to (raw: ``<date>_drive_NNNN``; odometry: the sequence)."""
+    """Name of the drive a stream belongs to (raw: ``<date>_drive_NNNN``; odometry, own footage: the sequence)."""
     if stream.layout == "raw":
         return stream.drive or stream.sequence.removesuffix("_sync")
     return stream.sequence
@@ -33,8 +37,9 @@ def drive_name(stream) -> str:
 class Selection:
     """The streams to prepare, each with its split, and what was left out and why."""
 
-    streams: List[Tuple[object, str]]                       # (kitti.Stream, split)
+    streams: List[Tuple[object, str]]                       # (kitti.Stream or sources.OwnStream, split)
     excluded: Dict[str, List[str]] = field(default_factory=dict)   # reason -> drive names
+    record: Dict[str, object] = field(default_factory=dict)  # own footage: camera and sources, for the manifest
 
 
 def _default_cameras(streams: list, layout: str) -> list:
@@ -52,12 +57,16 @@ def _default_cameras(streams: list, layout: str) -> list:
 def select_streams(config: PrepConfig) -> Selection:
     """Discover the streams under ``config.data_root`` and apply every selection rule."""
     from savo import kitti
+    from savo.prep.sources import OWN_LAYOUTS, check_length, find_own_streams, own_record, split_in_time
 
     root = Path(config.data_root)
-    if not root.is_dir():
+    own = config.layout in OWN_LAYOUTS
+    if not own and not root.is_dir():
         raise file_error(root, "is not a folder", fix="point --data-root at a KITTI raw or odometry tree")
-    found = list(kitti.discover(root, config.layout))
-    if config.camera:
+    found = find_own_streams(config) if own else list(kitti.discover(root, config.layout))
+    if own:
+        streams = found
+    elif config.camera:
         streams = [s for s in found if s.camera == config.camera]
         if not streams:
             cams = sorted({s.camera for s in found})
@@ -89,7 +98,7 @@ def select_streams(config: PrepConfig) -> Selection:
         hit = keep & set(config.exclude_scenes)
         excluded["in --exclude-scenes"] = sorted(hit)
         keep -= hit
-    if config.split == "train" and not config.include_test_drives:
+    if config.split == "train" and not config.include_test_drives and not own:
         tests = set(TEST_DRIVES_RAW if config.layout == "raw" else TEST_SEQUENCES_ODOMETRY)
         excluded["test drive (odometry 09/10)"] = sorted(keep & tests)
         keep -= tests
@@ -99,7 +108,13 @@ def select_streams(config: PrepConfig) -> Selection:
 
     split_of = assign_splits(sorted(keep), config)
     chosen = [(s, split_of[drive_name(s)]) for s in streams if drive_name(s) in keep]
-    return Selection(chosen, {k: v for k, v in excluded.items() if v})
+    record = own_record([s for s, _ in chosen]) if own else {}
+    if own and config.split == "train":
+        for stream, _ in chosen:
+            check_length(stream, config.window)
+        if len(chosen) == 1:  # one sequence: its end is the validation part
+            chosen = split_in_time(chosen[0][0], config.val_fraction, config.window)
+    return Selection(chosen, {k: v for k, v in excluded.items() if v}, record)
 
 
 def assign_splits(drives: List[str], config: PrepConfig) -> Dict[str, str]:

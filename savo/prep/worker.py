@@ -31,8 +31,8 @@ class Task:
     split: str
     sequence: str
     camera: str
-    source: str                          # stream folder relative to the dataset root
-    image_paths: Tuple[Path, ...]
+    source: str                          # stream folder (or video) relative to the dataset root
+    frames: Any                          # savo.prep.frames.ImageFiles or VideoFrames: what the worker reads
     frame_numbers: Tuple[int, ...]
     timestamps: np.ndarray               # (N,) seconds, NaN where none
     poses: Optional[np.ndarray]          # (N,4,4) T_w_c or None
@@ -85,7 +85,6 @@ def run_task(task: Task, opts: WorkerOptions) -> Dict[str, Any]:
     ``short_run``, ``bad_frame`` (frames dropped by each rule).
     """
     from savo.prep.flow import load_backend
-    from savo.prep.frames import load_frame
     from savo.prep.shards import ShardWriter, disk_full_error, is_disk_full
 
     if opts.single_thread:
@@ -116,11 +115,12 @@ def run_task(task: Task, opts: WorkerOptions) -> Dict[str, Any]:
         name = f"{task.sequence}_{task.camera}_{task.frame_numbers[i]:06d}.h5"
         return ShardWriter(task.shard_dir / name, opts.size, task.K, attrs, task.poses is not None)
 
+    reader = task.frames.reader()
     try:
-        for i, path in enumerate(task.image_paths):
+        for i in range(len(task.frames)):
             counts["frames"] += 1
             try:
-                rgb, gray = load_frame(path, opts.size)
+                rgb, gray = reader.load(i, opts.size)
             except DataError:
                 if not opts.skip_bad_frames:
                     raise
@@ -148,6 +148,7 @@ def run_task(task: Task, opts: WorkerOptions) -> Dict[str, Any]:
             raise disk_full_error(writer.final if writer else task.shard_dir) from None
         raise
     finally:
+        reader.close()
         if writer is not None and writer.tmp.exists():
             writer.discard()
     return {"task_id": task.task_id, "shards": shards, "counts": counts}
