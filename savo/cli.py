@@ -297,29 +297,41 @@ def eval_(**opts):
 @click.argument("images", nargs=-1, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--dir", "folder", type=click.Path(file_okay=False, path_type=Path),
               help="A folder of consecutive frames: depth of each and the trajectory.")
+@click.option("--video", type=click.Path(dir_okay=False, path_type=Path),
+              help="A video (mp4, mov, avi, ...): depth of its frames and the trajectory.")
+@click.option("--fps-stride", type=int, default=None,
+              help="--dir/--video: run every Nth frame (as savo prep --fps-stride).")
+@click.option("--target-fps", type=float, default=None,
+              help="--video: run the frames nearest this rate (as savo prep --target-fps).")
+@click.option("--preview-video", is_flag=True,
+              help="--dir/--video: also write preview.mp4, each frame beside its colourised depth.")
 @click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
               help="savo checkpoint (.pt) [default: the best checkpoint of the most recent run in runs/].")
 @click.option("--run", default=None, help="Use the best checkpoint of this run (a name in runs/ or a folder).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("predictions"),
-              show_default=True, help="Output folder: depth/, preview/ (and poses.txt, trajectory.png for --dir).")
+              show_default=True, help="Output folder: depth/, preview/ (and poses.txt, trajectory.png for --dir and "
+              "--video).")
 @click.option("--batch-size", type=int, default=8, show_default=True, help="Images per network pass.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--snippet-steps", type=click.Choice(["mean", "centre"]), default="mean", show_default=True,
               help="sfmlearner, with --dir: each step the mean of every snippet's prediction of it, or only the "
               "snippet centred on its target (as savo eval).")
 def predict(**opts):
-    """Depth of your own images (and the trajectory of a folder of frames) with a trained checkpoint.
+    """Depth of your own images (and the trajectory of a folder of frames or a video) with a trained checkpoint.
 
     \b
     Writes depth/<name>.png (uint16, depth x 256, as KITTI), depth/<name>.npy, preview/<name>.png;
-    with --dir also poses.txt (KITTI format) and trajectory.png. Depth and motion are in the
-    network's scale (monocular). Images of another size are resized as savo prep resizes KITTI.
+    with --dir or --video also poses.txt (KITTI format) and trajectory.png (a video's frames are
+    named by number, 000042, and shown in preview.mp4 with --preview-video instead of preview PNGs).
+    Depth and motion are in the network's scale (monocular). Images of another size are resized as
+    savo prep resizes KITTI.
 
     \b
     Examples:
       savo predict --checkpoint runs/full/checkpoints/best.pt photo1.png photo2.jpg --out pred
       savo predict --dir ~/kitti/odometry/sequences/09/image_2 --out pred_09
       savo predict --run sfmlearner --dir my_drive/ --device cuda
+      savo predict --video my_drive.mp4 --target-fps 10 --preview-video --out pred_drive
     """
     _settings()
     from savo.predict import run_predict_command

@@ -5,8 +5,14 @@ Outputs under ``out`` (each file written to a temporary name and renamed when wh
     depth/<stem>.png    depth × 256 as uint16, at the image's own size (KITTI's depth format; 0 = none)
     depth/<stem>.npy    the same depth, float32 H×W
     preview/<stem>.png  the image above its disparity, colourised (magma, clipped at the 95th percentile)
-    poses.txt           --dir only: T_w_c of every frame in KITTI format (12 numbers a row), first = identity
-    trajectory.png      --dir only: top view (x right, z forward) of that trajectory
+    poses.txt           --dir, --video: T_w_c of every frame in KITTI format (12 numbers a row), first = identity
+    trajectory.png      --dir, --video: top view (x right, z forward) of that trajectory
+    preview.mp4         --preview-video: each frame beside its colourised disparity (OpenCV's VideoWriter)
+
+``--video FILE`` reads a video's frames (every ``fps_stride``-th, or the stride
+nearest ``target_fps``) as consecutive frames; their outputs are named by frame
+number (``depth/000042.png``) and, instead of a preview PNG each, ``preview.mp4``
+shows them when asked.
 
 Depth and trajectory are in the network's scale: a monocular model knows
 depth and motion only up to one unknown factor (``savo eval`` aligns it).
@@ -27,7 +33,7 @@ as the first frame of every training window).
 
 from __future__ import annotations
 
-import re
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
@@ -35,11 +41,15 @@ from typing import List, Optional, Sequence, Tuple
 import numpy as np
 
 from savo.errors import ConfigError, DataError, file_error
+from savo.media import IMAGE_SUFFIXES
+from savo.media import natural_key as _natural_key
 
-#: File suffixes taken from a --dir folder (case-insensitive); other files there are ignored.
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
 #: Largest depth a 16-bit PNG of depth × 256 holds (metres).
 MAX_PNG_DEPTH = 65535 / 256.0
+#: Widest preview video (frame and disparity side by side), pixels.
+PREVIEW_WIDTH = 1920
+#: The preview video of --preview-video, under --out.
+PREVIEW_VIDEO = "preview.mp4"
 
 
 @dataclass
@@ -52,19 +62,19 @@ class PredictSummary:
     notes: List[str] = field(default_factory=list)
     poses: Optional[Path] = None
     trajectory: Optional[Path] = None
+    previews: bool = True
+    video: Optional[Path] = None
 
     def __str__(self) -> str:
         lines = [f"savo predict: {self.checkpoint_note}; {self.images} images."]
         lines += [f"note: {n}" for n in self.notes]
         wrote = (f"wrote {self.images} depth maps to {self.out / 'depth'} (uint16 PNG of depth × 256, as KITTI, and "
-                 f".npy; in the network's scale) and previews to {self.out / 'preview'}")
+                 f".npy; in the network's scale)" + (f" and previews to {self.out / 'preview'}" if self.previews else ""))
         if self.poses is not None:
             wrote += f"; the trajectory to {self.poses} (KITTI poses) and {self.trajectory}"
+        if self.video is not None:
+            wrote += f"; the preview video to {self.video}"
         return "\n".join(lines + [wrote + "."])
-
-
-def _natural_key(path: Path) -> Tuple:
-    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path.name))
 
 
 def _is_image(path: Path) -> bool:
@@ -145,8 +155,9 @@ def depth_png(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(np.asarray(depth, dtype=np.float64) * 256.0), 1, 65535).astype(np.uint16)
 
 
-def write_outputs(out: Path, path: Path, image: np.ndarray, disp: np.ndarray) -> None:
-    """depth/<stem>.png, depth/<stem>.npy and preview/<stem>.png of one image (atomic writes)."""
+def write_outputs(out: Path, path: Path, image: np.ndarray, disp: np.ndarray, preview_png: bool = True) -> np.ndarray:
+    """depth/<stem>.png, depth/<stem>.npy and (``preview_png``) preview/<stem>.png of one image (atomic writes);
+    returns the colourised disparity at the image's size."""
     from savo.atomic import atomic_path
     from savo.eval.infer import disp_to_depth
     from savo.kitti import write_png
@@ -157,17 +168,35 @@ def write_outputs(out: Path, path: Path, image: np.ndarray, disp: np.ndarray) ->
     with atomic_path(out / "depth" / f"{path.stem}.npy") as tmp, open(tmp, "wb") as fh:
         np.save(fh, depth)
     preview = colourise(1.0 / np.maximum(depth, 1e-6))
-    write_png(out / "preview" / f"{path.stem}.png", np.concatenate([image, preview], axis=0))
+    if preview_png:
+        write_png(out / "preview" / f"{path.stem}.png", np.concatenate([image, preview], axis=0))
+    return preview
+
+
+def side_by_side(image: np.ndarray, preview: np.ndarray, width: int = PREVIEW_WIDTH) -> np.ndarray:
+    """The frame beside its colourised disparity, scaled down (area) so the pair is at most ``width`` wide
+    (even sides, as video codecs want)."""
+    import cv2
+
+    pair = np.concatenate([image, preview], axis=1)
+    h, w = pair.shape[:2]
+    s = min(1.0, width / w)
+    size = (max(2, int(w * s) // 2 * 2), max(2, int(h * s) // 2 * 2))
+    return pair if size == (w, h) else cv2.resize(pair, size, interpolation=cv2.INTER_AREA)
 
 
 def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folder: "Path | str | None" = None,
             out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
             progress: bool = True, checkpoint_note: Optional[str] = None,
-            snippet_steps: str = "mean") -> PredictSummary:
-    """Depth of every image (and, for ``folder``, the trajectory) with a savo checkpoint; see the module docstring.
+            snippet_steps: str = "mean", video: "Path | str | None" = None, fps_stride: Optional[int] = None,
+            target_fps: Optional[float] = None, preview_video: bool = False) -> PredictSummary:
+    """Depth of every image (and, for ``folder`` or ``video``, the trajectory) with a savo checkpoint; see the
+    module docstring.
 
     ``snippet_steps`` (``savo.train.system.SNIPPET_STEPS``): how a snippet model's trajectory reads the
-    snippets' predictions of each step (as ``savo eval --snippet-steps``; only ``folder`` has a trajectory).
+    snippets' predictions of each step (as ``savo eval --snippet-steps``). ``fps_stride`` / ``target_fps``:
+    which frames of ``folder`` or ``video`` to run (as ``savo prep``'s); ``preview_video`` writes
+    ``preview.mp4`` of a ``folder`` or ``video``.
     """
     import torch
     from tqdm import tqdm
@@ -176,12 +205,24 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     from savo.kitti import read_image
     from savo.kitti.images import png_size
     from savo.prep.frames import resize_frame
+    from savo.prep.sources import check_stride, frame_stride
     from savo.train.system import check_snippet_steps
 
     if not isinstance(batch_size, int) or batch_size < 1:
         raise ConfigError(f"--batch-size {batch_size} is not a positive number of images; use e.g. 8.")
     check_snippet_steps(snippet_steps)
+    check_stride(fps_stride, target_fps)
+    if video is not None:
+        if images or folder is not None:
+            raise ConfigError("savo predict takes one input: images, --dir FOLDER or --video FILE.")
+        return _predict_video(checkpoint, Path(video), Path(out), batch_size, device, progress, checkpoint_note,
+                              snippet_steps, fps_stride, target_fps, preview_video)
+    if folder is None and (fps_stride is not None or target_fps is not None or preview_video):
+        raise ConfigError("--fps-stride, --target-fps and --preview-video apply to consecutive frames (--dir or "
+                          "--video), not to single images.")
     paths, notes = list_images(images, folder)
+    if folder is not None:
+        paths = paths[::frame_stride(fps_stride, target_fps, None, Path(folder))]
     out = Path(out)
     system, source = load(checkpoint, device)
     prep = source.prep
@@ -193,15 +234,12 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     if folder is not None:
         run = run_system(system, source, paths, want_depth=True, progress=progress, batch=batch_size,
                          snippet_steps=snippet_steps)
-        for path, disp in tqdm(list(zip(paths, run.disps)), desc="savo predict: writing", **bar):
-            write_outputs(out, path, read_image(path), disp)
-        from savo.eval.run import plot_trajectories
-        from savo.kitti import write_poses
-
-        summary.poses, summary.trajectory = out / "poses.txt", out / "trajectory.png"
-        write_poses(summary.poses, run.poses)
-        plot_trajectories(summary.trajectory, None, {"prediction (network scale)": run.poses},
-                          f"{Path(folder).name}: {len(paths)} frames, trajectory up to scale")
+        with _preview(out, preview_video, PREVIEW_FPS) as write_frame:
+            for path, disp in tqdm(list(zip(paths, run.disps)), desc="savo predict: writing", **bar):
+                image = read_image(path)
+                write_frame(image, write_outputs(out, path, image, disp))
+        _trajectory(summary, run.poses, f"{Path(folder).name}: {len(paths)} frames, trajectory up to scale")
+        summary.video = out / PREVIEW_VIDEO if preview_video else None
         return summary
     if system.history_frames:
         notes.append(f"{system.preset.name} is a sequence model: each image gets the depth of a first frame (no "
@@ -219,13 +257,92 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     return summary
 
 
+#: Frame rate of the preview video of a folder of frames (a video's keeps its own rate over the stride).
+PREVIEW_FPS = 10.0
+
+
+def _predict_video(checkpoint, video: Path, out: Path, batch_size: int, device: str, progress: bool,
+                   checkpoint_note: Optional[str], snippet_steps: str, fps_stride, target_fps,
+                   preview_video: bool) -> PredictSummary:
+    """:func:`predict` of the frames of a video: one pass through the networks, a second to write at full size."""
+    import torch
+    from tqdm import tqdm
+
+    from savo.eval.infer import compose, load
+    from savo.media import probe_video, read_video
+    from savo.prep.sources import frame_stride
+
+    info = probe_video(video)
+    stride = frame_stride(fps_stride, target_fps, info.fps, video)
+    numbers = list(range(0, info.frames, stride))
+    system, source = load(checkpoint, device)
+    rate = f"{info.fps:g} fps" if info.fps else "no stated frame rate"
+    notes = [f"{video.name} ({rate}): {len(numbers)} of its {info.frames} frames read"
+             f"{'' if stride == 1 else f', one in {stride}'}."]
+    note = size_note([info.size], source.prep.shard_size, source.prep.train_size)
+    if note:
+        notes.append(note)
+    summary = PredictSummary(out, checkpoint_note or f"checkpoint {checkpoint}", len(numbers), notes, previews=False)
+    frames = source.images(read_video(video, numbers, info.frames), "savo predict: inference", progress,
+                           total=len(numbers))
+    with torch.no_grad():
+        run = system.predict_stream(frames, True, batch=batch_size, snippet_steps=snippet_steps)
+    disps = run.disp[0].numpy()
+    with _preview(out, preview_video, info.fps / stride if info.fps else PREVIEW_FPS) as write_frame:
+        for n, image, disp in tqdm(zip(numbers, read_video(video, numbers, info.frames), disps), total=len(numbers),
+                                   desc="savo predict: writing", unit="frame", disable=not progress):
+            write_frame(image, write_outputs(out, Path(f"{n:06d}"), image, disp, preview_png=False))
+    _trajectory(summary, compose(run.T_src_tgt[0].double().numpy()),
+                f"{video.name}: {len(numbers)} frames, trajectory up to scale")
+    summary.video = out / PREVIEW_VIDEO if preview_video else None
+    return summary
+
+
+@contextmanager
+def _preview(out: Path, wanted: bool, fps: float):
+    """Yield ``write(image, colourised disparity)``: a frame of ``out/preview.mp4`` when ``wanted``, else nothing.
+    Every frame is fitted to the size of the first (a folder may hold frames of several sizes)."""
+    if not wanted:
+        yield lambda image, preview: None
+        return
+    import cv2
+
+    from savo.media import video_writer
+
+    state: dict = {}
+    with ExitStack() as stack:
+        def write(image: np.ndarray, preview: np.ndarray) -> None:
+            pair = side_by_side(image, preview)
+            if "write" not in state:
+                state["size"] = (pair.shape[1], pair.shape[0])
+                state["write"] = stack.enter_context(video_writer(out / PREVIEW_VIDEO, fps, state["size"]))
+            if (pair.shape[1], pair.shape[0]) != state["size"]:
+                pair = cv2.resize(pair, state["size"], interpolation=cv2.INTER_AREA)
+            state["write"](pair)
+
+        yield write
+
+
+def _trajectory(summary: PredictSummary, poses: np.ndarray, title: str) -> None:
+    """Write poses.txt (KITTI format) and trajectory.png of a stream's ``poses`` (T_w_c) into the summary's folder."""
+    from savo.eval.run import plot_trajectories
+    from savo.kitti import write_poses
+
+    summary.poses, summary.trajectory = summary.out / "poses.txt", summary.out / "trajectory.png"
+    write_poses(summary.poses, poses)
+    plot_trajectories(summary.trajectory, None, {"prediction (network scale)": poses}, title)
+
+
 def run_predict_command(*, images: Sequence[Path] = (), folder: Optional[Path] = None,
                         checkpoint: Optional[Path] = None, run: Optional[str] = None,
                         out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
-                        progress: bool = True, snippet_steps: str = "mean", **_ignored) -> str:
+                        progress: bool = True, snippet_steps: str = "mean", video: Optional[Path] = None,
+                        fps_stride: Optional[int] = None, target_fps: Optional[float] = None,
+                        preview_video: bool = False, **_ignored) -> str:
     """Body of ``savo predict``: pick the checkpoint (:func:`savo.defaults.choose_checkpoint`), predict, summarise."""
     from savo.defaults import choose_checkpoint
 
     choice = choose_checkpoint(checkpoint, run, command="savo predict")
     return str(predict(choice.path, images=tuple(images), folder=folder, out=out, batch_size=batch_size,
-                       device=device, progress=progress, checkpoint_note=choice.note, snippet_steps=snippet_steps))
+                       device=device, progress=progress, checkpoint_note=choice.note, snippet_steps=snippet_steps,
+                       video=video, fps_stride=fps_stride, target_fps=target_fps, preview_video=preview_video))

@@ -29,7 +29,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -86,14 +86,6 @@ class FrameSource:
         self.device = device
         self.backend = load_backend(prep.flow, **prep.flow_params)
 
-    def load(self, path: "Path | str") -> Tuple[np.ndarray, np.ndarray]:
-        """(rgb uint8 H×W×3 at the shard size, its grayscale)."""
-        from savo.kitti import read_image
-        from savo.prep.frames import resize_frame, to_gray
-
-        rgb = resize_frame(read_image(path), self.prep.shard_size)
-        return rgb, to_gray(rgb)
-
     def tensors(self, rgb: np.ndarray, flow: Optional[np.ndarray]):
         """Torch inputs at the training size from a shard-size frame and the flow into it (or None)."""
         import torch
@@ -109,11 +101,21 @@ class FrameSource:
 
     def sequence(self, paths: Sequence["Path | str"], desc: str = "", progress: bool = True):
         """Yield (rgb tensor, flow tensor or None) for consecutive frames, with a progress bar."""
+        from savo.kitti import read_image
+
+        yield from self.images((read_image(p) for p in paths), desc, progress, total=len(paths))
+
+    def images(self, images: Iterable[np.ndarray], desc: str = "", progress: bool = True,
+               total: Optional[int] = None):
+        """As :meth:`sequence`, for consecutive uint8 RGB frames of any size (a video's frames)."""
         from tqdm import tqdm
 
+        from savo.prep.frames import resize_frame, to_gray
+
         last_gray = None
-        for path in tqdm(paths, desc=desc, unit="frame", disable=not progress, leave=False):
-            rgb, gray = self.load(path)
+        for image in tqdm(images, desc=desc, unit="frame", disable=not progress, leave=False, total=total):
+            rgb = resize_frame(image, self.prep.shard_size)
+            gray = to_gray(rgb)
             flow = self.backend(last_gray, gray) if last_gray is not None else None
             last_gray = gray
             yield self.tensors(rgb, flow)

@@ -126,6 +126,7 @@ class PrepConfig:
 def _check_own_options(config: PrepConfig) -> None:
     """ConfigError for options of own footage that do not fit together (or are given for a KITTI tree)."""
     from savo.calibration import HOW_TO_CALIBRATE
+    from savo.prep.sources import check_stride
 
     values = [config.fx, config.fy, config.cx, config.cy]
     given = [f"--{k.replace('_', '-')}" for k in OWN_FIELDS if getattr(config, k) is not None]
@@ -147,12 +148,7 @@ def _check_own_options(config: PrepConfig) -> None:
     if any(v is not None for v in values) and None in values:
         missing = [n for n, v in zip(("--fx", "--fy", "--cx", "--cy"), values) if v is None]
         raise ConfigError(f"--fx --fy --cx --cy go together; {', '.join(missing)} missing (pixels of the frames).")
-    if config.fps_stride is not None and config.target_fps is not None:
-        raise ConfigError("give --fps-stride N or --target-fps F, not both.")
-    if config.fps_stride is not None and config.fps_stride < 1:
-        raise ConfigError(f"--fps-stride {config.fps_stride} is below 1; use e.g. 3 to keep every third frame.")
-    if config.target_fps is not None and not config.target_fps > 0:
-        raise ConfigError(f"--target-fps {config.target_fps} is not a frame rate; use e.g. 10 (KITTI's).")
+    check_stride(config.fps_stride, config.target_fps)
 
 
 def config_hash(record: Dict[str, Any]) -> str:

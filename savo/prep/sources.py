@@ -139,7 +139,7 @@ def find_own_streams(config) -> List[OwnStream]:
         else:
             paths = tuple(list_files(path, is_image)[0])
             declared, fps, size = len(paths), None, png_size(paths[0])
-        stride = _stride(config, fps, path)
+        stride = frame_stride(config.fps_stride, config.target_fps, fps, path)
         numbers = tuple(range(0, declared, stride))
         intr = camera.at(size, path)
         streams.append(OwnStream(config.layout, root if root.is_dir() else root.parent, name, path, numbers,
@@ -155,14 +155,26 @@ def check_length(stream: OwnStream, window: int) -> None:
                          fix="lower --fps-stride or raise --target-fps (or lower --window)", cls=ConfigError)
 
 
-def _stride(config, fps: Optional[float], path: Path) -> int:
-    if config.target_fps is None:
-        return config.fps_stride or 1
+def check_stride(fps_stride: Optional[int], target_fps: Optional[float]) -> None:
+    """ConfigError unless ``--fps-stride`` and ``--target-fps`` are valid and not both given."""
+    if fps_stride is not None and target_fps is not None:
+        raise ConfigError("give --fps-stride N or --target-fps F, not both.")
+    if fps_stride is not None and (isinstance(fps_stride, bool) or not isinstance(fps_stride, int) or fps_stride < 1):
+        raise ConfigError(f"--fps-stride {fps_stride} is below 1; use e.g. 3 to keep every third frame.")
+    if target_fps is not None and not target_fps > 0:
+        raise ConfigError(f"--target-fps {target_fps} is not a frame rate; use e.g. 10 (KITTI's).")
+
+
+def frame_stride(fps_stride: Optional[int], target_fps: Optional[float], fps: Optional[float], path: Path) -> int:
+    """Keep every how-manieth frame of ``path`` (frame rate ``fps``, None when it has none): ``fps_stride``,
+    else ``round(fps / target_fps)`` (at least 1), else 1."""
+    if target_fps is None:
+        return fps_stride or 1
     if fps is None:
-        what = "a folder of frames has no frame rate" if path.is_dir() else "the video states no frame rate"
+        what = "a folder of frames has no frame rate" if Path(path).is_dir() else "the video states no frame rate"
         raise file_error(path, f"--target-fps needs the source's frame rate, and {what}",
                          fix="give --fps-stride N instead (keep every Nth frame)", cls=ConfigError)
-    return max(1, int(round(fps / config.target_fps)))
+    return max(1, int(round(fps / target_fps)))
 
 
 def split_in_time(stream: OwnStream, val_fraction: float, window: int) -> List[Tuple[OwnStream, str]]:
