@@ -51,7 +51,8 @@ def cli(ctx: click.Context, debug: bool) -> None:
     """savo: self-supervised deep visual odometry on KITTI.
 
     \b
-    Pipeline:  savo synth | KITTI  ->  savo prep  ->  savo train  ->  savo eval  (savo predict: your images)
+    Pipeline:  savo synth | KITTI | your video  ->  savo prep  ->  savo train  ->  savo eval
+    (savo predict: your images and videos; savo export: ONNX)
     Quick look at everything on a laptop:  savo demo
 
     \b
@@ -337,6 +338,34 @@ def predict(**opts):
     from savo.predict import run_predict_command
 
     click.echo(run_predict_command(**opts))
+
+
+# --------------------------------------------------------------------------- export
+@cli.command()
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
+              help="savo checkpoint (.pt) [default: the best checkpoint of the most recent run in runs/].")
+@click.option("--run", default=None, help="Export the best checkpoint of this run (a name in runs/ or a folder).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Folder of the ONNX models and export.json [default: export/<run>].")
+@click.option("--opset", type=int, default=17, show_default=True, help="ONNX opset of the models.")
+def export(**opts):
+    """Export a checkpoint's networks to ONNX and check them against torch with onnxruntime.
+
+    \b
+    Writes disp.onnx, pose.onnx (and, for the sequential presets, motion.onnx: the flow encoder
+    and one LSTM step with its state) with a dynamic batch at the training size, and export.json;
+    reports success only when onnxruntime reproduces torch to 1e-4 (relative). Needs the export
+    extra: pip install -e '.[export]'. Running the models: docs/export.md.
+
+    \b
+    Examples:
+      savo export --checkpoint runs/full/checkpoints/best.pt --out export/full
+      savo export --run sfmlearner
+    """
+    _settings()
+    from savo.export import run_export_command
+
+    click.echo(run_export_command(**opts))
 
 
 # --------------------------------------------------------------------------- config

@@ -1,11 +1,12 @@
 """The optional dependencies of savo and the one way its code imports them.
 
 ``pip install -e .`` installs everything savo needs to synthesise, prep,
-train, evaluate and run the demo. Two features need more, each brought by an
+train, evaluate and run the demo. Three features need more, each brought by an
 extra of ``pyproject.toml``:
 
 - ``tb``: tensorboard, for TensorBoard logs of ``savo train`` (``<run>/tb``);
-- ``dask``: dask and dask.distributed, for ``savo prep --backend dask``.
+- ``dask``: dask and dask.distributed, for ``savo prep --backend dask``;
+- ``export``: onnx and onnxruntime, for ``savo export`` (ONNX models checked against torch).
 
 Those packages are imported only through :func:`import_extra`, inside the
 function that needs them, so every module of savo imports without them and a
@@ -23,6 +24,7 @@ from savo.errors import SavoError
 EXTRAS = {
     "tb": ("tensorboard",),
     "dask": ("dask", "distributed"),
+    "export": ("onnx", "onnxruntime"),
 }
 
 

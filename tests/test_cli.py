@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from savo import __version__
 from savo.cli import cli, main, parse_size
 
-COMMANDS = ["synth", "prep", "train", "eval", "predict", "ablate", "demo", "config"]
+COMMANDS = ["synth", "prep", "train", "eval", "predict", "export", "ablate", "demo", "config"]
 
 
 def test_version():
