@@ -306,6 +306,8 @@ def eval_(**opts):
               help="--video: run the frames nearest this rate (as savo prep --target-fps).")
 @click.option("--preview-video", is_flag=True,
               help="--dir/--video: also write preview.mp4, each frame beside its colourised depth.")
+@click.option("--intrinsics", type=click.Path(dir_okay=False, path_type=Path),
+              help="Calibration with distortion (as savo prep --intrinsics): undistort every image first.")
 @click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path),
               help="savo checkpoint (.pt) [default: the best checkpoint of the most recent run in runs/].")
 @click.option("--run", default=None, help="Use the best checkpoint of this run (a name in runs/ or a folder).")

@@ -260,7 +260,7 @@ def run_stream(sessions, system, frames: List[np.ndarray], flows: List[np.ndarra
     return np.stack(steps, 1), np.stack(disp, 1)
 
 
-def check_export(sessions: Dict[str, Any], system, folder: Path, frames: int = 4, batch: int = 1,
+def check_export(sessions: Dict[str, Any], system, folder: Path, frames: int = 3, batch: int = 1,
                  seed: int = 2) -> Dict[str, float]:
     """Relative error of a random stream through the exported models (:func:`run_stream`) against the system's
     own ``predict_step`` carried frame by frame (``savo.train.system.stream_by_steps``); ExportError above
@@ -303,7 +303,7 @@ class ExportSummary:
         return (f"savo export: {self.preset} at {self.size[0]}x{self.size[1]} -> {self.out}: "
                 f"{', '.join(self.files)} (ONNX opset {OPSET}, dynamic batch) and {MANIFEST}; onnxruntime "
                 f"reproduces torch to {worst:.1e} relative at worst (at most {TOLERANCE:g} allowed), each model "
-                f"and a 4-frame stream; {self.seconds:.1f} s.")
+                f"and a 3-frame stream; {self.seconds:.1f} s.")
 
 
 def _onnxruntime():

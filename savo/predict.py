@@ -189,14 +189,17 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
             out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
             progress: bool = True, checkpoint_note: Optional[str] = None,
             snippet_steps: str = "mean", video: "Path | str | None" = None, fps_stride: Optional[int] = None,
-            target_fps: Optional[float] = None, preview_video: bool = False) -> PredictSummary:
+            target_fps: Optional[float] = None, preview_video: bool = False,
+            intrinsics: "Path | str | None" = None) -> PredictSummary:
     """Depth of every image (and, for ``folder`` or ``video``, the trajectory) with a savo checkpoint; see the
     module docstring.
 
     ``snippet_steps`` (``savo.train.system.SNIPPET_STEPS``): how a snippet model's trajectory reads the
     snippets' predictions of each step (as ``savo eval --snippet-steps``). ``fps_stride`` / ``target_fps``:
     which frames of ``folder`` or ``video`` to run (as ``savo prep``'s); ``preview_video`` writes
-    ``preview.mp4`` of a ``folder`` or ``video``.
+    ``preview.mp4`` of a ``folder`` or ``video``; ``intrinsics`` (a calibration file with distortion)
+    undistorts every image first, as ``savo prep --intrinsics`` did for training, and the outputs are
+    those of the undistorted images.
     """
     import torch
     from tqdm import tqdm
@@ -216,7 +219,7 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
         if images or folder is not None:
             raise ConfigError("savo predict takes one input: images, --dir FOLDER or --video FILE.")
         return _predict_video(checkpoint, Path(video), Path(out), batch_size, device, progress, checkpoint_note,
-                              snippet_steps, fps_stride, target_fps, preview_video)
+                              snippet_steps, fps_stride, target_fps, preview_video, intrinsics)
     if folder is None and (fps_stride is not None or target_fps is not None or preview_video):
         raise ConfigError("--fps-stride, --target-fps and --preview-video apply to consecutive frames (--dir or "
                           "--video), not to single images.")
@@ -224,7 +227,9 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     if folder is not None:
         paths = paths[::frame_stride(fps_stride, target_fps, None, Path(folder))]
     out = Path(out)
+    undistort = Undistorter(intrinsics)
     system, source = load(checkpoint, device)
+    source.undistort = undistort
     prep = source.prep
     note = size_note([png_size(p) for p in paths], prep.shard_size, prep.train_size)
     if note:
@@ -236,7 +241,7 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
                          snippet_steps=snippet_steps)
         with _preview(out, preview_video, PREVIEW_FPS) as write_frame:
             for path, disp in tqdm(list(zip(paths, run.disps)), desc="savo predict: writing", **bar):
-                image = read_image(path)
+                image = undistort(read_image(path), path)
                 write_frame(image, write_outputs(out, path, image, disp))
         _trajectory(summary, run.poses, f"{Path(folder).name}: {len(paths)} frames, trajectory up to scale")
         summary.video = out / PREVIEW_VIDEO if preview_video else None
@@ -247,7 +252,7 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     with tqdm(total=len(paths), desc="savo predict", **bar) as progress_bar:
         for start in range(0, len(paths), batch_size):
             chunk = paths[start:start + batch_size]
-            originals = [read_image(p) for p in chunk]
+            originals = [undistort(read_image(p), p) for p in chunk]
             x = torch.cat([source.tensors(resize_frame(im, prep.shard_size), None)[0] for im in originals])
             with torch.no_grad():
                 disp = system.first_frame_disparity(x)
@@ -263,7 +268,7 @@ PREVIEW_FPS = 10.0
 
 def _predict_video(checkpoint, video: Path, out: Path, batch_size: int, device: str, progress: bool,
                    checkpoint_note: Optional[str], snippet_steps: str, fps_stride, target_fps,
-                   preview_video: bool) -> PredictSummary:
+                   preview_video: bool, intrinsics) -> PredictSummary:
     """:func:`predict` of the frames of a video: one pass through the networks, a second to write at full size."""
     import torch
     from tqdm import tqdm
@@ -275,7 +280,10 @@ def _predict_video(checkpoint, video: Path, out: Path, batch_size: int, device: 
     info = probe_video(video)
     stride = frame_stride(fps_stride, target_fps, info.fps, video)
     numbers = list(range(0, info.frames, stride))
+    undistort = Undistorter(intrinsics)
+    undistort(np.zeros((info.size[1], info.size[0], 3), np.uint8), video)  # a calibration that does not fit: now
     system, source = load(checkpoint, device)
+    source.undistort = undistort
     rate = f"{info.fps:g} fps" if info.fps else "no stated frame rate"
     notes = [f"{video.name} ({rate}): {len(numbers)} of its {info.frames} frames read"
              f"{'' if stride == 1 else f', one in {stride}'}."]
@@ -291,11 +299,35 @@ def _predict_video(checkpoint, video: Path, out: Path, batch_size: int, device: 
     with _preview(out, preview_video, info.fps / stride if info.fps else PREVIEW_FPS) as write_frame:
         for n, image, disp in tqdm(zip(numbers, read_video(video, numbers, info.frames), disps), total=len(numbers),
                                    desc="savo predict: writing", unit="frame", disable=not progress):
+            image = undistort(image, video)
             write_frame(image, write_outputs(out, Path(f"{n:06d}"), image, disp, preview_png=False))
     _trajectory(summary, compose(run.T_src_tgt[0].double().numpy()),
                 f"{video.name}: {len(numbers)} frames, trajectory up to scale")
     summary.video = out / PREVIEW_VIDEO if preview_video else None
     return summary
+
+
+class Undistorter:
+    """``undistort(image, where) -> image``: the camera of a calibration file removed from images (remap maps
+    made once per image size, as savo prep makes them); images as they are without a file or distortion."""
+
+    def __init__(self, intrinsics: "Path | str | None") -> None:
+        from savo.calibration import read_calibration
+
+        self.camera = read_calibration(intrinsics) if intrinsics is not None else None
+        self.maps: dict = {}
+
+    def __call__(self, image: np.ndarray, where: "Path | str") -> np.ndarray:
+        if self.camera is None:
+            return image
+        import cv2
+
+        size = (image.shape[1], image.shape[0])
+        if size not in self.maps:
+            intr = self.camera.at(size, where)
+            self.maps[size] = intr.undistort_maps() if intr.distorted else None
+        maps = self.maps[size]
+        return image if maps is None else cv2.remap(image, maps[0], maps[1], cv2.INTER_LINEAR)
 
 
 @contextmanager
@@ -338,11 +370,12 @@ def run_predict_command(*, images: Sequence[Path] = (), folder: Optional[Path] =
                         out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
                         progress: bool = True, snippet_steps: str = "mean", video: Optional[Path] = None,
                         fps_stride: Optional[int] = None, target_fps: Optional[float] = None,
-                        preview_video: bool = False, **_ignored) -> str:
+                        preview_video: bool = False, intrinsics: Optional[Path] = None, **_ignored) -> str:
     """Body of ``savo predict``: pick the checkpoint (:func:`savo.defaults.choose_checkpoint`), predict, summarise."""
     from savo.defaults import choose_checkpoint
 
     choice = choose_checkpoint(checkpoint, run, command="savo predict")
     return str(predict(choice.path, images=tuple(images), folder=folder, out=out, batch_size=batch_size,
                        device=device, progress=progress, checkpoint_note=choice.note, snippet_steps=snippet_steps,
-                       video=video, fps_stride=fps_stride, target_fps=target_fps, preview_video=preview_video))
+                       video=video, fps_stride=fps_stride, target_fps=target_fps, preview_video=preview_video,
+                       intrinsics=intrinsics))

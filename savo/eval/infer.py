@@ -85,6 +85,7 @@ class FrameSource:
         self.prep = prep
         self.device = device
         self.backend = load_backend(prep.flow, **prep.flow_params)
+        self.undistort = None  # savo predict --intrinsics: ``undistort(image, where) -> image`` before resizing
 
     def tensors(self, rgb: np.ndarray, flow: Optional[np.ndarray]):
         """Torch inputs at the training size from a shard-size frame and the flow into it (or None)."""
@@ -114,6 +115,8 @@ class FrameSource:
 
         last_gray = None
         for image in tqdm(images, desc=desc, unit="frame", disable=not progress, leave=False, total=total):
+            if self.undistort is not None:
+                image = self.undistort(image, desc)
             rgb = resize_frame(image, self.prep.shard_size)
             gray = to_gray(rgb)
             flow = self.backend(last_gray, gray) if last_gray is not None else None

@@ -147,6 +147,15 @@ def test_distortion_is_removed_before_resizing(tmp_path, lossless):
         assert np.abs(got - cv2.resize(gray, SIZE, interpolation=cv2.INTER_AREA)).mean() > 5  # it did change
     record = json.loads((tmp_path / "o" / "manifest.json").read_text())["config"]["footage"]["camera"][0]
     assert record["distortion"] == dist and np.allclose(record["K_undistorted"], K_new, atol=1e-5)
+    # savo predict --intrinsics undistorts as prep did: the network sees the training frames' pixels
+    from savo.predict import Undistorter
+    from savo.prep.frames import resize_frame
+
+    undistort = Undistorter(tmp_path / "c.yaml")
+    for i in (0, 20):
+        rgb = cv2.cvtColor(cv2.imread(str(SNIPPET / "sequences" / "s1" / "image_0" / f"{i:06d}.png")),
+                           cv2.COLOR_BGR2RGB)
+        np.testing.assert_array_equal(resize_frame(undistort(rgb, "frame"), SIZE), sh["rgb"][i])
 
 
 def test_a_calibration_at_another_resolution_is_scaled(tmp_path, lossless, kitti_shard):
