@@ -3,10 +3,12 @@
 Models (docs/export.md), each with a dynamic batch B and the training size H×W:
 
 - ``disp.onnx``: the depth network. Sequential presets: ``image`` B×3×H×W in
-  [0, 1] and ``context`` B×D (zeros for a stream's first frame) →
-  ``disp`` B×1×H×W (disparity = 1/depth, network scale); ``sfmlearner``:
-  ``image`` only.
-- ``pose.onnx``: sequential presets: ``prev``, ``cur`` B×3×H×W and ``disp`` (of
+  [0, 1] and ``context`` B×D (zeros for a stream's first frame; with
+  ``model.disp_flow=pixels`` also ``flow`` B×2×H×W, the flow into the frame,
+  zeros for the first) → ``disp`` B×1×H×W (disparity = 1/depth, network
+  scale); ``sfmlearner``: ``image`` only.
+- ``pose.onnx``: sequential presets: ``prev``, ``cur`` B×3×H×W, ``disp`` (of
+  ``cur``) and, with ``model.pose_context`` (the default), ``context`` (of
   ``cur``) → ``T`` B×4×4 = ``T_{t−1,t}`` (``T_w_c[t] = T_w_c[t−1] @ T``);
   ``sfmlearner``: ``frames`` B×L×3×H×W (one snippet) → ``T`` B×(L−1)×4×4, its
   consecutive steps.
@@ -73,25 +75,28 @@ class MotionStep(nn.Module):
 
 
 class SequentialDisp(nn.Module):
-    """``(image, context) -> disp``: the finest disparity of ``disp_net(rgb, ctx)``."""
+    """``(image, context[, flow]) -> disp``: the finest disparity of ``disp_net(depth_input(image, flow), ctx)``
+    (``flow`` only with ``model.disp_flow=pixels``; zeros for a frame without one give what None gives)."""
 
     def __init__(self, system) -> None:
         super().__init__()
-        self.disp_net = system.disp_net
+        self.system = system
 
-    def forward(self, image: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        return self.disp_net(image, context)[0]
+    def forward(self, image: torch.Tensor, context: torch.Tensor, flow: Optional[torch.Tensor] = None):
+        return self.system.disp_net(self.system.depth_input(image, flow), context)[0]
 
 
 class SequentialPose(nn.Module):
-    """``(prev, cur, disp) -> T``: ``pose_vec_to_mat(pose_net(prev, cur, disp, with_mask=False)[0])``."""
+    """``(prev, cur, disp[, context]) -> T``: ``pose_vec_to_mat`` of ``pose_net(prev, cur, disp, context=...)``
+    (``context`` only with ``model.pose_context``)."""
 
     def __init__(self, system) -> None:
         super().__init__()
-        self.pose_net = system.pose_net
+        self.system = system
 
-    def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
-        pose, _ = self.pose_net(prev, cur, disp, with_mask=False)
+    def forward(self, prev: torch.Tensor, cur: torch.Tensor, disp: torch.Tensor,
+                context: Optional[torch.Tensor] = None) -> torch.Tensor:
+        pose, _ = self.system.pose_net(prev, cur, disp, with_mask=False, context=context)
         return pose_vec_to_mat(pose)
 
 
@@ -150,10 +155,14 @@ def models_of(system) -> List[Model]:
                             {"h": 1, "c": 1, "h_out": 1, "c_out": 1}))
     else:
         models.append(Model("motion", MotionStep(system), {"flow": ("B", 2, h, w)}, {"context": ("B", d)}))
-    models.append(Model("disp", SequentialDisp(system), {"image": image, "context": ("B", d)},
-                        {"disp": ("B", 1, h, w)}))
-    models.append(Model("pose", SequentialPose(system), {"prev": image, "cur": image, "disp": ("B", 1, h, w)},
-                        {"T": ("B", 4, 4)}))
+    disp_inputs = {"image": image, "context": ("B", d)}
+    if system.flow_channels:
+        disp_inputs["flow"] = ("B", 2, h, w)
+    models.append(Model("disp", SequentialDisp(system), disp_inputs, {"disp": ("B", 1, h, w)}))
+    pose_inputs = {"prev": image, "cur": image, "disp": ("B", 1, h, w)}
+    if system.pose_takes_context:
+        pose_inputs["context"] = ("B", d)
+    models.append(Model("pose", SequentialPose(system), pose_inputs, {"T": ("B", 4, 4)}))
     return models
 
 
@@ -245,17 +254,23 @@ def run_stream(sessions, system, frames: List[np.ndarray], flows: List[np.ndarra
         return np.stack(steps, 1), np.stack(disp, 1)
     b = frames[0].shape[0]
     inputs = {i.name for i in sessions["motion"].get_inputs()}
+    disp_takes_flow = "flow" in {i.name for i in sessions["disp"].get_inputs()}
+    pose_takes_context = "context" in {i.name for i in sessions["pose"].get_inputs()}
     context = np.zeros((b, system.context_dim), np.float32)
+    flow_in = np.zeros_like(flows[0]) if flows else None
     state = {k: np.zeros((1, b, system.sequence.hidden), np.float32) for k in ("h", "c")} if "h" in inputs else {}
     for t, image in enumerate(frames):
         if t > 0:
-            out = sessions["motion"].run(None, {"flow": flows[t - 1], **state})
+            flow_in = flows[t - 1]
+            out = sessions["motion"].run(None, {"flow": flow_in, **state})
             context = out[0]
             if state:
                 state = {"h": out[1], "c": out[2]}
-        d = sessions["disp"].run(None, {"image": image, "context": context})[0]
+        d = sessions["disp"].run(None, {"image": image, "context": context,
+                                        **({"flow": flow_in} if disp_takes_flow else {})})[0]
         if t > 0:
-            steps.append(sessions["pose"].run(None, {"prev": frames[t - 1], "cur": image, "disp": d})[0])
+            steps.append(sessions["pose"].run(None, {"prev": frames[t - 1], "cur": image, "disp": d,
+                                                     **({"context": context} if pose_takes_context else {})})[0])
         disp.append(d)
     return np.stack(steps, 1), np.stack(disp, 1)
 

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 DOC = Path(__file__).resolve().parent.parent / "docs" / "export.md"
 
 
-def _tiny(preset: str):
+def _tiny(preset: str, **model):
     """The preset's system at 64x32, width x0.25, 3-frame windows, with lively weights: He-normal convs and linear
     layers with biases of 0.1 (the networks' own init shrinks activations layer after layer, so that untrained
     outputs hardly depend on their inputs)."""
@@ -32,7 +32,7 @@ def _tiny(preset: str):
 
     from savo.train.system import ModelConfig, SavoSystem
 
-    system = SavoSystem(preset, ModelConfig(size=(64, 32), width_mult=0.25, seq_len=3)).eval()
+    system = SavoSystem(preset, ModelConfig(size=(64, 32), width_mult=0.25, seq_len=3, **model)).eval()
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for m in system.modules():
@@ -77,16 +77,26 @@ def test_the_kinds_cover_both_systems_with_and_without_the_lstm():
     assert "sfmlearner" in kinds and "flow-wgan" in kinds and any(PRESETS[k].lstm for k in kinds)
 
 
-@pytest.mark.parametrize("preset", _kinds())
-def test_every_preset_kind_exports_and_onnxruntime_reproduces_torch(preset, tmp_path):
+#: The motion-context options that change what the exported models take: the report's context (the code in
+#: DispNet's bottleneck, none in PoseNet) and DispNet's flow pixels (an extra ``flow`` input).
+CONTEXTS = {"report": dict(context_inject="bottleneck", flow_init="xavier", pose_context=False),
+            "pixels": dict(disp_flow="pixels")}
+
+
+@pytest.mark.parametrize("preset, context", [(p, None) for p in _kinds()] + [("full", c) for c in CONTEXTS])
+def test_every_preset_kind_exports_and_onnxruntime_reproduces_torch(preset, context, tmp_path):
     import onnx
 
     from savo import export as E
 
-    system = _tiny(preset)
+    system = _tiny(preset, **CONTEXTS.get(context, {}))
     models, sessions = _export(system, tmp_path)
     names = {m.name for m in models}
     assert names == ({"disp", "pose"} if preset == "sfmlearner" else {"motion", "disp", "pose"})
+    inputs = {m.name: set(m.inputs) for m in models}
+    if preset != "sfmlearner":  # the defaults give PoseNet the context; the options add or remove inputs
+        assert ("context" in inputs["pose"]) == (context != "report")
+        assert ("flow" in inputs["disp"]) == (context == "pixels")
     for model in models:
         proto = onnx.load(str(tmp_path / model.file))
         onnx.checker.check_model(proto)
@@ -106,8 +116,8 @@ def test_the_stream_check_catches_an_adapter_that_no_longer_mirrors_the_system(t
     from savo import export as E
     from savo.geometry import pose_vec_to_mat
 
-    monkeypatch.setattr(E.SequentialPose, "forward",
-                        lambda self, prev, cur, disp: pose_vec_to_mat(self.pose_net(cur, prev, disp, with_mask=False)[0]))
+    monkeypatch.setattr(E.SequentialPose, "forward", lambda self, prev, cur, disp, context=None: pose_vec_to_mat(
+        self.system.pose_net(cur, prev, disp, with_mask=False, context=context)[0]))
     system = _tiny("full")
     models, sessions = _export(system, tmp_path)
     E.check_models(sessions, models, tmp_path)  # each model is what its (wrong) adapter computes

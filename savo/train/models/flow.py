@@ -98,5 +98,7 @@ def flow_pixels(flow: torch.Tensor) -> torch.Tensor:
     the parallax (near pixels move more than the median) but neither the speed nor the image size.
     """
     back = backward_flow(flow)
-    median = back.norm(dim=1).flatten(1).median(dim=1).values.clamp_min(MIN_MEDIAN_FLOW)
+    magnitude = back.norm(dim=1).flatten(1)
+    # torch's lower median (element (n-1)//2 in order) by a sort, which ONNX exports (its median does not)
+    median = magnitude.sort(dim=1).values[:, (magnitude.shape[1] - 1) // 2].clamp_min(MIN_MEDIAN_FLOW)
     return back / median[:, None, None, None]
