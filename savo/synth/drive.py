@@ -1,16 +1,12 @@
 """One synthetic drive: its world, its trajectory, its traffic and exposure, and its rendered frames.
 
 Conventions: ``T_w_c`` (4x4 float64, camera-to-world) of rectified camera
-``cam`` (2 = left colour, 3 = right colour) in KITTI camera axes; world
-frame of :mod:`savo.synth.world`; depth in metres along the camera z axis,
-0 where the ray sees sky; frames at 10 Hz, frame k at time k / 10 s. A
-frame's ``moving`` mask marks the pixels that see an independently moving
-car. Every drive starts on the arc of its route's first turn or bend
-(within its first 5 m), so even the shortest drive turns.
-
-A drive of F frames is the first F frames of the same drive made longer,
-except that a longer route may shorten a side street that would come close
-to it, and cars far beyond the shorter drive's end may reach a longer one.
+``cam`` (2 = left colour, 3 = right colour) in KITTI camera axes; world frame
+of :mod:`savo.synth.world`; depth in metres along the camera z axis, 0 where
+the ray sees sky; frame k at time k / 10 s. A frame's ``moving`` mask marks
+the pixels that see an independently moving car. Shapes: rgb (H, W, 3) uint8,
+depth (H, W) float32, moving (H, W) bool. A drive of F frames is the first F
+frames of the same drive made longer (docs/synth.md, "How the car drives").
 """
 
 from __future__ import annotations
@@ -22,7 +18,8 @@ import numpy as np
 
 from savo.synth import calib
 from savo.synth.path import RATE_HZ, START_S, Bounce, Lanes, camera_poses, plan_lanes, plan_motion
-from savo.synth.render import MAX_RANGE, render_view
+from savo.synth.rays import MAX_RANGE
+from savo.synth.render import render_view
 from savo.synth.roads import NARROW, WIDE, RoadNet, build_roads
 from savo.synth.terrain import Terrain
 from savo.synth.traffic import Traffic, plan_traffic, traffic_boxes

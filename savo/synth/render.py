@@ -1,59 +1,25 @@
-"""Ray casting of the street world (numpy): exact depth, then shading (:mod:`savo.synth.shade`).
+"""Ray casting of the street world (numpy): exact depth of every pixel, then shading (:mod:`savo.synth.shade`).
 
-Conventions: pixel (u, v) is the ray through the integer image coordinates
-(u, v), direction ``R K^-1 (u, v, 1)`` in the world. A ray is described by
-its unit horizontal direction (dx, dy) and its ``slope`` (dz per horizontal
-metre), so a point on it at horizontal distance t is ``C + t (dx, dy,
-slope)`` and its depth along the camera z axis is ``t / L`` with L the
-horizontal length of ``R K^-1 (u, v, 1)``. Depth is metres along z; sky
-(nothing within ``MAX_RANGE`` horizontal metres) has depth 0.
-
-Casting: the terrain first (:func:`savo.synth.terrain.ground_hit`). Boxes:
-each image column's rays span a narrow wedge of horizontal directions (all
-of them when the camera is level); a box is a candidate of a column when
-its angular extent overlaps the wedge, candidates are taken nearest first,
-and a column stops collecting behind a box that both edges of its wedge
-enter and whose top is above every ray of the column there (all boxes
-farther than that are hidden). Each candidate is then intersected exactly,
-pixel by pixel: a 2-D slab test against the footprint, then the ray against
-the box's bottom and top planes.
+Conventions: rays as :mod:`savo.synth.rays` describes them; depth in metres
+along the camera z axis, 0 for sky. Casting: the terrain first
+(:func:`savo.synth.terrain.ground_hit`), then the boxes: a box is a candidate
+of an image column when its angular extent overlaps the column's wedge of
+horizontal directions, nearest first, and a column stops collecting behind a
+tall box that hides everything farther; each candidate is intersected
+exactly, pixel by pixel (a 2-D slab test against the footprint, then the
+bottom and top planes). Shapes: images (H, W), (H, W, 3).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from savo.synth.rays import FACE_BOTTOM, FACE_GROUND, FACE_TOP, GROUND, MAX_RANGE, SKY, Rays, camera_rays
+from savo.synth.shade import shade
 from savo.synth.terrain import ground_hit
 from savo.synth.world import BUILDING, Boxes, World
 
-MAX_RANGE = 150.0       # horizontal range of the rays, m; beyond is sky
 NOISE_SIGMA = 1.0       # sensor noise, grey levels (of 255)
-GROUND = -1             # ``box`` of a pixel that sees the ground
-SKY = -2
-# face ids: 0 / 1 side faces with normal along a1 / a2, 2 top plane, 4 bottom plane, 3 ground
-FACE_TOP, FACE_GROUND, FACE_BOTTOM = 2, 3, 4
-
-
-@dataclass
-class Rays:
-    """Per-pixel ray geometry of one view (H, W arrays) and the camera centre."""
-    C: np.ndarray
-    dx: np.ndarray
-    dy: np.ndarray
-    slope: np.ndarray
-    L: np.ndarray
-
-
-def camera_rays(T_w_c: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> Rays:
-    W, H = size
-    R = np.asarray(T_w_c, np.float64)[:3, :3]
-    xu = (np.arange(W) - K[0, 2]) / K[0, 0]
-    yv = (np.arange(H) - K[1, 2]) / K[1, 1]
-    D = R[:, 0] * xu[None, :, None] + R[:, 1] * yv[:, None, None] + R[:, 2]
-    L = np.hypot(D[..., 0], D[..., 1])
-    return Rays(np.asarray(T_w_c, np.float64)[:3, 3].copy(), D[..., 0] / L, D[..., 1] / L, D[..., 2] / L, L)
 
 
 def _slab2d(o1, o2, d1, d2, h1, h2):
@@ -200,8 +166,6 @@ def render_view(world: World, boxes: Boxes, T_w_c: np.ndarray, K: np.ndarray, si
 
     ``noise_seed`` seeds the sensor noise (None: no noise); ``exposure`` scales the light.
     """
-    from savo.synth.shade import shade
-
     W, H = size
     rays = camera_rays(T_w_c, K, size)
     t, box, face = cast(world, boxes, rays)

@@ -1,19 +1,13 @@
 """Shading of the cast pixels: textured albedo of every material under the drive's sun, and the sky.
 
-Conventions: every texture is a function of the surface point (in world
-coordinates, or in a box's own axes for the boxes of cars, which move), so a
-point looks the same from every frame. Lighting is Lambertian: a sky ambient
-that grows towards upward faces plus the sun of the drive (``World.sun``),
-which boxes shade (:mod:`savo.synth.shadow`).
-
-Filtering: a pixel's footprint on a surface is an ellipse, ``minor`` =
-distance / fx across the viewing direction and ``major`` = minor / cos(angle
-of incidence) along it. Analytic patterns (lines, joints, bricks, cells) are
-box-filtered with the footprint's extent along their own axis; texture tiles
-take one trilinear tap, or two along the major axis where it is more than
-twice the minor one (the mip level then set by half the major axis). So a
-grazing road keeps its lateral detail, and nothing finer than a pixel
-survives.
+Conventions: every texture is a function of the surface point (world
+coordinates, or a box's own axes for cars, which move), so a point looks the
+same from every frame. Light is Lambertian (``AMBIENT``, ``SKY_LIGHT``,
+``SUN_LIGHT``), the sun's part shaded by the boxes (:mod:`savo.synth.shadow`).
+A pixel's footprint on a surface is an ellipse (``minor`` = distance / fx
+across the view, ``major`` = minor / cos(incidence) along it) by which
+patterns and texture taps are filtered (docs/synth.md, "Appearance").
+Shapes: images (H, W, 3) linear RGB float32, per-pixel values (n,).
 """
 
 from __future__ import annotations
@@ -23,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from savo.synth import noise as nz
+from savo.synth.rays import FACE_BOTTOM, FACE_TOP, GROUND, MAX_RANGE, Rays
 from savo.synth.shadow import sun_visibility
 from savo.synth.texture import MipTexture
 from savo.synth.world import (BRICK, BUILDING, CANOPY, CAR, CONCRETE, CRATE, GLASS, HEDGE, PAVEMENT, PLASTER,
@@ -33,6 +28,12 @@ MOTTLE_ROAD = 1.5      # strength of the 0.25-2 m blotches on asphalt (worn, pat
 MOTTLE_OTHER = 0.8     # ... on paving, grass and (x 0.7) walls
 EXPOSURE = 0.9         # scene light to [0, 1] before the drive's auto-exposure gain
 GLASS_LEVEL = 0.4      # window glass mirrors the sky: its mean albedo
+# Lambertian light of a surface with unit normal n: (AMBIENT + SKY_LIGHT n_z + SUN_LIGHT max(n·sun, 0)) × EXPOSURE,
+# the sun's part times its visibility (cast shadows, searched up to SHADOW_REACH m from the camera)
+AMBIENT = np.float32(0.36)      # light from every direction
+SKY_LIGHT = np.float32(0.14)    # more of the sky's light on faces that look up
+SUN_LIGHT = np.float32(0.72)    # the sun's light on a face turned to it
+SHADOW_REACH = MAX_RANGE + 60.0
 X_AXIS, Y_AXIS, Z_AXIS = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 
 
@@ -92,30 +93,58 @@ def _joints(x: np.ndarray, period, width: float, fp) -> np.ndarray:
     return nz.periodic_band(x + width / 2, period, 0.0, width, fp)
 
 
-def shade(world: World, boxes: Boxes, rays, t, box, face, fx: float) -> np.ndarray:
-    """Linear RGB (H, W, 3) float32 of the view cast by :func:`savo.synth.render.cast`."""
-    from savo.synth.render import FACE_BOTTOM, FACE_TOP, GROUND, MAX_RANGE
-
+def shade(world: World, boxes: Boxes, rays: Rays, t, box, face, fx: float) -> np.ndarray:
+    """Linear RGB (H, W, 3) float32 of the view cast by :func:`savo.synth.render.cast`: ``t`` (H, W) horizontal
+    distance of each pixel's hit (inf: sky), ``box`` and ``face`` its ids (:mod:`savo.synth.rays`), ``fx`` px."""
     H, W = t.shape
     img = np.empty((H * W, 3), F32)
     flat = np.isfinite(t).ravel()
-    sel = np.nonzero(flat)[0]
-    bx = box.ravel()[sel]
-    # ground first, then the boxes' pixels material by material: each kind is one contiguous slice
-    kind = np.where(bx == GROUND, -1, boxes.mat[np.maximum(bx, 0)] if len(boxes) else 0).astype(np.int16)
-    order = np.argsort(kind, kind="stable")                     # a radix sort on int16
-    sel, bx, kind = sel[order], bx[order], kind[order]
-    n_ground = int(np.count_nonzero(kind < 0))
+    sel, bx, kind, n_ground = _hits_by_material(boxes, box, flat)
     C = rays.C
     tt = t.ravel()[sel]
     dx, dy, sl = rays.dx.ravel()[sel], rays.dy.ravel()[sel], rays.slope.ravel()[sel]
     P = np.stack([C[0] + tt * dx, C[1] + tt * dy, C[2] + tt * sl], 1)
     inv = (1.0 / np.sqrt(1 + sl * sl)).astype(F32)
-    rx, ry, rz = dx.astype(F32) * inv, dy.astype(F32) * inv, sl.astype(F32) * inv
+    ray = (dx.astype(F32) * inv, dy.astype(F32) * inv, sl.astype(F32) * inv)
     fc = face.ravel()[sel]
     b = np.maximum(bx, 0)
+    normal, cos = _normals(world, boxes, P, b, fc, n_ground, ray)
+    minor = (tt / inv / fx).astype(F32)
+    fp = _footprint(minor, cos, normal, ray)
+    P32 = P.astype(F32)                   # surface coordinates for texturing (0.1 mm at 2 km)
+    n = len(b)
+    col = np.empty((n, 3), F32)
+    if n_ground:
+        g = slice(0, n_ground)
+        col[g] = _ground(world, P32[g], fp.take(g), C)
+    if n > n_ground:
+        k = slice(n_ground, n)
+        col[k] = _boxes(world, boxes, P32[k], b[k], fc[k], fp.take(k), kind[k])
+    img[sel] = col * _light(world, boxes, P, bx, normal, minor, C)[:, None]
+    sky = np.nonzero(~flat)[0]
+    if sky.size:
+        sd = rays.slope.ravel()[sky]
+        iv = 1.0 / np.sqrt(1 + sd * sd)
+        img[sky] = _sky(rays.dx.ravel()[sky] * iv, rays.dy.ravel()[sky] * iv, sd * iv, world.seed)
+    return img.reshape(H, W, 3)
+
+
+def _hits_by_material(boxes: Boxes, box: np.ndarray, flat: np.ndarray):
+    """(sel, bx, kind, n_ground): the flat indices of the pixels that hit something, their box ids and
+    materials (-1: ground), ordered ground first and then material by material (each kind one slice)."""
+    sel = np.nonzero(flat)[0]
+    bx = box.ravel()[sel]
+    kind = np.where(bx == GROUND, -1, boxes.mat[np.maximum(bx, 0)] if len(boxes) else 0).astype(np.int16)
+    order = np.argsort(kind, kind="stable")                     # a radix sort on int16
+    sel, bx, kind = sel[order], bx[order], kind[order]
+    return sel, bx, kind, int(np.count_nonzero(kind < 0))
+
+
+def _normals(world: World, boxes: Boxes, P, b, fc, n_ground: int, ray):
+    """Unit surface normals (nx, ny, nz) facing the camera (float32, n each) and |cos| of the incidence:
+    the ground's from the terrain, side faces along a box axis, tops and bottoms tilted as the box."""
+    rx, ry, rz = ray
     cs = boxes.cs[b].astype(F32) if len(boxes) else np.zeros((len(b), 2), F32)
-    # surface normals: ground from the terrain, side faces along a box axis, tops and bottoms tilted
     n = len(b)
     nx, ny, nz_ = np.zeros(n, F32), np.zeros(n, F32), np.ones(n, F32)
     if n_ground:
@@ -135,9 +164,14 @@ def shade(world: World, boxes: Boxes, rays, t, box, face, fx: float) -> np.ndarr
     norm = np.sqrt(nx * nx + ny * ny + nz_ * nz_)
     nr = (nx * rx + ny * ry + nz_ * rz) / norm
     flip = -np.sign(nr + F32(1e-12)) / norm                    # face the camera
-    nx, ny, nz_ = nx * flip, ny * flip, nz_ * flip
-    cos = np.abs(nr)
-    minor = (tt / inv / fx).astype(F32)
+    return (nx * flip, ny * flip, nz_ * flip), np.abs(nr)
+
+
+def _footprint(minor, cos, normal, ray) -> Footprint:
+    """The pixels' footprint ellipses: ``minor`` (m) across the view, minor / cos along the view ray's
+    projection onto the surface (any axis in the surface when the view is head-on)."""
+    nx, ny, nz_ = normal
+    rx, ry, rz = ray
     major = minor / np.maximum(cos, F32(0.02))
     ndr = nx * rx + ny * ry + nz_ * rz                          # the view ray projected onto the surface
     mx, my, mz = rx - ndr * nx, ry - ndr * ny, rz - ndr * nz_
@@ -145,28 +179,19 @@ def shade(world: World, boxes: Boxes, rays, t, box, face, fx: float) -> np.ndarr
     head_on = ml < 1e-6                                         # looking straight at the surface
     ml = np.where(head_on, F32(1.0), ml)
     mx, my, mz = np.where(head_on, ny, mx / ml), np.where(head_on, -nx, my / ml), np.where(head_on, F32(0.0), mz / ml)
-    fp = Footprint(minor, major, (mx, my, mz), (ny * mz - nz_ * my, nz_ * mx - nx * mz, nx * my - ny * mx))
-    P32 = P.astype(F32)                   # surface coordinates for texturing (0.1 mm at 2 km)
-    col = np.empty((n, 3), F32)
-    if n_ground:
-        g = slice(0, n_ground)
-        col[g] = _ground(world, P32[g], fp.take(g), C)
-    if n > n_ground:
-        k = slice(n_ground, n)
-        col[k] = _boxes(world, boxes, P32[k], b[k], fc[k], fp.take(k), kind[k])
+    return Footprint(minor, major, (mx, my, mz), (ny * mz - nz_ * my, nz_ * mx - nx * mz, nx * my - ny * mx))
+
+
+def _light(world: World, boxes: Boxes, P, bx, normal, minor, C) -> np.ndarray:
+    """The light (float32, n) on surface points P (n, 3) of boxes ``bx`` with unit ``normal``s: the module's
+    Lambertian sum, the sun's part shaded by the boxes' cast shadows."""
+    nx, ny, nz_ = normal
     sun = world.sun
     lit = np.clip(nx * sun[0] + ny * sun[1] + nz_ * sun[2], 0, None)
     facing = np.nonzero(lit > 0)[0]
     if facing.size:
-        lit[facing] *= sun_visibility(boxes, P[facing], bx[facing], sun, minor[facing], C[:2], MAX_RANGE + 60.0)
-    light = (F32(0.36) + F32(0.14) * nz_ + F32(0.72) * lit) * F32(EXPOSURE)
-    img[sel] = col * light[:, None]
-    sky = np.nonzero(~flat)[0]
-    if sky.size:
-        sd = rays.slope.ravel()[sky]
-        iv = 1.0 / np.sqrt(1 + sd * sd)
-        img[sky] = _sky(rays.dx.ravel()[sky] * iv, rays.dy.ravel()[sky] * iv, sd * iv, world.seed)
-    return img.reshape(H, W, 3)
+        lit[facing] *= sun_visibility(boxes, P[facing], bx[facing], sun, minor[facing], C[:2], SHADOW_REACH)
+    return (AMBIENT + SKY_LIGHT * nz_ + SUN_LIGHT * lit) * F32(EXPOSURE)
 
 
 def _sky(rx, ry, rz, seed: int) -> np.ndarray:
@@ -183,8 +208,6 @@ def _sky(rx, ry, rz, seed: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the ground
 def _ground(world: World, P, fp: Footprint, C) -> np.ndarray:
     """Asphalt with markings on the roads, grass and earth elsewhere."""
-    from savo.synth.render import MAX_RANGE
-
     tx = world.textures
     sec = world.roads.section
     x, y = P[:, 0], P[:, 1]
@@ -260,8 +283,6 @@ def _asphalt(world: World, x, y, s, d, fp: Footprint, fs, fd, stain) -> np.ndarr
 def _boxes(world: World, boxes: Boxes, P, b, fc, fp: Footprint, mat: np.ndarray) -> np.ndarray:
     """Albedo of box surface points P (n, 3) of boxes b seen on faces fc; ``mat`` (their boxes' material)
     is sorted, so each material is one slice."""
-    from savo.synth.render import FACE_TOP
-
     tx = world.textures
     col = np.empty((len(b), 3), F32)
     side = fc < FACE_TOP
@@ -322,8 +343,6 @@ def _boxes(world: World, boxes: Boxes, P, b, fc, fp: Footprint, mat: np.ndarray)
 
 def _facade(world, boxes, b, fc, l1, l2, zl, fp, eu, ev, fu, fv, base) -> np.ndarray:
     """Brick, plaster, concrete or glass walls with storeys of windows; gravel roofs."""
-    from savo.synth.render import FACE_TOP
-
     tx = world.textures
     out = np.empty((len(b), 3), F32)
     roof = fc >= FACE_TOP
@@ -394,8 +413,6 @@ def _facade(world, boxes, b, fc, l1, l2, zl, fp, eu, ev, fu, fv, base) -> np.nda
 
 def _car(boxes, b, fc, l1, l2, zl, fu, fv, base, tx) -> np.ndarray:
     """Paint with wheels, sills, door seams and lights on the body; windows on the cabin."""
-    from savo.synth.render import FACE_TOP
-
     out = base * (0.9 + 0.1 * tx.stain.smooth(l1 * 20.0, zl * 20.0 + l2))[:, None]
     cabin = boxes.style[b] == 1
     side = fc < FACE_TOP
