@@ -1,17 +1,12 @@
 """The street network of a world: the route a drive follows, the side streets at its junctions.
 
-Conventions: world frame x east, y north, metres (heights are the
-terrain's, :mod:`savo.synth.terrain`). Every road is a centre line sampled
-every ``DS`` metres with its heading (rad, 0 = +x) and arc length ``s``;
-``d`` is the signed lateral offset (positive to the left of the direction of
-travel). Road 0 is the route: straight runs, curves (radius 15-120 m, see ``CURVE_RADIUS``) and
-junctions, where it goes straight on or turns 90 degrees left or right on an
-arc of 9-13 m; every junction has side streets ("arms", 40-100 m long,
-ended by a building) on the sides the route does not take, some left out
-(T-junctions). The route's heading stays within 90 degrees of its first
-heading, so it never crosses itself; arms are shortened where they would
-come close to another road. All roads of a world share one cross-section:
-one lane each way with parking strips, or two lanes each way.
+Conventions: world frame x east, y north, metres (heights are the terrain's,
+:mod:`savo.synth.terrain`). Every road is a centre line sampled every ``DS``
+metres with its heading (rad, 0 = +x) and arc length ``s``; ``d`` is the
+signed lateral offset (positive to the left of the direction of travel).
+Road 0 is the route (straight runs, curves of radius ``CURVE_RADIUS``,
+junctions); side streets ("arms") are roads 1, 2, ... All roads of a world
+share one cross-section. What the network looks like: docs/synth.md, "The world".
 """
 
 from __future__ import annotations
@@ -254,49 +249,8 @@ def build_roads(seed: int, length: float, first_event: float, section: CrossSect
     i = np.clip(np.searchsorted(route.s0, s_route, side="right") - 1, 0, len(P) - 1)
     rx, ry, rh = route.at(i, s_route - route.s0[i])
     xy = np.stack([rx, ry], 1)
-    route_tree = cKDTree(xy)
-    clear = 2 * (section.half + PAVE_W) + 6.0
-    jxy, je1, jturn, js, arms = [], [], [], [], []
-    for j, (piece, turn) in enumerate(events):
-        rng = np.random.default_rng([seed, 2, j])
-        h = route.h0[piece]
-        e1 = np.array([np.cos(h), np.sin(h)])
-        left = np.array([-e1[1], e1[0]])
-        start = np.array([route.x0[piece], route.y0[piece]])
-        if turn == 0:
-            X = start + 10.0 * e1
-            dirs = [left, -left]
-            if rng.random() < 0.35:
-                dirs = [dirs[int(rng.integers(2))]]
-        else:
-            X = start + e1 / abs(route.kappa[piece])
-            dirs = [d for d in (e1, -turn * left) if rng.random() > 0.25]
-        jxy.append(X)
-        je1.append(e1)
-        jturn.append(turn)
-        js.append(route.s0[piece] + (10.0 if turn == 0 else 0.0))
-        for k, e in enumerate(dirs):
-            arms.append((len(jxy) - 1, X, e, rng.uniform(40.0, 100.0), 2 * j + k))
-    # side streets, shortened where they would come close to the route or to an earlier side street
-    kept, keys = [], []
-    for j, X, e, L, key in arms:
-        pts = X + np.arange(0.0, L + 1e-9, DS)[:, None] * e
-        stop = len(pts)
-        for k, hits in enumerate(route_tree.query_ball_point(pts, clear)):
-            if any(np.hypot(*(xy[q] - X)) > clear + 15.0 for q in hits):
-                stop = k
-                break
-        for j2, pts2 in kept:
-            if j2 != j and stop:
-                dist = np.hypot(*(pts[:stop, None] - pts2[None]).transpose(2, 0, 1)).min(1)
-                close = np.nonzero(dist < clear)[0]
-                if close.size:
-                    stop = min(stop, int(close[0]))
-        if stop < len(pts):
-            stop = int(stop - np.ceil(PAVE_W / DS))
-        if stop * DS >= section.half + PAVE_W + 10.0:
-            kept.append((j, pts[:stop]))
-            keys.append(key)
+    jxy, je1, jturn, js, arms = _junctions(seed, route, events)
+    kept, keys = _side_streets(arms, xy, cKDTree(xy), 2 * (section.half + PAVE_W) + 6.0, section)
     arm_p = [(p[0, 0], p[0, 1], float(np.arctan2(p[1, 1] - p[0, 1], p[1, 0] - p[0, 0])), (len(p) - 1) * DS, 0.0)
              for _, p in kept]
     A = np.array(arm_p, np.float64).reshape(-1, 5)
@@ -319,3 +273,57 @@ def build_roads(seed: int, length: float, first_event: float, section: CrossSect
                    junction_s=np.array(js), arm_ends=ends, arm_junction=np.array([j for j, _ in kept], np.int64),
                    arm_key=np.array(keys, np.int64),
                    tree=cKDTree(all_xy))
+
+
+def _junctions(seed: int, route: Pieces, events: list):
+    """Each junction of the route's ``events`` (piece, turn): its centre, the unit direction the route arrives
+    in, its turn, the route arc length where it starts, and its side streets drawn from their own seed
+    as (junction, start, unit direction, length, key)."""
+    jxy, je1, jturn, js, arms = [], [], [], [], []
+    for j, (piece, turn) in enumerate(events):
+        rng = np.random.default_rng([seed, 2, j])
+        h = route.h0[piece]
+        e1 = np.array([np.cos(h), np.sin(h)])
+        left = np.array([-e1[1], e1[0]])
+        start = np.array([route.x0[piece], route.y0[piece]])
+        if turn == 0:
+            X = start + 10.0 * e1
+            dirs = [left, -left]
+            if rng.random() < 0.35:
+                dirs = [dirs[int(rng.integers(2))]]
+        else:
+            X = start + e1 / abs(route.kappa[piece])
+            dirs = [d for d in (e1, -turn * left) if rng.random() > 0.25]
+        jxy.append(X)
+        je1.append(e1)
+        jturn.append(turn)
+        js.append(route.s0[piece] + (10.0 if turn == 0 else 0.0))
+        for k, e in enumerate(dirs):
+            arms.append((len(jxy) - 1, X, e, rng.uniform(40.0, 100.0), 2 * j + k))
+    return jxy, je1, jturn, js, arms
+
+
+def _side_streets(arms: list, xy: np.ndarray, route_tree: cKDTree, clear: float, section: CrossSection):
+    """The side streets kept, as (junction, samples every DS m), and their keys: each shortened where it
+    would come within ``clear`` m of the route (samples ``xy``) or of an earlier side street, and dropped
+    when too short to leave its junction."""
+    kept, keys = [], []
+    for j, X, e, L, key in arms:
+        pts = X + np.arange(0.0, L + 1e-9, DS)[:, None] * e
+        stop = len(pts)
+        for k, hits in enumerate(route_tree.query_ball_point(pts, clear)):
+            if any(np.hypot(*(xy[q] - X)) > clear + 15.0 for q in hits):
+                stop = k
+                break
+        for j2, pts2 in kept:
+            if j2 != j and stop:
+                dist = np.hypot(*(pts[:stop, None] - pts2[None]).transpose(2, 0, 1)).min(1)
+                close = np.nonzero(dist < clear)[0]
+                if close.size:
+                    stop = min(stop, int(close[0]))
+        if stop < len(pts):
+            stop = int(stop - np.ceil(PAVE_W / DS))
+        if stop * DS >= section.half + PAVE_W + 10.0:
+            kept.append((j, pts[:stop]))
+            keys.append(key)
+    return kept, keys

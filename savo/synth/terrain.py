@@ -78,52 +78,75 @@ def ground_hit(terrain: Terrain, C: np.ndarray, dx: np.ndarray, dy: np.ndarray, 
     if idx.size == 0:
         return t
     a, b, s = lo[idx], hi[idx], slope[idx]
-    alpha = terrain.k @ C[:2] + terrain.phase                        # (M,) phase at the camera
-    beta = [dx[idx] * kx + dy[idx] * ky for kx, ky in terrain.k]     # phase per metre along each ray
-    amp = terrain.amp
-
-    def f(tt, sel):
-        out = C[2] + s[sel] * tt
-        for m in range(len(amp)):
-            out = out - amp[m] * np.cos(alpha[m] + beta[m][sel] * tt)
-        return out
-
+    ray = _RayPhases(C[2], s, terrain.k @ C[:2] + terrain.phase,                  # phase at the camera
+                     [dx[idx] * kx + dy[idx] * ky for kx, ky in terrain.k], terrain.amp)  # phase per metre
     hit = np.ones(idx.size, bool)                 # steep rays whose bracket ends before t_max surely hit
     open_end = np.nonzero(steep[idx] & (b >= t_max))[0]
-    hit[open_end] = f(b[open_end], open_end) <= 0                    # f is monotone there
+    hit[open_end] = ray.gap(b[open_end], open_end) <= 0                 # f is monotone there
     shallow = np.nonzero(~steep[idx])[0]
     if shallow.size:
         step = max(np.sqrt(8 * 0.005 / max(terrain.curvature, 1e-12)), 0.25)   # sagitta 5 mm
-        j = np.arange(int(np.ceil((t_max - a[shallow].min()) / step)) + 1)
-        grid = np.minimum(a[shallow, None] + j[None] * step, t_max)
-        fv = f(grid, shallow[:, None])
-        below = fv <= 0
-        first = below.argmax(1)
-        hit[shallow] = below.any(1)
-        rows = np.arange(shallow.size)
-        a[shallow] = np.where(hit[shallow], grid[rows, np.maximum(first - 1, 0)], a[shallow])
-        b[shallow] = np.where(hit[shallow], grid[rows, first], b[shallow])
-    live = np.nonzero(hit)[0]
-    # Newton from the root of the second-order expansion of f about the camera, kept inside the bracket
-    # (bisection when a step would leave it)
-    slope1 = np.zeros(idx.size)
-    curv = np.zeros(idx.size)
-    for m in range(len(amp)):
-        slope1 += -amp[m] * np.sin(alpha[m]) * beta[m]           # dh/dt at t = 0
-        curv += -amp[m] * np.cos(alpha[m]) * beta[m] ** 2        # d2h/dt2 at t = 0
-    lin = s - slope1                                              # f(t) ~ H0 + lin t - curv t^2 / 2
+        hit[shallow] = _march(ray, a, b, shallow, step, t_max)
+    out = _newton(ray, a, b, np.nonzero(hit)[0], _second_order_guess(ray, H0, a, b))
+    t[idx[hit]] = out[hit]
+    return t
+
+
+class _RayPhases:
+    """The rays' height above the ground, f(t) = z + s t − Σ_m amp_m cos(alpha_m + beta_m t) (t horizontal m)."""
+
+    def __init__(self, z: float, s: np.ndarray, alpha: np.ndarray, beta: list, amp: np.ndarray):
+        self.z, self.s, self.alpha, self.beta, self.amp = z, s, alpha, beta, amp
+
+    def gap(self, tt: np.ndarray, sel) -> np.ndarray:
+        """f at distances ``tt`` of the rays ``sel`` (broadcast together)."""
+        out = self.z + self.s[sel] * tt
+        for m in range(len(self.amp)):
+            out = out - self.amp[m] * np.cos(self.alpha[m] + self.beta[m][sel] * tt)
+        return out
+
+
+def _march(ray: _RayPhases, a: np.ndarray, b: np.ndarray, shallow: np.ndarray, step: float,
+           t_max: float) -> np.ndarray:
+    """March the ``shallow`` rays from ``a`` in ``step`` m to ``t_max``; narrow their brackets [a, b] (in place)
+    to the first step that crosses the ground and return which of them do."""
+    j = np.arange(int(np.ceil((t_max - a[shallow].min()) / step)) + 1)
+    grid = np.minimum(a[shallow, None] + j[None] * step, t_max)
+    below = ray.gap(grid, shallow[:, None]) <= 0
+    first = below.argmax(1)
+    hit = below.any(1)
+    rows = np.arange(shallow.size)
+    a[shallow] = np.where(hit, grid[rows, np.maximum(first - 1, 0)], a[shallow])
+    b[shallow] = np.where(hit, grid[rows, first], b[shallow])
+    return hit
+
+
+def _second_order_guess(ray: _RayPhases, H0: float, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The root of f's second-order expansion about the camera, where it lies inside [a, b] (else the middle)."""
+    slope1 = np.zeros(a.size)
+    curv = np.zeros(a.size)
+    for m in range(len(ray.amp)):
+        slope1 += -ray.amp[m] * np.sin(ray.alpha[m]) * ray.beta[m]           # dh/dt at t = 0
+        curv += -ray.amp[m] * np.cos(ray.alpha[m]) * ray.beta[m] ** 2        # d2h/dt2 at t = 0
+    lin = ray.s - slope1                                          # f(t) ~ H0 + lin t - curv t^2 / 2
     disc = lin * lin + 2 * curv * H0
     with np.errstate(invalid="ignore", divide="ignore"):
         quad = np.where(np.abs(curv) > 1e-12, (lin + np.sqrt(np.maximum(disc, 0))) / np.where(
             np.abs(curv) > 1e-12, curv, 1.0), -H0 / np.minimum(lin, -1e-12))
     guess = np.where((disc >= 0) & (quad > 0), quad, -H0 / np.minimum(lin, -1e-12))
-    tt = np.where((guess > a) & (guess < b), guess, 0.5 * (a + b))
+    return np.where((guess > a) & (guess < b), guess, 0.5 * (a + b))
+
+
+def _newton(ray: _RayPhases, a: np.ndarray, b: np.ndarray, live: np.ndarray, tt: np.ndarray) -> np.ndarray:
+    """Newton's method from ``tt`` on the ``live`` rays, kept inside their brackets [a, b] (bisection when a
+    step would leave one; the brackets shrink in place), to 1e-7 m; the roots, ``tt`` elsewhere."""
     out = tt.copy()
+    s, alpha, beta, amp = ray.s, ray.alpha, ray.beta, ray.amp
     for _ in range(60):
         if live.size == 0:
             break
         tl = tt[live]
-        fv = C[2] + s[live] * tl
+        fv = ray.z + s[live] * tl
         dv = s[live].copy()
         for m in range(len(amp)):
             arg = alpha[m] + beta[m][live] * tl
@@ -138,5 +161,4 @@ def ground_hit(terrain: Terrain, C: np.ndarray, dx: np.ndarray, dy: np.ndarray, 
         out[live] = nt
         # a Newton step under 0.1 mm leaves an error of |f''/2f'| step^2 < 1e-9 m: done (bisection steps go on)
         live = live[(np.abs(nt - tl) >= (1e-4 if _ < 8 else 1e-7)) & (np.abs(fv) > 1e-10)]
-    t[idx[hit]] = out[hit]
-    return t
+    return out

@@ -22,7 +22,7 @@ from savo.synth.roads import DS, PAVE_H, PAVE_W, RoadNet
 from savo.synth.terrain import Terrain, make_terrain
 from savo.synth.texture import Textures, make_textures
 
-# materials of boxes (the ground is no box: savo.synth.render.GROUND)
+# materials of boxes (the ground is no box: savo.synth.rays.GROUND)
 PAVEMENT, BUILDING, CAR, POLE, TRUNK, CANOPY, CRATE, HEDGE, SIGN = range(1, 10)
 # facade styles (BUILDING); a CAR box of style 1 is a cabin
 BRICK, PLASTER, CONCRETE, GLASS = range(4)
@@ -131,101 +131,124 @@ def _place_along(seed: list, net: RoadNet, terrain: Terrain, road: int, side: in
     """Pavement, facades, parked cars, trees, poles, signs, hedges and crates on one side of ``road``,
     up to arc length ``reach``; each kind from its own random stream ``seed + [kind]`` drawn along the
     road, so a longer reach only adds boxes."""
-    sec = net.section
-    sel = np.nonzero(net.road == road)[0]
-    n = len(sel)
-    length = min((n - 1) * DS, reach)
-    jxy = net.junction_xy
-    count = [ident_base]       # texture seeds: kinds apart by 10**5, so a longer reach keeps them
+    line = _Kerbside(net, terrain, road, side, reach, boxes)
+    for kind, place in enumerate((_pavement, _facades, _parked_cars, _furniture)):
+        line.count = ident_base + kind * 100_000     # texture seeds: kinds apart by 10**5, so a longer reach keeps them
+        place(line, np.random.default_rng([*seed, kind]))
 
-    def idx_at(s):
-        return sel[min(int(round(s / DS)), n - 1)]
 
-    def near_junction(s, r=25.0):
-        return len(jxy) > 0 and np.abs(jxy - net.xy[idx_at(s)]).max(1).min() < r
+class _Kerbside:
+    """One side (``side`` = ±1) of one road up to arc length ``reach``, and the boxes placed along it."""
 
-    def ident():
-        count[0] += 1
-        return count[0]
+    def __init__(self, net: RoadNet, terrain: Terrain, road: int, side: int, reach: float, boxes: BoxList):
+        self.net, self.terrain, self.side, self.boxes = net, terrain, side, boxes
+        self.sec = net.section
+        self.sel = np.nonzero(net.road == road)[0]
+        self.length = min((len(self.sel) - 1) * DS, reach)
+        self.count = 0
 
-    # pavement slabs: short near junctions and in bends, so that the kerb follows the kerb line
-    rng = np.random.default_rng([*seed, 0])
-    count[0] = ident_base + 0 * 100_000
+    def idx_at(self, s: float) -> int:
+        """The road sample at arc length ``s``."""
+        return self.sel[min(int(round(s / DS)), len(self.sel) - 1)]
+
+    def near_junction(self, s: float, r: float = 25.0) -> bool:
+        jxy = self.net.junction_xy
+        return len(jxy) > 0 and np.abs(jxy - self.net.xy[self.idx_at(s)]).max(1).min() < r
+
+    def ident(self) -> int:
+        """The next texture seed."""
+        self.count += 1
+        return self.count
+
+    def point(self, i: int, offset: float) -> np.ndarray:
+        """The point ``offset`` m from road sample ``i`` towards this side."""
+        return _line_point(self.net, i, self.side * offset)
+
+
+def _pavement(line: _Kerbside, rng: np.random.Generator) -> None:
+    """Pavement slabs: short near junctions and in bends, so that the kerb follows the kerb line."""
+    net, sec = line.net, line.sec
     si = 0.0
-    while si < length:
-        k = np.abs(net.curvature[sel[int(si / DS):int((si + 10.0) / DS) + 1]]).max(initial=0.0)
-        seg = 1.5 if near_junction(si) else (10.0 if k < 1e-6 else float(np.clip(np.sqrt(0.16 / k), 1.5, 10.0)))
-        i = idx_at(si + seg / 2)
-        c = _line_point(net, i, side * (sec.half + PAVE_W / 2))
-        z0, z1, g, zr = resting(terrain, c, net.heading[i], -0.4, PAVE_H)
-        boxes.add(c, net.heading[i], seg / 2 + 0.05, PAVE_W / 2, z0, z1, PAVEMENT,
-                  np.array([0.62, 0.6, 0.57]) * rng.uniform(0.9, 1.1), g=g, zref=zr, ident=ident())
+    while si < line.length:
+        k = np.abs(net.curvature[line.sel[int(si / DS):int((si + 10.0) / DS) + 1]]).max(initial=0.0)
+        seg = 1.5 if line.near_junction(si) else (10.0 if k < 1e-6 else float(np.clip(np.sqrt(0.16 / k), 1.5, 10.0)))
+        i = line.idx_at(si + seg / 2)
+        c = line.point(i, sec.half + PAVE_W / 2)
+        z0, z1, g, zr = resting(line.terrain, c, net.heading[i], -0.4, PAVE_H)
+        line.boxes.add(c, net.heading[i], seg / 2 + 0.05, PAVE_W / 2, z0, z1, PAVEMENT,
+                       np.array([0.62, 0.6, 0.57]) * rng.uniform(0.9, 1.1), g=g, zref=zr, ident=line.ident())
         si += seg
-    # facades at varying set-backs, some with a hedge in front
-    rng = np.random.default_rng([*seed, 1])
-    count[0] = ident_base + 1 * 100_000
+
+
+def _facades(line: _Kerbside, rng: np.random.Generator) -> None:
+    """Facades at varying set-backs, some with a hedge in front."""
+    net, sec, terrain = line.net, line.sec, line.terrain
     si = rng.uniform(0, 8)
-    while si < length:
+    while si < line.length:
         w = rng.uniform(8, 22)
         if rng.random() < 0.88:
             setback = rng.uniform(*SETBACK)
             depth = rng.uniform(8, 14)
             d0 = sec.half + PAVE_W + setback
-            i = idx_at(si + w / 2)
-            _facade(rng, boxes, terrain, _line_point(net, i, side * (d0 + depth / 2)), net.heading[i],
-                    w / 2 - 0.3, depth / 2, rng.uniform(6, 24), ident())
+            i = line.idx_at(si + w / 2)
+            _facade(rng, line.boxes, terrain, line.point(i, d0 + depth / 2), net.heading[i],
+                    w / 2 - 0.3, depth / 2, rng.uniform(6, 24), line.ident())
             if setback > 1.6 and rng.random() < 0.45:
                 hc = rng.uniform(0.3, 0.5)
-                c = _line_point(net, i, side * (sec.half + PAVE_W + 0.3 + hc))
+                c = line.point(i, sec.half + PAVE_W + 0.3 + hc)
                 z0, z1, g, zr = resting(terrain, c, net.heading[i], -0.3, rng.uniform(0.8, 1.6))
-                boxes.add(c, net.heading[i], w / 2 - 0.5, hc, z0, z1, HEDGE,
-                          np.array([0.16, 0.3, 0.1]) * rng.uniform(0.8, 1.2, 3), g=g, zref=zr, ident=ident())
+                line.boxes.add(c, net.heading[i], w / 2 - 0.5, hc, z0, z1, HEDGE,
+                               np.array([0.16, 0.3, 0.1]) * rng.uniform(0.8, 1.2, 3), g=g, zref=zr,
+                               ident=line.ident())
         si += w + (rng.uniform(2, 8) if rng.random() < 0.35 else 0.6)
-    # parked cars along the kerb
-    rng = np.random.default_rng([*seed, 2])
-    count[0] = ident_base + 2 * 100_000
+
+
+def _parked_cars(line: _Kerbside, rng: np.random.Generator) -> None:
+    """Parked cars along the kerb."""
     si = rng.uniform(0, 12)
-    while si < length:
+    while si < line.length:
         if rng.random() < P_PARKED:
-            i = idx_at(si)
-            c = _line_point(net, i, side * (sec.half - 1.15 + rng.uniform(-0.12, 0.12)))
-            yaw = net.heading[i] + rng.uniform(-0.04, 0.04) + (np.pi if rng.random() < 0.15 else 0.0)
-            add_car(boxes, terrain, c, yaw, _car_colour(rng), ident())
+            i = line.idx_at(si)
+            c = line.point(i, line.sec.half - 1.15 + rng.uniform(-0.12, 0.12))
+            yaw = line.net.heading[i] + rng.uniform(-0.04, 0.04) + (np.pi if rng.random() < 0.15 else 0.0)
+            add_car(line.boxes, line.terrain, c, yaw, _car_colour(rng), line.ident())
         si += rng.uniform(6, 14)
-    # trees, lamp poles, sign posts and crates on the pavement
-    rng = np.random.default_rng([*seed, 3])
-    count[0] = ident_base + 3 * 100_000
+
+
+def _furniture(line: _Kerbside, rng: np.random.Generator) -> None:
+    """Trees, lamp poles, sign posts and crates on the pavement."""
+    sec, terrain, boxes = line.sec, line.terrain, line.boxes
     si = rng.uniform(0, 10)
-    while si < length:
+    while si < line.length:
         r = rng.random()
-        i = idx_at(si)
-        hd = net.heading[i]
+        i = line.idx_at(si)
+        hd = line.net.heading[i]
         if r < 0.25:
-            c = _line_point(net, i, side * (sec.half + 0.5))
+            c = line.point(i, sec.half + 0.5)
             z0, z1, zr = _standing(terrain, c, 0.1, rng.uniform(5, 8))
-            boxes.add(c, hd, 0.08, 0.08, z0, z1, POLE, (0.45, 0.46, 0.5), zref=zr, ident=ident())
+            boxes.add(c, hd, 0.08, 0.08, z0, z1, POLE, (0.45, 0.46, 0.5), zref=zr, ident=line.ident())
         elif r < 0.35:
-            c = _line_point(net, i, side * (sec.half + 0.45))
+            c = line.point(i, sec.half + 0.45)
             z0, z1, zr = _standing(terrain, c, 0.05, rng.uniform(2.6, 3.2))
-            boxes.add(c, hd, 0.04, 0.04, z0, z1, POLE, (0.55, 0.56, 0.58), zref=zr, ident=ident())
+            boxes.add(c, hd, 0.04, 0.04, z0, z1, POLE, (0.55, 0.56, 0.58), zref=zr, ident=line.ident())
             boxes.add(c, hd, 0.025, 0.3, z1 - 0.75, z1, SIGN,
                       rng.choice([[0.85, 0.1, 0.1], [0.1, 0.25, 0.7], [0.9, 0.75, 0.1]]), zref=zr,
-                      style=int(rng.integers(3)), ident=ident())
+                      style=int(rng.integers(3)), ident=line.ident())
         elif r < 0.8:
-            c = _line_point(net, i, side * (sec.half + 1.4))
+            c = line.point(i, sec.half + 1.4)
             trunk_h = rng.uniform(2.2, 3.0)
             z0, z1, zr = _standing(terrain, c, 0.2, trunk_h + 0.5)
-            boxes.add(c, hd, 0.16, 0.16, z0, z1, TRUNK, (0.33, 0.25, 0.17), zref=zr, ident=ident())
+            boxes.add(c, hd, 0.16, 0.16, z0, z1, TRUNK, (0.33, 0.25, 0.17), zref=zr, ident=line.ident())
             crown = rng.uniform(1.3, 2.1)
             lo, hi = zr + trunk_h, zr + trunk_h + rng.uniform(2.5, 4.5)
             colour = np.array([0.2, 0.42, 0.13]) * rng.uniform(0.8, 1.2, 3)
             yaw = rng.uniform(0, np.pi / 2)
             for turn in (0.0, np.pi / 4):       # two boxes at 45 degrees: a rounder crown
-                boxes.add(c, hd + yaw + turn, crown, crown, lo, hi, CANOPY, colour, zref=zr, ident=ident())
+                boxes.add(c, hd + yaw + turn, crown, crown, lo, hi, CANOPY, colour, zref=zr, ident=line.ident())
         else:
-            c = _line_point(net, i, side * (sec.half + 2.2))
+            c = line.point(i, sec.half + 2.2)
             z0, z1, g, zr = resting(terrain, c, hd, -0.2, rng.uniform(0.8, 1.2))
-            boxes.add(c, hd, 0.45, 0.45, z0, z1, CRATE, rng.uniform(0.3, 0.8, 3), g=g, zref=zr, ident=ident())
+            boxes.add(c, hd, 0.45, 0.45, z0, z1, CRATE, rng.uniform(0.3, 0.8, 3), g=g, zref=zr, ident=line.ident())
         si += rng.uniform(6, 16)
 
 
