@@ -1,23 +1,10 @@
-"""`savo demo`: the whole chain on one machine, on a synthetic KITTI that it renders itself.
+"""`savo demo`: synth → prep → train (``full``, ``sfmlearner``) → eval on one machine, on data it renders.
 
-Stages (each the same library call its subcommand makes):
-
-1. ``savo synth``: training drives in the raw layout, one held-out sequence in
-   the odometry layout (with dense depth for the depth table);
-2. ``savo prep --flow farneback``: shards of the training drives;
-3. ``savo train --ablation full`` and ``--ablation sfmlearner`` at a reduced
-   size and width, each within its share of the time budget;
-4. ``savo eval`` of both models, the ORB baseline and zero motion on the
-   held-out sequence (pose), and of both models' depth against the dense
-   ground truth;
-5. ``report.md`` with the tables, the trajectory plot of every method, a strip
-   of input frames with predicted depth, and the loss curves.
-
-Everything lands under ``--out`` and is reused by the next run (synth output
-is kept, prep skips finished shards, training resumes), so a second run is
-quick; ``--fresh`` starts over. The plan (sizes, steps) is fixed on the first
-run from the time budget and a timing of one training step, and saved as
-``plan.json``.
+Each stage is the library call its subcommand makes; everything lands under
+``--out`` and is reused by the next run (``--fresh`` starts over). The plan
+(sizes, steps) is fixed on the first run and saved as ``plan.json``; the
+report (``report.md``) holds the pose and depth tables, the trajectories, a
+depth strip and the loss curves.
 """
 
 from __future__ import annotations
@@ -282,18 +269,11 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
     from savo.runtime import set_threads
 
     set_threads(threads)
-    from savo.eval.infer import predict_stream, score_depths_on_stream
-    from savo.eval.pose import align_umeyama, apply_alignment
-    from savo.eval.run import evaluate_sequence, find_sequence, ground_truth, orb_baseline, plot_trajectories, \
-        zero_motion
-    from savo.kitti import read_poses
-
     out = Path(out)
     if fresh and out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    lines: List[str] = []
 
     def log(msg: str) -> None:
         if progress:
@@ -321,6 +301,33 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
         timings[f"train {preset}"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    scores = _evaluate(out, runs, test_root, device)
+    timings["eval"] = time.perf_counter() - t0
+    report = _report(plan, timings, time.perf_counter() - started, scores)
+    atomic_write_text(out / "report.md", report)
+    return report
+
+
+@dataclass
+class _Scores:
+    """What the report shows: the held-out sequence's length (frames), its segment lengths (m) and the pose
+    and depth results by method."""
+
+    frames: int
+    lengths: Tuple[float, ...]
+    pose: Dict[str, dict]
+    depth: Dict[str, dict]
+
+
+def _evaluate(out: Path, runs: Dict[str, Path], test_root: Path, device: str) -> _Scores:
+    """Score both models, ORB and zero motion on the held-out sequence (pose) and the models' depth; write
+    ``results/<method>/``, ``trajectories.png`` and ``depth_strip.png`` under ``out``."""
+    from savo.eval.infer import predict_stream, score_depths_on_stream
+    from savo.eval.pose import align_umeyama, apply_alignment
+    from savo.eval.run import evaluate_sequence, find_sequence, ground_truth, orb_baseline, plot_trajectories, \
+        zero_motion
+    from savo.kitti import read_poses
+
     stream = find_sequence(test_root, "00")
     gt = ground_truth(stream)
     lengths = _segment_lengths(gt)
@@ -342,25 +349,26 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
     depths = {preset: depth for preset, (_, depth) in model_runs.items()}
     depth_results = {preset: score_depths_on_stream(stream, depths[preset], depth_dir) for preset in PRESETS}
     _depth_strip(out / "depth_strip.png", stream, depths, depth_dir)
-    timings["eval"] = time.perf_counter() - t0
+    return _Scores(len(gt), lengths, pose_results, depth_results)
 
-    total = time.perf_counter() - started
-    lines += ["# savo demo report", "",
-              f"Plan: {plan.describe()}.", "",
-              "Stage times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + f"; total {total:.0f} s "
-              "(a re-run reuses what is there).", "",
-              f"## Pose: held-out sequence ({len(gt)} frames, sim3 alignment; segments {', '.join(map(str, lengths))} m)",
-              "", _pose_table(pose_results), "",
-              "![trajectories](trajectories.png)", "",
-              "## Depth: held-out sequence against the rendered depth (Garg crop as on KITTI, per-image median "
-              "scaling, cap 80 m)", "",
-              _depth_table(depth_results), "",
-              "![input frames and predicted depth](depth_strip.png)", "",
-              "## Loss curves", ""]
+
+def _report(plan: DemoPlan, timings: Dict[str, float], total: float, scores: _Scores) -> str:
+    """The demo's report.md: plan, stage times, the pose and depth tables and the pictures."""
+    lines = ["# savo demo report", "",
+             f"Plan: {plan.describe()}.", "",
+             "Stage times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + f"; total {total:.0f} s "
+             "(a re-run reuses what is there).", "",
+             f"## Pose: held-out sequence ({scores.frames} frames, sim3 alignment; segments "
+             f"{', '.join(map(str, scores.lengths))} m)",
+             "", _pose_table(scores.pose), "",
+             "![trajectories](trajectories.png)", "",
+             "## Depth: held-out sequence against the rendered depth (Garg crop as on KITTI, per-image median "
+             "scaling, cap 80 m)", "",
+             _depth_table(scores.depth), "",
+             "![input frames and predicted depth](depth_strip.png)", "",
+             "## Loss curves", ""]
     for preset in PRESETS:
         lines.append(f"![{preset} loss curves](runs/{preset}/loss_curves.png)")
     lines += ["", "Artefacts: synthetic data in `data/`, shards in `cache/`, run folders in `runs/`, "
               "results JSON and trajectories in `results/`."]
-    report = "\n".join(lines) + "\n"
-    atomic_write_text(out / "report.md", report)
-    return report
+    return "\n".join(lines) + "\n"

@@ -2,19 +2,12 @@
 
 Conventions: poses are ``T_w_c`` (camera-to-world, 4x4 float64) in KITTI
 camera axes (x right, y down, z forward); the world frame is that of
-:mod:`savo.synth.world` (x east, y north, z up). The car follows the route
-(:mod:`savo.synth.roads`) in a right-hand lane at a lateral offset ``d(s)``
-(two-lane streets: it changes lanes now and then, and before a turn); its
-camera sits ``CAM_HEIGHT`` metres above the road along the car's up axis.
-The car's body lies in the terrain's tangent plane, pitched a little by its
-acceleration (``PITCH_PER_ACC``) and rolled by the lateral acceleration in
-bends (``ROLL_PER_ACC``, following it with a lag of ``ROLL_LAG``).
-
-Speed: each street has a cruising speed of 8-14 m/s; bends cap it at
-sqrt(``A_LAT`` / curvature); the car accelerates at up to 2-3 m/s^2 and
-brakes at up to ``A_BRAKE`` (never harder than 3 m/s^2), stops at some
-junctions' stop lines and now and then in traffic (for 1-4 s; a stop is a
-run of frames with exactly the same pose), easing into every stop.
+:mod:`savo.synth.world` (x east, y north, z up). The car keeps to a lane at
+lateral offset ``d(s)`` of the route (:mod:`savo.synth.roads`), its body in
+the terrain's tangent plane, pitched by its acceleration (``PITCH_PER_ACC``)
+and rolled in bends (``ROLL_PER_ACC``, lag ``ROLL_LAG``); the camera sits
+``CAM_HEIGHT`` m above the road. A stop is a run of frames with exactly the
+same pose. The driver model: docs/synth.md, "How the car drives".
 """
 
 from __future__ import annotations

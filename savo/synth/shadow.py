@@ -1,25 +1,12 @@
 """Cast shadows: how much of the sun a surface point sees past the boxes of the frame.
 
 Conventions: world frame of :mod:`savo.synth.world`; the sun is a direction
-(``World.sun``, unit vector towards it), so all sun rays are parallel. A
-point P is shaded by box b when the ray P + t (ds, slope) (ds the sun's
-horizontal direction, slope its rise per horizontal metre, t >= 0) passes
-through b's volume: the 2-D slab test of the ray against b's footprint
-gives the horizontal interval [t_in, t_out], and the ray must be below b's
-top plane where it enters and above its bottom plane where it leaves. The
-terrain casts no shadows (it is too gentle), a surface never shades itself.
-
-Edges are soft: the sun is 0.53 degrees wide, so a shadow's penumbra is
-0.0093 x the distance to the occluding edge (never narrower than the
-pixel's footprint, which keeps it anti-aliased); the visibility is the
-occluder's margin (how deep inside its silhouette the ray passes) over that
-width, clipped to [0, 1].
-
-Candidates: every sun ray keeps its coordinate w across the sun's
-direction, so boxes are sorted into 1 m bins of w and, within a bin, by
-where they start along the sun's direction u; a point only tests the boxes
-of its bin that start between the longest box's length behind it and the
-distance at which the sun ray rises above every box.
+(``World.sun``, unit vector towards it), so all sun rays are parallel. A point
+is shaded by every box its sun ray passes through (slab test against the
+footprint, then the top and bottom planes); edges are soft over the penumbra
+of the sun's 0.53° disc, never narrower than the pixel's footprint. The
+terrain casts no shadow and a surface never shades itself. Shapes: points
+(n, 3), visibility (n,) in [0, 1].
 """
 
 from __future__ import annotations
