@@ -42,7 +42,7 @@ against the true ones.
 
     python bench/ceiling.py [--size 128x64] [--supersample 3] [--frames 100] [--seed 1000] [--drive 0]
                             [--train-seed 0] [--train-drives 20] [--iters 150] [--turn 1] [--threads 2]
-                            [--intrinsics centre|plain]
+                            [--intrinsics centre|plain] [--json FILE]
 """
 
 from __future__ import annotations
@@ -228,6 +228,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--intrinsics", choices=["centre", "plain"], default="centre",
                     help="K of the fit: the averaged image's (centre) or prep's old plain scaling")
+    ap.add_argument("--json", default=None, help="also write the figures here (bench/record.py)")
     args = ap.parse_args()
     if args.supersample < 1 or args.supersample % 2 == 0:
         ap.error("--supersample must be odd (1, 3, 5, ...)")
@@ -279,6 +280,28 @@ def main() -> None:
           f"{raise_up:+.1f} %) |")
     print_depth_bands(bands)
     print_step_bands(steps, fitted, true_rel)
+    if args.json:
+        import record
+
+        length = np.linalg.norm(true_rel[:, :3, 3], axis=1)
+
+        def band(lo, hi):
+            return [float(lo), float(hi) if np.isfinite(hi) else None]
+
+        record.write(args.json, "ceiling", {
+            "drive": args.drive, "seed": args.seed, "frames": args.frames, "size": list(size),
+            "supersample": args.supersample, "intrinsics": args.intrinsics, "iters": args.iters, "turn_deg": args.turn,
+            "direction_error_deg": float(direction_error_deg(fitted, true_rel)),
+            "yaw_bias_deg": float(yaw_bias_deg(fitted, true_rel)), "ate5_optimum": float(ceiling),
+            "ate5_mean_motion": float(mean), "ate5_zero_motion": float(zero), "l1_true_pose": float(base),
+            "l1_turned": float(np.mean(turns)), "raise_pct": float(raise_all), "raise_sideways_pct": float(raise_side),
+            "raise_vertical_pct": float(raise_up),
+            "depth_bands": [{"depth_m": band(lo, hi), **{k: float(v) for k, v in b.items()}}
+                            for (lo, hi), b in bands.items()],
+            "step_bands": [{"step_m": band(lo, hi), **{k: float(v) for k, v in b.items()},
+                            "direction_error_deg": float(direction_error_deg(fitted[(length >= lo) & (length < hi)],
+                                                                             true_rel[(length >= lo) & (length < hi)]))}
+                           for (lo, hi), b in sorted(steps.items())]})
 
 
 def print_step_bands(steps: dict, fitted: np.ndarray, true_rel: np.ndarray) -> None:

@@ -27,7 +27,6 @@ A configuration that runs out of GPU memory is recorded as ``"oom": true``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import sys
@@ -212,7 +211,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     except SavoError as exc:
         print(f"bench/gpu.py: error: {exc}", file=sys.stderr)
         return 2
-    Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
+    import record
+
+    record.write(args.out, "gpu", result, argv)
     print(f"{result['device_name']} ({result['device']}), torch {result['torch']}, {result['size']}, width "
           f"{result['width_mult']}, {result['threads']} CPU threads, {result['seconds']:.0f} s in all "
           f"({result['setup_s']:.0f} s making shards); load average before "

@@ -110,7 +110,11 @@ def main(argv: Optional[List[str]] = None) -> None:
     same = all(abs(r["ate"] - rows[0]["ate"]) <= 1e-6 * max(1.0, abs(rows[0]["ate"])) for r in rows)
     print(f"same ATE and Abs Rel in every row: {same and all(abs(r['abs_rel'] - rows[0]['abs_rel']) < 1e-6 for r in rows)}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "threads": threads, "load_before": load_before}, indent=1))
+        import record
+
+        record.write(args.json, "infer", {"frames": args.frames, "size": args.size, "preset": args.preset,
+                                          "width_mult": args.width_mult, "seq_len": args.seq_len, "threads": threads,
+                                          "rows": rows}, argv, load_before)
 
 
 if __name__ == "__main__":

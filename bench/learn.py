@@ -39,7 +39,7 @@
 docs/learning.md has the measured tables and what limits them; bench/ceiling.py measures
 what the photometric loss itself can resolve at a resolution (with the true depth).
 
-Writes ``<out>/learn.md`` (the table), ``<out>/learn.json`` (rows, budgets, curves)
+Writes ``<out>/learn.md`` (the table), ``<out>/learn.json`` (rows, budgets, curves; bench/record.py)
 and, with ``--chunks`` > 1, ``<out>/learn_curve.png``.
 """
 
@@ -454,7 +454,9 @@ def main() -> None:
     atomic_write_text(out / "learn.md", table + "\n")
     if any(len(b["curve"]) > 1 for b in budgets.values()):
         plot_curves(budgets, rows, out / "learn_curve.png")
-    atomic_write_text(out / "learn.json", json.dumps({"rows": rows, "budgets": budgets, "args": vars(args)}, indent=2))
+    import record
+
+    record.write(out / "learn.json", "learn", {"rows": rows, "budgets": budgets, "args": vars(args)})
 
 
 if __name__ == "__main__":

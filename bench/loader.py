@@ -16,7 +16,7 @@ replicated to RGB), or any odometry tree given with ``--data``, prepped to
 ``--size`` with ``--split test`` so every frame is kept.
 
     python bench/loader.py [--data DIR] [--size 416x128] [--seq-len 9] [--windows 200] [--preset full]
-                           [--width-mult 1.0] [--batch 4] [--steps 3] [--workers 0] [--threads 1]
+                           [--width-mult 1.0] [--batch 4] [--steps 3] [--workers 0] [--threads 1] [--json FILE]
 
 With the defaults every path runs on one core (torch threads 1, cv2 threads 1).
 """
@@ -112,7 +112,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the main process")
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here (bench/record.py)")
     args = ap.parse_args()
+    load_before = os.getloadavg()
     size = tuple(int(v) for v in args.size.split("x"))
 
     import torch
@@ -135,6 +137,14 @@ def main() -> None:
     print(f"| on the fly (PNG decode + resize + Farneback) | {fly:.2f} | 1.0x |")
     print(f"| model consumes ({args.preset}, width {args.width_mult}, batch {args.batch}) | {model:.2f} | "
           f"{model / fly:.1f}x |")
+    if args.json:
+        import record
+
+        record.write(args.json, "loader", {
+            "data": args.data.name, "size": list(size), "seq_len": args.seq_len, "threads": torch.get_num_threads(),
+            "workers": args.workers, "preset": args.preset, "width_mult": args.width_mult, "batch": args.batch,
+            "shards_windows_per_s": shards, "on_the_fly_windows_per_s": fly, "model_windows_per_s": model},
+            load_before=load_before)
 
 
 if __name__ == "__main__":

@@ -295,6 +295,7 @@ def main(argv: List[str] | None = None) -> None:
           f"torch {torch.__version__}, {os.cpu_count()} CPUs; load average before "
           f"{', '.join(f'{v:.2f}' for v in load_before)}, after {', '.join(f'{v:.2f}' for v in os.getloadavg())}")
     profiles = profile_text(rows) if args.profile else ""
+    per_round = rows
     if args.rounds > 1:
         print(round_ratios(rows))
         rows = median_rows(rows)
@@ -302,8 +303,11 @@ def main(argv: List[str] | None = None) -> None:
     if profiles:
         print(profiles)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"rows": rows, "load_before": load_before, "load_after": os.getloadavg()}, f, indent=1)
+        import record
+
+        record.write(args.json, "model", {"batch": args.batch, "width_mult": args.width_mult, "reps": args.reps,
+                                          "rounds": args.rounds, "optimizer": args.optimizer, "rows": rows,
+                                          "per_round": per_round if args.rounds > 1 else []}, argv, load_before)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ Data: by default the real KITTI odometry snippets in tests/data (two runs of
 temporary odometry tree so there are enough frames to keep every core busy.
 
     python bench/prep.py [--data DIR] [--size 416x128] [--repeat 7] [--flows farneback,coarse2fine] [--trials 3]
+                         [--json FILE]
 """
 
 from __future__ import annotations
@@ -130,8 +131,11 @@ def main() -> None:
     ap.add_argument("--flows", default="farneback,coarse2fine")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--trials", type=int, default=3, help="median of N runs of each figure")
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here (bench/record.py)")
     args = ap.parse_args()
+    load_before = os.getloadavg()
     size = tuple(int(v) for v in args.size.split("x"))
+    records = []
     with tempfile.TemporaryDirectory() as tmp:
         root = build_tree(Path(tmp) / "odo", args.repeat, args.data)
         n = sum(1 for _ in root.rglob("*.png"))
@@ -150,11 +154,21 @@ def main() -> None:
                 b, p, c, lk = (statistics.median(col) for col in zip(*trials))
                 ratio = [statistics.median(t[0] / t[k] for t in trials) for k in (1, 2, 3)]  # time over bound time
                 rows[w] = c
+                records.append({"flow": flow, "workers": w, "bound_fps": b, "prep_fps": p, "command_fps": c,
+                                "loky_command_fps": lk, "prep_over_bound": ratio[0],
+                                "command_over_bound": ratio[1], "loky_command_over_bound": ratio[2]})
                 print(f"{flow:12s} {w:7d} {b:10.1f} {p:10.1f} {c:11.1f} {lk:12.1f} {ratio[0]:11.2f}x "
                       f"{ratio[1]:12.2f}x {ratio[2]:13.2f}x")
             if len(rows) > 1:
                 print(f"{flow:12s} speed-up 1 -> {args.workers} workers (command): "
                       f"{rows[args.workers] / rows[1]:.2f}x")
+    if args.json:
+        import record
+
+        record.write(args.json, "prep", {"frames": n, "data": args.data.name, "repeat": args.repeat,
+                                         "size": list(size), "trials": args.trials, "rows": records},
+                     load_before=load_before)
+
 
 if __name__ == "__main__":
     main()

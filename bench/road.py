@@ -383,15 +383,14 @@ def main(argv=None) -> int:
         *[_row(name, f) if f["pairs"] else f"| {name} | {f['depth']} | 0 (no step of {args.min_step:g} m) |"
           for name, f in rows]])
     print(table)
-    write_outputs(args.out, table, rows, vars(args), size)
+    write_outputs(args.out, table, rows, vars(args), size, argv)
     return 0
 
 
-def write_outputs(out: Path, table: str, rows: list, args: dict, size) -> None:
+def write_outputs(out: Path, table: str, rows: list, args: dict, size, argv=None) -> None:
     """``out``/road.md (the table), road.json (every figure, with the arguments) and road.png (the lane's L1
     as the translation turns), each written whole under its final name."""
     import io
-    import json
 
     import matplotlib
 
@@ -402,9 +401,10 @@ def write_outputs(out: Path, table: str, rows: list, args: dict, size) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "road.md", table + "\n")
-    atomic_write_text(out / "road.json", json.dumps(
-        {"args": {k: str(v) if isinstance(v, Path) else v for k, v in args.items()},
-         "rows": [{"frames": name, **f} for name, f in rows]}, indent=2))
+    import record
+
+    record.write(out / "road.json", "road", {"args": {k: str(v) if isinstance(v, Path) else v for k, v in args.items()},
+                                             "rows": [{"frames": name, **f} for name, f in rows]}, argv)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     for name, f in rows:
         if not f["pairs"] or f["depth"] != "plane":

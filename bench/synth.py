@@ -1,6 +1,7 @@
 """Benchmark of ``savo synth``: frames rendered per second at 416x128 and 1242x375, and the demo-sized dataset.
 
 Run from the project root:  python bench/synth.py [--frames 40] [--demo-frames 300] [--pictures docs/images]
+                                                  [--json synth.json]
 
 Rendering is single-process numpy; on a shared machine run it when the load is low
 and read the figures as upper bounds of the time taken (the CPU-time rate is what one
@@ -71,17 +72,26 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40, help="frames per size for the render rate")
     ap.add_argument("--demo-frames", type=int, default=300, help="frames of the demo-sized dataset (0: skip)")
     ap.add_argument("--pictures", type=Path, default=None, help="also write the docs pictures into this folder")
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here (bench/record.py)")
     args = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+    load_before = os.getloadavg()
+    print(f"machine: {os.cpu_count()} cores, load average {load_before[0]:.1f}")
+    results = {"render": [], "synthesize": []}
     for size, n in (((416, 128), args.frames), ((1242, 375), max(3, args.frames // 8))):
         wall, cpu = render_rate(size, n)
+        results["render"].append({"size": list(size), "frames": n, "frames_per_s": wall, "frames_per_cpu_s": cpu})
         print(f"render {size[0]}x{size[1]}: {wall:.1f} frames/s by the clock, {cpu:.1f} by CPU time ({n} frames)")
     if args.demo_frames:
         for workers in (1, 2):
             sec = demo_time(args.demo_frames, workers)
+            results["synthesize"].append({"frames": args.demo_frames, "workers": workers, "seconds": sec})
             print(f"synthesize raw 416x128, {args.demo_frames} frames (RGB, depth, LiDAR, OXTS), "
                   f"{workers} worker(s): {sec:.1f} s")
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
+    if args.json:
+        import record
+
+        record.write(args.json, "synth", results, load_before=load_before)
     if args.pictures:
         save_pictures(args.pictures)
         print(f"wrote {args.pictures}/synth_frame.png and synth_depth.png")

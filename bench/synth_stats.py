@@ -15,8 +15,8 @@ histograms, the share of frames at a standstill, the largest acceleration (secon
 of position), the total turning per 100 frames (sum of the absolute per-frame rotation angles),
 the largest per-frame pitch change, and the 5-frame snippet ATE (SfMLearner protocol) of the
 mean-motion baseline: the mean consecutive ground-truth motion of the training drives, repeated.
-Beside them: the two real KITTI odometry snippets of the shared test data (s1 straight, s2 a
-curve; 51 frames each) and SfMLearner's published mean-odometry ATE on KITTI 09 and 10.
+Beside them: the two real KITTI odometry snippets of ``--kitti`` (by default the 21-frame extracts
+in tests/data: s1 straight, s2 a curve) and SfMLearner's published mean-odometry ATE on KITTI 09 and 10.
 
 Writes ``<out>/synth_stats.md``, ``synth_stats.json`` and ``synth_stats.png`` (histograms).
 
@@ -29,7 +29,6 @@ Writes ``<out>/synth_stats.md``, ``synth_stats.json`` and ``synth_stats.png`` (h
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from pathlib import Path
 
@@ -129,10 +128,10 @@ def main() -> None:
     ap.add_argument("--supersample", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
-    shared = Path(os.environ.get("SAVO_SHARED_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
-    ap.add_argument("--kitti", type=Path, default=shared / "kitti_odometry_snippet",
-                    help="odometry tree of real KITTI snippets (poses/*.txt; default: the test data, "
-                         "$SAVO_SHARED_DATA/kitti_odometry_snippet)")
+    ap.add_argument("--kitti", type=Path,
+                    default=Path(__file__).resolve().parents[1] / "tests" / "data" / "kitti_odometry_snippet",
+                    help="odometry tree of real KITTI snippets (poses/s1.txt, s2.txt; default: the 21-frame "
+                         "extracts in tests/data)")
     args = ap.parse_args()
     if (args.train is None) != (args.test is None):
         ap.error("give both --train and --test, or neither")
@@ -180,7 +179,8 @@ def main() -> None:
         if path.is_file():
             kitti[name] = read_poses(path)
     if kitti:
-        stats[f"KITTI snippets {' + '.join(kitti)} (51 frames each)"] = summary(list(kitti.values()), None)
+        frames = " / ".join(sorted({str(len(p)) for p in kitti.values()}))
+        stats[f"KITTI snippets {' + '.join(kitti)} ({frames} frames each)"] = summary(list(kitti.values()), None)
         for name, p in kitti.items():
             stats[f"KITTI {name}"] = {**summary([p], None), "plot": False}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -201,7 +201,11 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     atomic_write_text(args.out / "synth_stats.md", table + "\n")
-    atomic_write_text(args.out / "synth_stats.json", json.dumps({"source": source, "stats": stats}, indent=2))
+    import record
+
+    record.write(args.out / "synth_stats.json", "synth_stats", {
+        "source": source, "stats": stats,
+        "published_mean_motion_ate5": {f"KITTI {k} (SfMLearner, Mean Odom.)": v for k, v in KITTI_MEAN_ODOM_ATE.items()}})
     plot(stats, args.out / "synth_stats.png")
     print(f"wrote {args.out / 'synth_stats.md'}, synth_stats.json and synth_stats.png ({os.cpu_count()} cores)")
 

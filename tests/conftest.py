@@ -63,9 +63,14 @@ def no_user_settings(monkeypatch):
 
 @pytest.fixture
 def bench_script():
-    """``bench_script("gpu")``: bench/gpu.py loaded as a module (bench/ is not a package)."""
+    """``bench_script("gpu")``: bench/gpu.py loaded as a module (bench/ is not a package; its scripts import
+    each other by name, as ``python bench/<name>.py`` lets them, so bench/ goes on sys.path)."""
+    bench = Path(__file__).resolve().parent.parent / "bench"
+    if str(bench) not in sys.path:
+        sys.path.append(str(bench))
+
     def load(name: str):
-        path = Path(__file__).resolve().parent.parent / "bench" / f"{name}.py"
+        path = bench / f"{name}.py"
         spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
