@@ -1,0 +1,459 @@
+"""Turn the benchmarks' JSON records into the README's results tables and docs/results.md.
+
+    python bench/report.py                                  # regenerate both from docs/results/*.json
+    python bench/report.py --collect bench_model.json ...   # copy records into docs/results/, then regenerate
+    python bench/report.py --collect runs/ablate/summary.json --command "savo ablate --data ... --out runs/ablate"
+    python bench/report.py --check                          # exit 1 if README.md or docs/results.md is not what
+                                                            # the records give
+
+A record is what a benchmark writes with ``--json`` (or into its ``--out`` folder: learn.json, road.json,
+synth_stats.json): ``{"bench": NAME, "command": ..., "machine": ..., ...}`` (bench/record.py). A
+``savo ablate`` summary.json, or any JSON without its command, is collected with ``--command`` naming the
+command that wrote it. ``--collect`` replaces every record of the benchmarks it is given (several records of
+one benchmark, e.g. two bench/learn.py runs made side by side, are collected together and shown as one
+table). docs/results.md holds every table; the README holds the tables between its marker lines
+
+    <!-- results:NAME -->
+    <!-- /results:NAME -->
+
+and nothing there when no record of NAME exists. Every table names the command that produced it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = Path("docs") / "results"
+RESULTS_PAGE = Path("docs") / "results.md"
+README = Path("README.md")
+MARK_OPEN, MARK_CLOSE = "<!-- results:{} -->", "<!-- /results:{} -->"
+
+Record = Dict[str, Any]
+
+
+# --------------------------------------------------------------------------- formatting
+def num(value: Any, digits: int = 3, signed: bool = False) -> str:
+    """A number with ``digits`` decimals ('' for None or NaN; ``signed``: always a sign)."""
+    if value is None or isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return ""
+    value = round(value, digits) + 0.0  # no "-0.000"
+    return f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
+
+
+def table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def size_text(size: Any) -> str:
+    return f"{size[0]}×{size[1]}" if isinstance(size, (list, tuple)) else str(size).replace("x", "×")
+
+
+def machine_text(records: Sequence[Record], timing: bool) -> str:
+    """One sentence on the machine(s) the records were measured on and, for ``timing`` records, its load
+    average and whether other jobs shared it."""
+    parts = []
+    for r in records:
+        m = r.get("machine", {})
+        load = [v for v in (m.get("load_before", [None])[0], m.get("load_after", [None])[0]) if v is not None]
+        text = f"{m.get('cores', '?')} cores ({m.get('cpu', 'unknown CPU')})"
+        if m.get("torch"):
+            text += f", torch {m['torch']}"
+        if load and timing:
+            cores = m.get("cores") or 1
+            busy = max(load) > 0.5 * cores
+            text += (f", load average {' → '.join(f'{v:.1f}' for v in load)}"
+                     + (": a machine shared with other jobs, so read the ratios measured side by side, not the "
+                        "absolute times" if busy else ""))
+        if text not in parts:
+            parts.append(text)
+    return "Measured on " + "; ".join(parts) + "."
+
+
+def commands_text(records: Sequence[Record]) -> str:
+    """The command of each record, as a line (one record) or a numbered list."""
+    if len(records) == 1:
+        return f"`{records[0]['command']}`"
+    return "\n".join(f"{i}. `{r['command']}`" for i, r in enumerate(records, 1))
+
+
+# --------------------------------------------------------------------------- one renderer a benchmark
+def render_synth(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    rows = [(f"render {size_text(x['size'])} ({x['frames']} frames, one process)",
+             f"{x['frames_per_s']:.1f} frames/s ({x['frames_per_cpu_s']:.1f} by CPU time)") for x in r["render"]]
+    synth = {x["workers"]: x for x in r.get("synthesize", [])}
+    if synth:
+        one = synth.get(1)
+        for w, x in sorted(synth.items()):
+            extra = f" ({one['seconds'] / x['seconds']:.2f}× 1 worker's speed)" if one and w != 1 else ""
+            rows.append((f"`savo synth` raw 416×128, {x['frames']} frames with depth, LiDAR, OXTS, {w} worker(s)",
+                         f"{x['seconds']:.1f} s{extra}"))
+    return [table(["what", "speed"], rows)]
+
+
+def render_synth_stats(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    rows = []
+    for label, s in r["stats"].items():
+        ate = s.get("mean_motion_ate5")
+        drives = s.get("mean_motion_ate5_drives") or []
+        ate_text = "" if ate is None else num(ate, 4) + (
+            f" ({', '.join(num(a, 4) for a in drives)})" if 1 < len(drives) <= 4 else "")
+        rows.append((label, s["frames"], f"{s['speed_mean']:.1f} / {s['speed_max']:.1f}",
+                     f"{100 * s['static_share']:.0f} %", f"{s['acc_max']:.1f}",
+                     f"{s['yaw_mean']:.2f} / {s['yaw_max']:.2f}", f"{s['turning_per_100']:.0f}",
+                     f"{s['pitch_change_max']:.2f}", ate_text))
+    for label, ate in r.get("published_mean_motion_ate5", {}).items():
+        rows.append((f"{label}, published", "", "", "", "", "", "", "", num(ate, 3)))
+    return [table(["set", "frames", "speed mean / max (m/s)", "standstill", "largest acceleration (m/s²)",
+                   "yaw mean / max (°/frame, absolute)", "turning per 100 frames (°)",
+                   "largest pitch change (°/frame)",
+                   "mean-motion 5-frame ATE (m)"], rows)]
+
+
+def render_ceiling(records: Sequence[Record]) -> List[str]:
+    out = []
+    main = []
+    for r in records:
+        main.append((size_text(r["size"]), r["intrinsics"], num(r["direction_error_deg"], 2),
+                     num(r["yaw_bias_deg"], 2, True), num(r["ate5_optimum"], 4), num(r["ate5_mean_motion"], 4),
+                     num(r["ate5_zero_motion"], 4), num(r["l1_true_pose"], 3),
+                     f"{num(r['raise_pct'], 1, True)} % ({num(r['raise_sideways_pct'], 1, True)} %, "
+                     f"{num(r['raise_vertical_pct'], 1, True)} %)"))
+    out.append(table(["size", "K", "direction error of the optimum (°)", "its signed yaw (°)",
+                      "5-frame ATE: optimum", "mean training motion", "zero motion", "mean L1, true pose",
+                      f"L1 raise, translation turned {records[0]['turn_deg']:g}° (sideways, vertical)"], main))
+    r = records[0]
+    bands = [b for b in r["depth_bands"] if b["pixels"] > 0]
+    if bands:
+        pix = sum(b["pixels"] for b in bands)
+        floor = sum(b["floor"] for b in bands)
+        rise = sum(b["turned"] - b["floor"] for b in bands)
+        out.append(table(["true depth (m)", "pixels", "share of the floor", "share of the raise",
+                          "raise within the band"],
+                         [(band_text(b["depth_m"]), f"{100 * b['pixels'] / pix:.1f} %",
+                           f"{100 * b['floor'] / floor:.1f} %", f"{100 * (b['turned'] - b['floor']) / rise:.1f} %",
+                           f"{num(100 * (b['turned'] / b['floor'] - 1), 1, True)} %") for b in bands]))
+    steps = [b for b in r.get("step_bands", []) if b.get("pairs")]
+    if steps:
+        out.append(table(["step length (m a frame)", "pairs", "mean L1, true pose", "raise, turned",
+                          "direction error of the optimum (°)"],
+                         [(band_text(b["step_m"]), int(b["pairs"]), num(b["floor"] / b["pixels"], 3),
+                           f"{num(100 * (b['turned'] / b['floor'] - 1), 1, True)} %",
+                           num(b["direction_error_deg"], 2)) for b in steps]))
+    return out
+
+
+def band_text(band: Sequence[Optional[float]]) -> str:
+    lo, hi = band
+    return f"over {lo:g}" if hi is None else f"{lo:g}–{hi:g}"
+
+
+def render_road(records: Sequence[Record]) -> List[str]:
+    rows = []
+    for f in records[0]["rows"]:
+        if not f.get("pairs"):
+            rows.append((f["frames"], f.get("depth", ""), 0, "", "", "", "", ""))
+            continue
+        rows.append((f["frames"], f["depth"], f["pairs"], f"{f['mean_step_m']:.2f}",
+                     f"{num(f['raise_pct'], 1, True)} % ({num(f['raise_side_pct'], 1, True)} %, "
+                     f"{num(f['raise_vertical_pct'], 1, True)} %)", f"{f['brightness_change_pct']:.2f} %",
+                     f"{num(f['raise_matched_pct'], 1, True)} %", f"{f['direction_error_deg']:.2f}"))
+    args = records[0].get("args", {})
+    turn = args.get("turn", 1.0)
+    return [table(["frames", "road depth", "pairs", "mean step (m)",
+                   f"lane's L1 raise, translation turned {turn:g}° (sideways, vertical)",
+                   "brightness change a frame", "raise, brightness matched", "direction error of the L1 optimum (°)"],
+                  rows)]
+
+
+def render_prep(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    rows = [(x["flow"], x["workers"], f"{x['bound_fps']:.1f}", f"{x['prep_fps']:.1f}", f"{x['command_fps']:.1f}",
+             f"{x['prep_over_bound']:.2f}×", f"{x['command_over_bound']:.2f}×",
+             f"{x['loky_command_over_bound']:.2f}×")
+            for x in r["rows"]]
+    out = [table(["flow", "workers", "bound (frames/s)", "`prep()` (frames/s)", "`savo prep` command (frames/s)",
+                  "`prep()` time / bound", "command time / bound", "command with `--backend loky` / bound"], rows)]
+    speedups = []
+    for flow in dict.fromkeys(x["flow"] for x in r["rows"]):
+        by_w = {x["workers"]: x for x in r["rows"] if x["flow"] == flow}
+        if 1 in by_w and len(by_w) > 1:
+            w = max(by_w)
+            speedups.append(f"{flow} {by_w[w]['command_fps'] / by_w[1]['command_fps']:.2f}×")
+    if speedups:
+        out[0] += f"\n\nSpeed-up of the command from 1 to {w} workers: " + ", ".join(speedups) + "."
+    return out
+
+
+def render_loader(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    fly = r["on_the_fly_windows_per_s"]
+    rows = [(f"shards (`ShardWindows`, augmentation, {r['workers']} workers)", f"{r['shards_windows_per_s']:.1f}",
+             f"{r['shards_windows_per_s'] / fly:.1f}×"),
+            ("on the fly (PNG decode, resize, Farnebäck)", f"{fly:.2f}", "1.0×"),
+            (f"what training consumes (`{r['preset']}`, width {r['width_mult']:g}, batch {r['batch']})",
+             f"{r['model_windows_per_s']:.2f}", f"{r['model_windows_per_s'] / fly:.2f}×")]
+    return [table([f"windows of {r['seq_len']} frames at {size_text(r['size'])}, {r['threads']} thread(s)",
+                   "windows/s", "× on the fly"], rows)]
+
+
+def render_model(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    rows = r["rows"]
+
+    def key(x):
+        return x["size"], x["threads"], x.get("compiled", False), x.get("code", "this")
+
+    base = {key(x): x["s_per_step"] for x in rows if x["preset"] == "sfmlearner"}
+    ratios: Dict[Tuple, List[float]] = {}
+    per_round = r.get("per_round") or []
+    round_base = {(x["round"],) + key(x): x["s_per_step"] for x in per_round if x["preset"] == "sfmlearner"}
+    for x in per_round:
+        ref = round_base.get((x["round"],) + key(x))
+        if ref and x["preset"] != "sfmlearner":
+            ratios.setdefault((x["preset"],) + key(x), []).append(x["s_per_step"] / ref)
+    out_rows = []
+    for x in rows:
+        ref = base.get(key(x))
+        ratio = f"{x['s_per_step'] / ref:.2f}×" if ref and x["preset"] != "sfmlearner" else ""
+        per = ratios.get((x["preset"],) + key(x))
+        if per:
+            ratio = f"{sorted(per)[(len(per) - 1) // 2]:.2f}× (rounds {min(per):.2f}–{max(per):.2f})"
+        label = f"`{x['preset']}`" + (" (before)" if x.get("code") == "before" else "") + \
+            (" (torch.compile)" if x.get("compiled") else "")
+        out_rows.append((label, x["size"].replace("x", "×"), x["seq_len"], x["threads"], f"{x['s_per_step']:.3f}",
+                         ratio, f"{x['peak_mib']:.0f}", f"{x['params_m']:.2f}"))
+    rounds = r.get("rounds", 1)
+    head = "s/step" + (f" (median of {rounds} interleaved rounds)" if rounds > 1 else "")
+    note = (f"Batch {r['batch']}, width {r['width_mult']:g}, "
+            f"{'with' if r.get('optimizer') else 'without'} the optimiser update; × `sfmlearner`: the same "
+            "size and threads" + (", the median of each round's ratio" if per_round else "") + ".")
+    return [table(["preset", "size", "frames a window", "threads", head, "× `sfmlearner`", "peak MiB",
+                   "parameters (M)"], out_rows) + "\n\n" + note]
+
+
+def render_infer(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    rows = r["rows"]
+    one = next((x for x in rows if x["batch"] == 1), None)
+    out_rows = [(x["batch"], f"{x['inference_s']:.2f}", f"{x['frames_per_s']:.1f}", f"{x['total_s']:.1f}",
+                 f"{x['cpu_s']:.1f}", f"{one['inference_s'] / x['inference_s']:.2f}×" if one else "") for x in rows]
+    return [table([f"batch (`{r['preset']}`, width {r['width_mult']:g}, {r['frames']} frames at "
+                   f"{size_text(r['size'])}, {r['threads']} thread(s))", "inference (s)", "frames/s",
+                   "whole scoring (s)", "whole scoring, CPU (s)", "inference × batch 1's speed"], out_rows)]
+
+
+def render_learn(records: Sequence[Record]) -> List[str]:
+    header = ["method", "run", "steps", "5-frame ATE (m) (per drive)", "direction (°)", "yaw gain",
+              "step-length jitter", "Abs Rel", "Sq Rel", "δ<1.25", "depth ρ"]
+    rows, seen = [], set()
+    for i, r in enumerate(records, 1):
+        budgets = r.get("budgets", {})
+        for row in r["rows"]:
+            d = row.get("depth") or {}
+            preset = row["method"].split(" (")[0]
+            is_baseline = preset not in budgets
+            if is_baseline and row["method"] in seen:
+                continue
+            seen.add(row["method"])
+            steps = budgets.get(preset, {}).get("steps", "")
+            rows.append((row["method"].split(" (")[0] if not is_baseline else row["method"],
+                         "" if is_baseline else i, steps,
+                         f"{num(row['ate5'], 4)} ({', '.join(num(a, 4) for a in row['ate5_drives'])})",
+                         num(row["dir_err_deg"], 2), ", ".join(num(g, 2) for g in row["yaw_gain_drives"]),
+                         ", ".join(num(j, 3) for j in row["length_noise_drives"]),
+                         num(d.get("abs_rel")), num(d.get("sq_rel")), num(d.get("a1")),
+                         num(d.get("spearman"), 2, True)))
+    return [table(header, rows)]
+
+
+def render_ablate(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    presets = r["presets"]
+    seqs = sorted({s for p in presets.values() for s in (p.get("pose") or {})})
+    header = ["preset", "Abs Rel", "Sq Rel", "RMSE", "δ<1.25"]
+    for s in seqs:
+        header += [f"5-frame ATE {s} (m)", f"ATE {s} (m)", f"t_err {s} (%)", f"r_err {s} (°/100 m)"]
+    rows = []
+    for name, p in presets.items():
+        d = p.get("depth") or {}
+        row = [f"`{name}`", num(d.get("abs_rel")), num(d.get("sq_rel")), num(d.get("rmse")), num(d.get("a1"))]
+        for s in seqs:
+            q = (p.get("pose") or {}).get(s, {})
+            row += [num(q.get("snippet_ate_mean"), 4), num(q.get("ate"), 2), num(q.get("t_err"), 2),
+                    num(q.get("r_err"), 2)]
+        rows.append(row)
+    return [table(header, rows)]
+
+
+def render_gpu(records: Sequence[Record]) -> List[str]:
+    r = records[0]
+    rows = [(f"`{x['preset']}`", x["batch"], "on" if x["amp"] else "off",
+             "OOM" if x.get("oom") else f"{x['images_per_s']:.0f}", "" if x.get("oom") else f"{x['s_per_step']:.3f}",
+             f"{x['peak_mib'] / 1024:.2f}" if x.get("peak_mib") else "") for x in r["rows"]]
+    return [table([f"preset ({r.get('device_name', r.get('device'))}, {r['size'].replace('x', '×')}, width "
+                   f"{r['width_mult']:g})", "batch", "AMP", "images/s", "s/step", "peak GiB"], rows)]
+
+
+#: name -> (heading, renderer, timing: whether its figures are times, which a shared machine slows);
+#: docs/results.md shows them in this order.
+BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = {
+    "learn": ("Learning on a CPU budget (bench/learn.py)", render_learn, False),
+    "ablate": ("The seven presets at one budget (savo ablate)", render_ablate, False),
+    "synth_stats": ("The synthetic drives' motion beside KITTI's (bench/synth_stats.py)", render_synth_stats, False),
+    "ceiling": ("What the photometric loss can resolve with the true depth (bench/ceiling.py)", render_ceiling, False),
+    "road": ("The lane ahead, real KITTI beside synthetic (bench/road.py)", render_road, False),
+    "model": ("Training step (bench/model.py)", render_model, True),
+    "loader": ("Loading training windows (bench/loader.py)", render_loader, True),
+    "prep": ("Prep against the flow's own bound (bench/prep.py)", render_prep, True),
+    "infer": ("Scoring a held-out drive (bench/infer.py)", render_infer, True),
+    "synth": ("Rendering (bench/synth.py)", render_synth, True),
+    "gpu": ("Training step on a GPU (bench/gpu.py)", render_gpu, True),
+}
+
+
+# --------------------------------------------------------------------------- records
+def load_records(root: Path) -> Dict[str, List[Record]]:
+    """The records under ``root``/docs/results by benchmark, each benchmark's in file-name order."""
+    found: Dict[str, List[Record]] = {}
+    for path in sorted((root / RESULTS).glob("*.json")):
+        record = json.loads(path.read_text())
+        found.setdefault(record["bench"], []).append(record)
+    return found
+
+
+def as_record(path: Path, command: Optional[str]) -> Record:
+    """The record in ``path``: a benchmark's own, or a savo ablate summary.json (with ``command``)."""
+    data = json.loads(path.read_text())
+    if isinstance(data, dict) and "bench" in data:
+        record = dict(data)
+    elif isinstance(data, dict) and data and all(isinstance(v, dict) and "pose" in v for v in data.values()):
+        record = {"bench": "ablate", "presets": data}
+    else:
+        raise SystemExit(f"bench/report.py: {path} is neither a benchmark's record (bench/record.py) nor a savo "
+                         "ablate summary.json; give one of those.")
+    if command:
+        record["command"] = command
+    if not record.get("command"):
+        raise SystemExit(f"bench/report.py: {path} does not say which command wrote it; pass --command \"...\".")
+    if record["bench"] not in BENCHES:
+        raise SystemExit(f"bench/report.py: {path} is a record of {record['bench']!r}, which has no table here; "
+                         f"the tables are {', '.join(BENCHES)}.")
+    return record
+
+
+def collect(root: Path, paths: Sequence[Path], command: Optional[str]) -> List[Path]:
+    """Copy the records ``paths`` into ``root``/docs/results (``<bench>.json``, or ``<bench>-N.json`` for
+    several of one benchmark), replacing every earlier record of those benchmarks."""
+    from savo.atomic import atomic_write_text
+
+    records = [as_record(Path(p), command) for p in paths]
+    folder = root / RESULTS
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for bench in dict.fromkeys(r["bench"] for r in records):
+        for old in list(folder.glob(f"{bench}.json")) + list(folder.glob(f"{bench}-*.json")):
+            old.unlink()
+        mine = [r for r in records if r["bench"] == bench]
+        for i, r in enumerate(mine, 1):
+            path = folder / (f"{bench}.json" if len(mine) == 1 else f"{bench}-{i}.json")
+            atomic_write_text(path, json.dumps(r, indent=1) + "\n")
+            written.append(path)
+    return written
+
+
+# --------------------------------------------------------------------------- pages
+def section(name: str, records: Sequence[Record], level: str, readme: bool) -> str:
+    """The heading, table(s), command(s) and machine of benchmark ``name``; the README's is its first table
+    with the command and the machine on one line, the blank lines of Markdown only around the table."""
+    heading, render, timing = BENCHES[name]
+    tables = render(records)
+    by = "Command" if len(records) == 1 else "Commands (the run column)"
+    if readme:
+        return "\n\n".join([f"{level} {heading}", tables[0],
+                             f"{by}: {commands_text(records)}" + ("\n" if len(records) > 1 else " · ")
+                             + machine_text(records, timing)])
+    return "\n\n".join([f"{level} {heading}", *tables, f"{by}: {commands_text(records)}",
+                        machine_text(records, timing)])
+
+
+def results_page(records: Dict[str, List[Record]]) -> str:
+    parts = ["# Results",
+             "",
+             "Every table here is written by `python bench/report.py` from the JSON records under "
+             "[results/](results/) that the benchmarks write (bench/record.py); each names the command that "
+             "produced it, and `python bench/report.py --check` (a test) fails when a table is not what its "
+             "record gives. To refresh one: run its command with `--json FILE` (or its `--out` folder's JSON), then "
+             "`python bench/report.py --collect FILE`."]
+    if not records:
+        parts += ["", "No record has been collected yet."]
+    for name in BENCHES:
+        if name in records:
+            parts += ["", section(name, records[name], "##", readme=False)]
+    return "\n".join(parts) + "\n"
+
+
+def fill_readme(text: str, records: Dict[str, List[Record]]) -> str:
+    """``text`` with every marked block replaced by its benchmark's section (empty without a record)."""
+    for name in BENCHES:
+        open_, close = MARK_OPEN.format(name), MARK_CLOSE.format(name)
+        start = text.find(open_)
+        if start < 0:
+            continue
+        end = text.find(close, start)
+        if end < 0:
+            raise SystemExit(f"bench/report.py: README.md opens {open_} and never closes it with {close}.")
+        body = ("\n" + section(name, records[name], "###", readme=True) + "\n") if name in records else "\n"
+        text = text[:start + len(open_)] + body + text[end:]
+    return text
+
+
+def render_all(root: Path) -> Dict[Path, str]:
+    """What README.md and docs/results.md must hold, by path."""
+    records = load_records(root)
+    out = {root / RESULTS_PAGE: results_page(records)}
+    readme = root / README
+    if readme.is_file():
+        out[readme] = fill_readme(readme.read_text(), records)
+    return out
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench/report.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--collect", nargs="+", type=Path, metavar="JSON", help="records to copy into docs/results/")
+    ap.add_argument("--command", help="the command that wrote the --collect files, where they do not say it")
+    ap.add_argument("--check", action="store_true", help="only check that README.md and docs/results.md are up to date")
+    ap.add_argument("--root", type=Path, default=ROOT, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.collect:
+        for path in collect(args.root, args.collect, args.command):
+            print(f"collected {path.relative_to(args.root)}")
+    pages = render_all(args.root)
+    if args.check:
+        stale = [p for p, text in pages.items() if not p.is_file() or p.read_text() != text]
+        for p in stale:
+            print(f"bench/report.py: {p.relative_to(args.root)} is not what the records give; run "
+                  "python bench/report.py", file=sys.stderr)
+        return 1 if stale else 0
+    from savo.atomic import atomic_write_text
+
+    for path, text in pages.items():
+        if not path.is_file() or path.read_text() != text:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(path, text)
+            print(f"wrote {path.relative_to(args.root)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
