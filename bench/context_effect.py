@@ -7,8 +7,7 @@ feeds DispNet the same images with four contexts: the stream's own, the
 stream's mean context, zeros, and another frame's context (shifted by
 ``--shift`` frames). Prints the codes' and contexts' magnitudes, the
 bottleneck features' magnitude and the mean relative change of the finest
-disparity under each replacement (docs/learning.md, "The flow code does not
-reach depth").
+disparity under each replacement (docs/notes/flow-code-inert.md).
 
     python bench/context_effect.py RUN/checkpoints/last.pt [...] --seq SEQUENCE_DIR [--frames 80] [--shift 20]
 """

@@ -13,8 +13,7 @@ its shard set (no augmentation), and prints the discriminator's mean score
 with the networks in training mode (as the generator's GAN term sees them)
 and in eval mode. A real view scored as fake once it is resampled by half a
 pixel, and as real again after a whole-pixel shift, means the discriminator
-tells fakes by the sampler's blur (docs/learning.md, "The discriminator's
-blur cue").
+tells fakes by the sampler's blur (docs/notes/discriminator-blur-cues.md).
 
     python bench/critic_cues.py RUN/checkpoints/last.pt [--data SHARDS] [--windows 16] [--seed 0]
 """

@@ -23,7 +23,7 @@
    rendered from another seed (other streets) and are longer
    (``--test-frames``, default 400), so that they hold curves and stops as
    the training drives and KITTI 09/10 do: a straight held-out drive makes the
-   mean-motion baseline exact by construction (see docs/learning.md).
+   mean-motion baseline exact by construction.
 4. Baselines that learn nothing: zero motion (every pose the identity), the
    mean training motion (the mean consecutive ground-truth motion of the
    training drives, repeated), and a constant depth map (after median scaling,
@@ -36,7 +36,7 @@
                           [--sfm-seq-len 3] [--set KEY=VALUE ...]
 
 ``--set`` passes a training option (as ``savo train --set``) to every preset.
-docs/learning.md has the measured tables and what limits them; bench/ceiling.py measures
+docs/learning.md has the training recipe this measures; bench/ceiling.py measures
 what the photometric loss itself can resolve at a resolution (with the true depth).
 
 Writes ``<out>/learn.md`` (the table), ``<out>/learn.json`` (rows, budgets, curves; bench/record.py)
@@ -300,7 +300,7 @@ def main() -> None:
     ap.add_argument("--train-worlds", type=int, default=None,
                     help="spread the training drives over this many worlds (seeds --seed, --seed + 1, ...; "
                          "must divide --train-drives; default: one drive of each world, as many worlds as "
-                         "--train-drives; 1: all drives of world --seed, the default before 2026-12-18)")
+                         "--train-drives; 1: all drives of world --seed)")
     ap.add_argument("--test-drives", type=int, default=2)
     ap.add_argument("--frames", type=int, default=150, help="frames of each training drive")
     ap.add_argument("--test-frames", type=int, default=400,
@@ -322,7 +322,7 @@ def main() -> None:
                          "(a learning curve: learn_curve.png)")
     ap.add_argument("--snippet-steps", choices=["mean", "centre"], default="mean",
                     help="how sfmlearner's held-out trajectories combine its snippets (savo eval --snippet-steps; "
-                         "'centre' scores as savo did before 2026-12-24)")
+                         "'centre': each step off the snippet centred on its target alone)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a training option for every savo preset (repeatable)")
     ap.add_argument("--no-baselines", action="store_true", help="leave the baseline rows out")

@@ -57,7 +57,7 @@ class DemoPlan:
 
 
 #: Learning rate of the demo's narrow networks: at the paper's 2e-4, networks of width 0.25 pass through a phase
-#: of inverted depth longer than a demo's budget, which 1e-3 shortens (docs/learning.md "The regression test").
+#: of inverted depth longer than a demo's budget, which 1e-3 shortens (docs/notes/regression-test.md).
 DEMO_LR = 1e-3
 
 
