@@ -1,22 +1,12 @@
 """``savo synth``: render drives and write them in KITTI's raw or odometry layout.
 
-Layouts (what ``savo.kitti`` and real-KITTI tools read):
-
-raw       ``<out>/2011_09_26/calib_{cam_to_cam,velo_to_cam,imu_to_velo}.txt`` and per drive
-          ``2011_09_26_drive_<NNNN>_sync/`` with ``image_02/data/%010d.png`` (+ ``image_03``),
-          ``oxts/data/%010d.txt``, ``oxts/dataformat.txt``, ``velodyne_points/data/%010d.bin``,
-          a ``timestamps.txt`` beside each ``data/``, dense depth ``depth_02/data/%010d.png``
-          and, with ``masks``, ``moving_02/data/%010d.png``.
-odometry  ``<out>/sequences/NN/image_2/%06d.png`` (+ ``image_3``), ``calib.txt``, ``times.txt``,
-          dense depth ``depth_2/%06d.png`` (with ``masks`` also ``moving_2/%06d.png``), and
-          ``<out>/poses/NN.txt``: image_2 poses (in these sequences camera 0 coincides with
-          camera 2, see :func:`savo.synth.calib.odometry_calib`).
-
-Conventions: poses ``T_w_c`` with the first frame's camera as world; depth
-PNGs are uint16 depth x 256 with 0 = no depth (sky); moving-object masks are
-uint8 PNGs, 255 where the pixel sees an independently moving car (camera 2).
-Each drive is written into a temporary folder beside its final name and
-renamed when complete.
+Conventions: the files are what ``savo.kitti`` and real-KITTI tools read (raw: a
+``2011_09_26/`` date folder with its three calibration files and ``*_drive_NNNN_sync``
+drives; odometry: ``sequences/NN/`` and ``poses/NN.txt`` of image_2 poses, camera 0
+coinciding with camera 2), plus dense depth (uint16 PNG, depth × 256, 0 = sky) and, with
+``masks``, uint8 masks of the moving cars (255). Poses ``T_w_c`` with the first frame's
+camera as world. Each drive is written into a temporary folder and renamed when complete.
+Every file and folder: docs/synth.md, "Ground truth and conventions".
 """
 
 from __future__ import annotations
