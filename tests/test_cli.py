@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import click
 import pytest
@@ -100,8 +101,12 @@ def test_a_missing_runtime_dependency_names_the_module_and_where_it_is_imported(
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert done.stderr.startswith("savo: unexpected error ModuleNotFoundError: ")
     # The line named is savo's first import of scipy on the way to the synth command (roads.py, imported
-    # by world.py), found here independently of the error handler.
-    assert "scipy" in done.stderr and "at savo/synth/roads.py:22" in done.stderr and "savo --debug" in done.stderr
+    # by world.py), found here independently of the error handler: in the source file itself.
+    import savo.synth.roads as roads
+
+    source = Path(roads.__file__).read_text().splitlines()
+    line = next(n for n, text in enumerate(source, 1) if text.startswith("from scipy"))
+    assert "scipy" in done.stderr and f"at savo/synth/roads.py:{line}" in done.stderr and "savo --debug" in done.stderr
     debug = _run_savo_without("scipy", ["--debug", "synth", "--out", str(tmp_path / "s")])
     assert debug.returncode == 1 and "Traceback" in debug.stderr and "roads.py" in debug.stderr
 
