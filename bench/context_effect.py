@@ -5,7 +5,7 @@ sequence, flow computed as the checkpoint's prep did) and feeds DispNet the same
 own context and with the context of the frame ``--shift`` places on
 (:func:`savo.eval.context.context_effect`): the mean relative change of the finest disparity for the
 global code, for DispNet's flow channels (``model.disp_flow=pixels``) and for both (docs/model.md,
-"The motion context").
+"The motion context"; the inert design before it: docs/notes/flow-code-inert.md).
 
     python bench/context_effect.py RUN/checkpoints/last.pt [...] --seq SEQUENCE_DIR [--frames 80] [--shift 20]
                                    [--json OUT.json]

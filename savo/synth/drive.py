@@ -1,18 +1,14 @@
 """One synthetic drive: its world, its trajectory, its traffic and exposure, and its rendered frames.
 
 Conventions: ``T_w_c`` (4x4 float64, camera-to-world) of rectified camera
-``cam`` (2 = left colour, 3 = right colour) in KITTI camera axes; world
-frame of :mod:`savo.synth.world`; depth in metres along the camera z axis,
-0 where the ray sees sky; frames at 10 Hz, frame k at time k / 10 s (at
-``fps`` = m × 10, frame j at j / fps, and frame m·k is the 10 Hz drive's frame
-k, pixel for pixel: its pose, cars, exposure and sensor noise). A
+``cam`` (2 = left colour, 3 = right colour) in KITTI camera axes; world frame
+of :mod:`savo.synth.world`; depth in metres along the camera z axis, 0 where
+the ray sees sky; frame k at time k / 10 s (at ``fps`` = m × 10, frame j at
+j / fps, and frame m·k is the 10 Hz drive's frame k, pixel for pixel). A
 frame's ``moving`` mask marks the pixels that see an independently moving
-car. Every drive starts on the arc of its route's first turn or bend
-(within its first 5 m), so even the shortest drive turns.
-
-A drive of F frames is the first F frames of the same drive made longer,
-except that a longer route may shorten a side street that would come close
-to it, and cars far beyond the shorter drive's end may reach a longer one.
+car. Shapes: rgb (H, W, 3) uint8, depth (H, W) float32, moving (H, W) bool. A
+drive of F frames is the first F frames of the same drive made longer
+(docs/synth.md, "How the car drives").
 """
 
 from __future__ import annotations
@@ -25,7 +21,8 @@ import numpy as np
 from savo.synth import calib
 from savo.errors import ConfigError
 from savo.synth.path import RATE_HZ, START_S, Bounce, Lanes, camera_poses, plan_lanes, plan_motion, resample
-from savo.synth.render import MAX_RANGE, render_view
+from savo.synth.rays import MAX_RANGE
+from savo.synth.render import render_view
 from savo.synth.roads import NARROW, WIDE, RoadNet, build_roads
 from savo.synth.terrain import Terrain
 from savo.synth.traffic import Traffic, plan_traffic, traffic_boxes
