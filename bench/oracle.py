@@ -16,7 +16,8 @@ reaches. The ground truth enters here only: savo's trainer and inference read fr
                            [--seeds 0,1] [--score-on val|heldout] [--set KEY=VALUE ...] [--out bench_oracle]
 
 ``--data`` is a folder that bench/learn.py prepared (synth/, cache/, and synth_val/ or synth_test/:
-``python bench/learn.py --out DIR --presets '' --score-on val``). Writes ``<out>/oracle.md`` and ``<out>/oracle.json``.
+``python bench/learn.py --out DIR --presets '' --score-on val``). Writes ``<out>/oracle.md`` and ``<out>/oracle.json`` (a bench/record.py record for bench/report.py); a
+rerun reuses finished runs and their scores (``<run>/oracle_score.json``).
 """
 
 from __future__ import annotations
@@ -248,14 +249,20 @@ def main() -> None:
             t0 = time.perf_counter()
             trainer, result = train_context(context, config)
             seconds = time.perf_counter() - t0
-            row = scorer.score(f"{name} seed {seed}", predictor(trainer, result.system, context, scorer))
-            row.update(arm=name, context=context, options=list(args.set) + sets, seed=seed, steps=result.steps,
-                       seconds=seconds)
-            if context == "flow":  # the first 80 frames of the first scored drive, another frame's context 20 on
-                source = FrameSource(frame_prep(trainer.description, trainer.out), "cpu")
-                items = list(source.sequence(probe_stream.image_paths[:81], progress=False))[1:]
-                row["context_effect"] = context_effect(result.system.eval(), torch.cat([x for x, _ in items]),
-                                                       torch.cat([f for _, f in items]), shift=20)
+            saved = run / "oracle_score.json"  # a rerun scores a finished run once
+            key = {"score_on": args.score_on, "drives": scorer.names, "steps": result.steps}
+            cached = json.loads(saved.read_text()) if saved.is_file() else {}
+            if cached.get("key") == key:
+                row = cached["row"]
+            else:
+                row = scorer.score(f"{name} seed {seed}", predictor(trainer, result.system, context, scorer))
+                row.update(arm=name, context=context, options=list(args.set) + sets, seed=seed, steps=result.steps)
+                if context == "flow":  # the first 80 frames of the first scored drive, another frame's context 20 on
+                    source = FrameSource(frame_prep(trainer.description, trainer.out), "cpu")
+                    items = list(source.sequence(probe_stream.image_paths[:81], progress=False))[1:]
+                    row["context_effect"] = context_effect(result.system.eval(), torch.cat([x for x, _ in items]),
+                                                           torch.cat([f for _, f in items]), shift=20)
+                atomic_write_text(saved, json.dumps({"key": key, "row": row}, indent=1))
             rows.append(row)
             d = row["depth"]
             print(f"{name} seed {seed}: {result.steps} steps in {seconds:.0f} s, 5-frame ATE {row['ate5']:.4f}, "
@@ -283,8 +290,14 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     atomic_write_text(out / "oracle.md", table + "\n")
-    atomic_write_text(out / "oracle.json", json.dumps({"rows": rows, "args": vars(args),
-                                                       "command": " ".join(["python"] + sys.argv)}, indent=2))
+    import record
+
+    record.write(out / "oracle.json", "oracle", {"rows": rows, "preset": args.preset, "steps": args.steps,
+                                                 "seeds": seeds, "score_on": args.score_on,
+                                                 "scored_drives": scorer.names, "width_mult": args.width_mult,
+                                                 "batch": args.batch, "seq_len": args.seq_len,
+                                                 "threads": args.threads, "set": list(args.set),
+                                                 "arms": [{"name": n, "context": c, "options": o} for n, c, o in arms]})
 
 
 if __name__ == "__main__":

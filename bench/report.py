@@ -2,21 +2,22 @@
 
     python bench/report.py                                  # regenerate both from docs/results/*.json
     python bench/report.py --collect bench_model.json ...   # copy records into docs/results/, then regenerate
-    python bench/report.py --collect runs/ablate/summary.json --command "savo ablate --data ... --out runs/ablate"
+    python bench/report.py --collect runs/ablate/ablation.json               # savo ablate's record
     python bench/report.py --check                          # exit 1 if README.md or docs/results.md is not what
                                                             # the records give
 
 A record is what a benchmark writes with ``--json`` (or into its ``--out`` folder: learn.json, road.json,
-synth_stats.json): ``{"bench": NAME, "command": ..., "machine": ..., ...}`` (bench/record.py). A
-``savo ablate`` summary.json, or any JSON without its command, is collected with ``--command`` naming the
-command that wrote it. ``--collect`` replaces every record of the benchmarks it is given (several records of
+synth_stats.json, oracle.json): ``{"bench": NAME, "command": ..., "machine": ..., ...}`` (bench/record.py).
+``savo ablate``'s ablation.json is collected as the record of ``ablate``; a JSON without its command needs
+``--command`` naming the command that wrote it. ``--collect`` replaces every record of the benchmarks it is given (several records of
 one benchmark, e.g. two bench/learn.py runs made side by side, are collected together and shown as one
 table). docs/results.md holds every table; the README holds the tables between its marker lines
 
     <!-- results:NAME -->
     <!-- /results:NAME -->
 
-and nothing there when no record of NAME exists. Every table names the command that produced it.
+and nothing there when no record of NAME exists; a docs/*.md page with such markers gets the whole section
+(every table of the benchmark). Every table names the command that produced it.
 """
 
 from __future__ import annotations
@@ -277,23 +278,84 @@ def render_learn(records: Sequence[Record]) -> List[str]:
     return [table(header, rows)]
 
 
+def _pm(stat: Optional[Dict[str, Any]], digits: int) -> str:
+    """``mean ± spread`` of an ablation.json summary entry (the spread left out for one seed)."""
+    if not stat or stat.get("mean") is None:
+        return ""
+    spread = stat.get("spread")
+    return num(stat["mean"], digits) + (f" ± {num(spread, digits)}" if spread is not None else "")
+
+
 def render_ablate(records: Sequence[Record]) -> List[str]:
+    """Per budget of savo ablate's ablation.json: the presets' depth and pose as mean ± spread over the seeds
+    (with each seed's steps and ORB's row), then the report's claims judged at that budget."""
+    from savo.claims import claims_table
+
     r = records[0]
-    presets = r["presets"]
-    seqs = sorted({s for p in presets.values() for s in (p.get("pose") or {})})
-    header = ["preset", "Abs Rel", "Sq Rel", "RMSE", "δ<1.25"]
-    for s in seqs:
-        header += [f"5-frame ATE {s} (m)", f"ATE {s} (m)", f"t_err {s} (%)", f"r_err {s} (°/100 m)"]
-    rows = []
-    for name, p in presets.items():
-        d = p.get("depth") or {}
-        row = [f"`{name}`", num(d.get("abs_rel")), num(d.get("sq_rel")), num(d.get("rmse")), num(d.get("a1"))]
-        for s in seqs:
-            q = (p.get("pose") or {}).get(s, {})
-            row += [num(q.get("snippet_ate_mean"), 4), num(q.get("ate"), 2), num(q.get("t_err"), 2),
-                    num(q.get("r_err"), 2)]
-        rows.append(row)
-    return [table(header, rows)]
+    seqs = r["test_sequences"]
+    header = ["preset", "steps (per seed)", "Abs Rel", "Sq Rel", "RMSE", "δ<1.25"]
+    for q in seqs:
+        header += [f"5-frame ATE {q} (m)", f"t_err {q} (%)", f"r_err {q} (°/100 m)"]
+    budgets = list(r["summary"])
+    label = {"minutes": f"{r['minutes']:g} minutes a run" if r.get("minutes") else "",
+             "steps": f"{r['steps']} steps a run" if r.get("steps") else ""}
+    out = []
+    for budget in budgets:
+        rows = []
+        for preset in r["presets"]:
+            stat = r["summary"][budget][preset]
+            steps = ", ".join(str(x["steps"]) for x in r["runs"] if x["preset"] == preset and x["budget"] == budget)
+            row = [f"`{preset}`", steps] + [_pm(stat.get(k), 3) for k in ("abs_rel", "sq_rel", "rmse", "a1")]
+            for q in seqs:
+                row += [_pm(stat.get(f"snippet_ate_{q}"), 4), _pm(stat.get(f"t_err_{q}"), 2),
+                        _pm(stat.get(f"r_err_{q}"), 2)]
+            rows.append(row)
+        orb = r.get("orb") or {}
+        if orb:
+            row = ["ORB (classical)", "", "", "", "", ""]
+            for q in seqs:
+                o = orb.get(q, {})
+                row += [num(o.get("snippet_ate_mean"), 4), num(o.get("t_err"), 2), num(o.get("r_err"), 2)]
+            rows.append(row)
+        out.append(f"**{label[budget]}**, seeds {', '.join(str(x) for x in r['seeds'])} (mean ± half the range):"
+                   + "\n\n" + table(header, rows))
+    for budget in budgets:
+        out.append(f"**The report's claims at {label[budget]}**\n\n" + claims_table(r["claims"][budget]))
+    return out
+
+
+def _seeds_cell(values: Sequence[float], digits: int, signed: bool = False) -> str:
+    """``mean ± half the range (each value)`` of one figure over the seeds."""
+    mean, half = sum(values) / len(values), (max(values) - min(values)) / 2
+    return f"{num(mean, digits, signed)} ± {num(half, digits)} ({', '.join(num(v, digits, signed) for v in values)})"
+
+
+def render_oracle(records: Sequence[Record]) -> List[str]:
+    """One table per bench/oracle.py record: each arm's depth, pose and context effect, mean ± half the range
+    of the seeds, with the options that make the arm."""
+    out = []
+    for r in records:
+        header = ["arm", "context", "options", "5-frame ATE (m)", "Abs Rel", "δ<1.25", "depth ρ",
+                  "context effect (all / shape)"]
+        rows = []
+        for arm in r["arms"]:
+            mine = [x for x in r["rows"] if x["arm"] == arm["name"]]
+
+            effect = ""
+            if mine and all("context_effect" in x for x in mine):
+                effect = (", ".join(num(x["context_effect"]["both"], 2) for x in mine) + " / "
+                          + ", ".join(num(x["context_effect"]["both_shape"], 2) for x in mine))
+            options = " ".join(o.removeprefix("model.") for o in arm["options"]) or "–"
+            rows.append((arm["name"], arm["context"], options, _seeds_cell([x["ate5"] for x in mine], 4),
+                         _seeds_cell([x["depth"]["abs_rel"] for x in mine], 3), _seeds_cell([x["depth"]["a1"] for x in mine], 3),
+                         _seeds_cell([x["depth"]["spearman"] for x in mine], 2, True), effect))
+        out.append(f"**`{r['preset']}`**, {r['steps']} steps a run, width {r['width_mult']:g}, batch {r['batch']}, "
+                   f"windows of {r['seq_len']}, {r['threads']} thread(s); scored on the {r['score_on']} drives "
+                   f"{', '.join(r['scored_drives'])}; seeds {', '.join(str(x) for x in r['seeds'])}: mean ± half the "
+                   "range (each seed). Context effect: the mean relative change of the disparity when every frame "
+                   "gets the context of the frame 20 on, of all of it / of the median-scaled disparity (each seed)."
+                   + "\n\n" + table(header, rows))
+    return out
 
 
 def render_gpu(records: Sequence[Record]) -> List[str]:
@@ -310,6 +372,7 @@ def render_gpu(records: Sequence[Record]) -> List[str]:
 BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = {
     "learn": ("Learning on a CPU budget (bench/learn.py)", render_learn, False),
     "ablate": ("The seven presets at one budget (savo ablate)", render_ablate, False),
+    "oracle": ("What a motion context gives depth and pose (bench/oracle.py)", render_oracle, False),
     "synth_stats": ("The synthetic drives' motion beside KITTI's (bench/synth_stats.py)", render_synth_stats, False),
     "ceiling": ("What the photometric loss can resolve with the true depth (bench/ceiling.py)", render_ceiling, False),
     "road": ("The lane ahead, real KITTI beside synthetic (bench/road.py)", render_road, False),
@@ -333,15 +396,15 @@ def load_records(root: Path) -> Dict[str, List[Record]]:
 
 
 def as_record(path: Path, command: Optional[str]) -> Record:
-    """The record in ``path``: a benchmark's own, or a savo ablate summary.json (with ``command``)."""
+    """The record in ``path``: a benchmark's own, or savo ablate's ablation.json."""
     data = json.loads(path.read_text())
     if isinstance(data, dict) and "bench" in data:
         record = dict(data)
-    elif isinstance(data, dict) and data and all(isinstance(v, dict) and "pose" in v for v in data.values()):
-        record = {"bench": "ablate", "presets": data}
+    elif isinstance(data, dict) and {"runs", "summary", "claims"} <= set(data):
+        record = {"bench": "ablate", **data}
     else:
-        raise SystemExit(f"bench/report.py: {path} is neither a benchmark's record (bench/record.py) nor a savo "
-                         "ablate summary.json; give one of those.")
+        raise SystemExit(f"bench/report.py: {path} is neither a benchmark's record (bench/record.py) nor savo "
+                         "ablate's ablation.json; give one of those.")
     if command:
         record["command"] = command
     if not record.get("command"):
@@ -403,8 +466,9 @@ def results_page(records: Dict[str, List[Record]]) -> str:
     return "\n".join(parts) + "\n"
 
 
-def fill_readme(text: str, records: Dict[str, List[Record]]) -> str:
-    """``text`` with every marked block replaced by its benchmark's section (empty without a record)."""
+def fill_readme(text: str, records: Dict[str, List[Record]], readme: bool = True, page: str = "README.md") -> str:
+    """``text`` with every marked block replaced by its benchmark's section (empty without a record); ``readme``
+    False: the whole section (a docs page)."""
     for name in BENCHES:
         open_, close = MARK_OPEN.format(name), MARK_CLOSE.format(name)
         start = text.find(open_)
@@ -412,8 +476,8 @@ def fill_readme(text: str, records: Dict[str, List[Record]]) -> str:
             continue
         end = text.find(close, start)
         if end < 0:
-            raise SystemExit(f"bench/report.py: README.md opens {open_} and never closes it with {close}.")
-        body = ("\n" + section(name, records[name], "###", readme=True) + "\n") if name in records else "\n"
+            raise SystemExit(f"bench/report.py: {page} opens {open_} and never closes it with {close}.")
+        body = ("\n" + section(name, records[name], "###", readme=readme) + "\n") if name in records else "\n"
         text = text[:start + len(open_)] + body + text[end:]
     return text
 
@@ -425,6 +489,9 @@ def render_all(root: Path) -> Dict[Path, str]:
     readme = root / README
     if readme.is_file():
         out[readme] = fill_readme(readme.read_text(), records)
+    for page in sorted((root / "docs").glob("*.md")):
+        if page != root / RESULTS_PAGE and "<!-- results:" in page.read_text():
+            out[page] = fill_readme(page.read_text(), records, readme=False, page=str(page.relative_to(root)))
     return out
 
 

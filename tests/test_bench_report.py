@@ -141,25 +141,94 @@ def test_collected_records_become_tables_with_their_commands(bench_script, proje
     assert sorted(p.name for p in (project / "docs" / "results").iterdir()) == ["learn.json", "model.json"]
 
 
-def test_an_ablate_summary_needs_the_command_that_wrote_it(bench_script, project, tmp_path):
+def ablation_json() -> dict:
+    """An ablation.json of savo ablate: two presets, two seeds, both budgets, one test sequence, ORB."""
+    def run(preset, seed, budget, steps, ate, abs_rel):
+        return {"preset": preset, "seed": seed, "budget": budget, "steps": steps, "seconds": 60.0,
+                "seconds_complete": True, "checkpoint": "c",
+                "pose": {"01": {"snippet_ate_mean": ate, "ate": 15.5, "t_err": 12.3, "r_err": 36.8}},
+                "depth": {"abs_rel": abs_rel, "sq_rel": 3.1, "rmse": 10.35, "a1": 0.538}}
+
+    runs = [run("sfmlearner", 0, "minutes", 900, 0.09, 0.30), run("sfmlearner", 1, "minutes", 910, 0.10, 0.32),
+            run("full", 0, "minutes", 400, 0.05, 0.20), run("full", 1, "minutes", 410, 0.07, 0.26),
+            run("sfmlearner", 0, "steps", 500, 0.12, 0.40), run("sfmlearner", 1, "steps", 500, 0.12, 0.40),
+            run("full", 0, "steps", 500, 0.06, 0.25), run("full", 1, "steps", 500, 0.06, 0.25)]
+
+    def summary(budget):
+        out = {}
+        for preset in ("sfmlearner", "full"):
+            mine = [r for r in runs if r["preset"] == preset and r["budget"] == budget]
+            def ms(values):
+                return {"mean": sum(values) / 2, "spread": (max(values) - min(values)) / 2}
+            out[preset] = {"snippet_ate_01": ms([r["pose"]["01"]["snippet_ate_mean"] for r in mine]),
+                           "t_err_01": ms([12.3, 12.3]), "r_err_01": ms([36.8, 36.8]),
+                           "abs_rel": ms([r["depth"]["abs_rel"] for r in mine]), "sq_rel": ms([3.1, 3.1]),
+                           "rmse": ms([10.35, 10.35]), "a1": ms([0.538, 0.538])}
+        return out
+
+    claim = {"claim": "a", "text": "flow code + LSTM improves depth", "comparison": "full vs sfmlearner",
+             "metric": "abs_rel", "lower": [0.23, 0.03], "higher": [0.31, 0.01], "difference": 0.08,
+             "difference_spread": 0.04, "verdict": "holds"}
+    return {"command": "savo ablate --data d --out runs/ab --minutes 1 --steps 500 --seeds 0,1",
+            "presets": ["sfmlearner", "full"], "seeds": [0, 1], "steps": 500, "minutes": 1.0, "jobs": 2,
+            "threads": 1, "device": "cpu", "test_sequences": ["01"], "runs": runs,
+            "orb": {"01": {"snippet_ate_mean": 0.08, "ate": 9.0, "t_err": 7.0, "r_err": 20.0}},
+            "summary": {"minutes": summary("minutes"), "steps": summary("steps")},
+            "claims": {"minutes": [claim], "steps": [dict(claim, verdict="within noise")]}}
+
+
+def test_savo_ablates_record_gives_a_table_per_budget_and_the_claims(bench_script, project, tmp_path):
     report = bench_script("report")
-    summary = tmp_path / "summary.json"
-    pose = {"snippet_ate_mean": 0.0544, "ate": 15.56, "t_err": 12.3, "r_err": 36.8}
-    summary.write_text(json.dumps({
-        "sfmlearner": {"checkpoint": "c", "pose": {"01": dict(pose, snippet_ate_mean=0.0911)},
-                       "depth": {"abs_rel": 0.302, "sq_rel": 3.10, "rmse": 10.35, "a1": 0.538}},
-        "full": {"checkpoint": "c", "pose": {"01": pose}, "depth": None}}))
-    with pytest.raises(SystemExit, match="--command"):
-        report.main(["--root", str(project), "--collect", str(summary)])
+    path = tmp_path / "ablation.json"
+    path.write_text(json.dumps(ablation_json()))
     (project / "README.md").write_text("<!-- results:ablate -->\n<!-- /results:ablate -->\n")
-    assert report.main(["--root", str(project), "--collect", str(summary), "--command",
-                        "savo ablate --data d --out runs/ablate --steps 1000"]) == 0
-    body = dict(MARKER.findall((project / "README.md").read_text()))["ablate"]
-    table = tables_of(body)[0]
-    assert_well_formed(table)
-    assert table[0][:2] == ["preset", "Abs Rel"] and "5-frame ATE 01 (m)" in table[0]
-    assert table[2][:2] == ["`sfmlearner`", "0.302"] and table[3][:2] == ["`full`", ""]
-    assert "Command: `savo ablate --data d --out runs/ablate --steps 1000`" in body
+    (project / "docs" / "ablation.md").write_text("# a\n\n<!-- results:ablate -->\n<!-- /results:ablate -->\n")
+    assert report.main(["--root", str(project), "--collect", str(path)]) == 0
+    readme = dict(MARKER.findall((project / "README.md").read_text()))["ablate"]
+    tables = tables_of(readme)
+    assert len(tables) == 1  # the README: the first budget's table
+    header, _, sfm, full, orb = tables[0]
+    assert header[:3] == ["preset", "steps (per seed)", "Abs Rel"] and "5-frame ATE 01 (m)" in header
+    # (0.30 + 0.32) / 2 ± (0.32 − 0.30) / 2, each seed's steps
+    assert sfm[:3] == ["`sfmlearner`", "900, 910", "0.310 ± 0.010"] and full[2] == "0.230 ± 0.030"
+    assert full[header.index("5-frame ATE 01 (m)")] == "0.0600 ± 0.0100"
+    assert orb[0] == "ORB (classical)" and orb[header.index("5-frame ATE 01 (m)")] == "0.0800"
+    assert "Command: `savo ablate --data d --out runs/ab --minutes 1 --steps 500 --seeds 0,1`" in readme
+    page = dict(MARKER.findall((project / "docs" / "ablation.md").read_text()))["ablate"]
+    tables = tables_of(page)
+    assert len(tables) == 4  # both budgets, then the claims at each
+    assert tables[1][2][2] == "0.400 ± 0.000"
+    assert tables[2][2][-1] == "holds" and tables[3][2][-1] == "within noise"
+    for t in tables:
+        assert_well_formed(t)
+    assert report.main(["--root", str(project), "--check"]) == 0
+
+
+def test_an_oracle_record_gives_each_arm_with_its_seeds(bench_script, project, tmp_path):
+    report = bench_script("report")
+    depth = {"abs_rel": 0.2, "a1": 0.7, "spearman": 0.9}
+
+    def row(arm, seed, ate, abs_rel, effect=None):
+        r = {"arm": arm, "seed": seed, "ate5": ate, "depth": dict(depth, abs_rel=abs_rel)}
+        return r if effect is None else dict(r, context_effect={"both": effect, "both_shape": effect / 2})
+
+    rec = record("oracle", "python bench/oracle.py --data d --preset flow-lstm", preset="flow-lstm", steps=2000,
+                 seeds=[0, 1], score_on="val", scored_drives=["00", "01"], width_mult=0.5, batch=4, seq_len=5,
+                 threads=1, set=[], arms=[{"name": "code", "context": "flow", "options": ["model.pose_context=true"]},
+                                          {"name": "zeros", "context": "zeros", "options": []}],
+                 rows=[row("code", 0, 0.02, 0.19, 1.0), row("code", 1, 0.03, 0.21, 2.0),
+                       row("zeros", 0, 0.05, 0.25), row("zeros", 1, 0.07, 0.23)])
+    path = tmp_path / "oracle.json"
+    path.write_text(json.dumps(rec))
+    (project / "docs" / "model.md").write_text("# m\n\n<!-- results:oracle -->\n<!-- /results:oracle -->\n")
+    assert report.main(["--root", str(project), "--collect", str(path)]) == 0
+    body = dict(MARKER.findall((project / "docs" / "model.md").read_text()))["oracle"]
+    (header, _, code, zeros), = tables_of(body)
+    assert code == ["code", "flow", "pose_context=true", "0.0250 ± 0.0050 (0.0200, 0.0300)",
+                    "0.200 ± 0.010 (0.190, 0.210)", "0.700 ± 0.000 (0.700, 0.700)", "+0.90 ± 0.00 (+0.90, +0.90)",
+                    "1.00, 2.00 / 0.50, 1.00"]
+    assert zeros[2] == "–" and zeros[-1] == ""
+    assert "`python bench/oracle.py --data d --preset flow-lstm`" in body
 
 
 def test_a_file_that_is_no_record_is_refused_in_one_sentence(bench_script, project, tmp_path):
