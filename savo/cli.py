@@ -38,6 +38,40 @@ def parse_size(value: Optional[str]) -> Optional[Tuple[int, int]]:
     return w, h
 
 
+class GroupedCommand(click.Command):
+    """A command whose --help lists its options under headings (``groups``: heading → option names)."""
+
+    groups: Tuple[Tuple[str, Tuple[str, ...]], ...] = ()
+
+    def format_options(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        records = {p.name: p.get_help_record(ctx) for p in self.get_params(ctx)}
+        listed = {name for _, names in self.groups for name in names}
+        sections = [(heading, [records[n] for n in names if records.get(n)]) for heading, names in self.groups]
+        sections.append(("Other options", [r for n, r in records.items() if r and n not in listed]))
+        for heading, rows in sections:
+            if rows:
+                with formatter.section(heading):
+                    formatter.write_dl(rows)
+
+
+def grouped(*groups: Tuple[str, Tuple[str, ...]]) -> type:
+    """A :class:`GroupedCommand` class with these option groups (for ``@cli.command(cls=...)``)."""
+    return type("Grouped", (GroupedCommand,), {"groups": tuple(groups)})
+
+
+#: savo train's options by purpose (its --help headings).
+TRAIN_GROUPS = (
+    ("Data", ("data", "seq_len", "size", "workers")),
+    ("Model", ("ablation", "width_mult", "compile")),
+    ("Loss and optimisation", ("steps", "epochs", "batch_size", "lr", "critic_steps", "grad_clip", "seed",
+                               "skip_nonfinite")),
+    ("Run folder and logging", ("out", "resume", "overwrite", "log_every", "val_every", "ckpt_every",
+                                "tensorboard")),
+    ("Configuration", ("config_file", "overrides")),
+    ("Machine", ("device", "threads")),
+)
+
+
 def _size_option(default: Optional[str], help_text: str):
     return click.option("--size", default=default, show_default=default is not None,
                         callback=lambda ctx, p, v: parse_size(v), help=help_text)
@@ -194,7 +228,7 @@ def prep(**opts):
 
 
 # --------------------------------------------------------------------------- train
-@cli.command()
+@cli.command(cls=grouped(*TRAIN_GROUPS))
 @click.option("--data", type=click.Path(file_okay=False, path_type=Path),
               help="Prep output folder (shards) [default: cache/kitti].")
 @click.option("--ablation", default=None, help="Preset: sfmlearner, flow-lstm, ..., full [default: full].")

@@ -125,3 +125,19 @@ def test_a_subcommand_help_with_settings_imports_no_torch(tmp_path):
             "try:\n    main(['train', '--help'])\nexcept SystemExit:\n    pass\n"
             "assert 'torch' not in sys.modules and 'cv2' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path, capture_output=True)
+
+
+def test_savo_train_help_lists_every_option_once_under_its_purpose():
+    from savo.cli import TRAIN_GROUPS
+
+    text = CliRunner().invoke(cli, ["train", "--help"]).output
+    headings = [h for h, _ in TRAIN_GROUPS]
+    where = [text.index(f"\n{h}:\n") for h in headings]
+    assert where == sorted(where)  # in the order of TRAIN_GROUPS
+    names = [n for _, group in TRAIN_GROUPS for n in group]
+    assert len(names) == len(set(names))
+    params = {p.name for p in cli.commands["train"].params}
+    assert set(names) == params  # every option has a group, and no group names a missing one
+    sections = dict(zip(headings, (text[a:b] for a, b in zip(where, where[1:] + [text.index("\nOther options:")]))))
+    assert "--lr FLOAT" in sections["Loss and optimisation"] and "--threads INTEGER" in sections["Machine"]
+    assert text.count("--seq-len") == 1
