@@ -115,9 +115,20 @@ def build_system(description: Dict[str, Any]) -> SavoSystem:
 LEGACY_LOSS_FIELDS = {"gan_real": "raw", "pyramid_intrinsics": "plain", "gan_blur": 0.0}
 
 
+#: Loss options an earlier savo offered and this one does not: (field, value) -> what replaced it.
+REMOVED_LOSS_VALUES = {("gan_real", "resampled"): "warped, the default since"}
+
+
 def loss_weights_from(description: Dict[str, Any]) -> LossWeights:
-    """The LossWeights a run description records (fields of :data:`LEGACY_LOSS_FIELDS` it lacks: their old value)."""
+    """The LossWeights a run description records (fields of :data:`LEGACY_LOSS_FIELDS` it lacks: their old value);
+    ConfigError naming the option and the savo that wrote it for a value :data:`REMOVED_LOSS_VALUES` lists."""
     values = {**LEGACY_LOSS_FIELDS, **description["loss_weights"]}
+    for (name, value), instead in REMOVED_LOSS_VALUES.items():
+        if values.get(name) == value:
+            raise ConfigError(f"this run was trained by savo {description.get('savo_version', 'of unknown version')} "
+                              f"with w_{name}={value}, which this savo no longer offers (replaced by {instead}); "
+                              "its checkpoints still evaluate and predict, but training it further needs that "
+                              "savo, or start a new run.")
     return _dataclass_from(LossWeights, values, "loss weight", "w_")
 
 

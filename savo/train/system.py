@@ -43,7 +43,7 @@ import torch
 import torch.nn as nn
 
 from savo.errors import ConfigError
-from savo.geometry import sample_at, subpixel_shift
+from savo.geometry import sample_at
 from savo.intrinsics import INTRINSICS_RULES
 from savo.train import losses as L
 from savo.train.models import POSE_SCALINGS, PatchGAN, WGANCritic
@@ -113,7 +113,7 @@ class ModelConfig:
                 raise ConfigError(f"model.{name} must be one of {', '.join(map(str, allowed))}, got {value!r}.")
 
 
-GAN_REAL_VIEWS = ("warped", "resampled", "raw")
+GAN_REAL_VIEWS = ("warped", "raw")
 SCALE_WARPS = ("pyramid", "upsample")
 
 
@@ -138,14 +138,14 @@ class LossWeights:
     wgan_clip: float = 0.01
     gradient_penalty: float = 0.0
     trajectory_detach: bool = True
-    trajectory_units: str = "depth"     # depth: translations in units of the target's mean depth | raw: as warped
+    trajectory_units: str = "depth"     # depth: translations in units of the target's mean depth | raw: as warped (the report's)
     ssim_valid: str = "window"          # window: SSIM only where its whole window is in view | pixel
     ssim_kernel: str = "gaussian"       # gaussian (σ 1.5 px, kornia's values) | box (monodepth2)
     photo_norm: str = "valid"           # valid: mean over counted pixels | all: mean over all (SfMLearner)
     smooth_kind: str = "edge_aware"     # edge_aware (monodepth2) | second_order (SfMLearner)
     smooth_target: str = "disp"         # disp | depth: the map the smoothness acts on
     smooth_decay: float = 2.0           # per-scale divisor of the smoothness (SfmLearner-Pytorch: 2.3)
-    gan_real: str = "warped"            # real views: warped (the fake's grid) | resampled (random sub-pixel shift) | raw
+    gan_real: str = "warped"            # real views: warped (the fake's grid) | raw (the report's plain targets)
     gan_blur: float = 2.0               # σ (px) of a Gaussian low-pass on both views the discriminator sees; 0 = off
     pyramid_intrinsics: str = "centre"  # K of the loss's coarser scales: centre (c+0.5)s-0.5 | plain c*s (SfMLearner)
     pair_warp: str = "previous"         # sequential presets: a target is warped from previous | both neighbours
@@ -478,27 +478,19 @@ def gan_fake(preds: Dict[str, Any]) -> torch.Tensor:
 
 
 def gan_real(preds: Dict[str, Any], kind: str = "warped") -> torch.Tensor:
-    """The real views shown to the discriminator (N×3×H×W, detached): the targets, ``resampled``, ``warped`` or ``raw``.
+    """The real views shown to the discriminator (N×3×H×W, detached): the targets ``warped`` or ``raw``.
 
-    ``resampled`` passes each target through the bilinear sampler at a random sub-pixel shift
-    (uniform in [0, 1)² px, :func:`savo.geometry.subpixel_shift`), so real views carry some
-    interpolation blur as the warped fakes do. With ``raw`` targets a discriminator learns to tell
-    fakes by that blur alone, and the generator answers by roughening depth until sampling
-    positions fall on whole pixels (docs/learning.md, "The discriminator's blur cue").
-    ``warped`` samples each target at the fake's own grid (``preds["grid"]``, where the
-    warp sampled its source; the target where that grid leaves the view, as in
-    :func:`gan_fake`), so every pixel of a real view has the interpolation weights and the
-    magnification of the same pixel of its fake (docs/learning.md, "The discriminator's second
-    blur cue").
+    ``raw``, the report's, shows the plain targets, which a discriminator tells from the bilinearly
+    sampled fakes by the sampler's blur alone (docs/notes/discriminator-blur-cues.md). ``warped``
+    samples each target at the fake's own grid (``preds["grid"]``, where the warp sampled its
+    source; the target where that grid leaves the view, as in :func:`gan_fake`), so every pixel of
+    a real view has the interpolation weights and the magnification of the same pixel of its fake.
     """
     real = preds["target"].flatten(0, 1).detach()
     if kind == "raw":
         return real
-    if kind == "warped":
-        valid = preds["valid"].flatten(0, 1).detach()
-        return valid * sample_at(real, preds["grid"].flatten(0, 1)) + (1 - valid) * real
-    shift = torch.rand(real.shape[0], 2, device=real.device)
-    return subpixel_shift(real, shift)
+    valid = preds["valid"].flatten(0, 1).detach()
+    return valid * sample_at(real, preds["grid"].flatten(0, 1)) + (1 - valid) * real
 
 
 def gan_lowpass(images: torch.Tensor, sigma: float) -> torch.Tensor:

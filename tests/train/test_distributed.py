@@ -51,7 +51,7 @@ def test_two_gloo_ranks_hold_identical_weights(shard_set, tmp_path):
 SGD_CRITIC = dict(ablation="flow-lstm-patchgan", steps=2, batch_size=1, seq_len=3, width_mult=0.25, log_every=1,
                   device="cpu")
 SGD_OVERRIDES = ["critic_optimizer=sgd", "critic_lr=0.05",  # SGD: a gradient twice as large would show
-                 "w_gan_real=raw"]  # the resampled real views draw random shifts, which one process cannot replay
+                 "w_gan_real=raw"]
 
 
 def _rank_records_windows(rank: int, world: int, port: int, data: str, out: str, results: str) -> None:

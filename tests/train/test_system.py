@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from savo.errors import ConfigError
-from savo.geometry import invert_se3, pose_vec_to_mat, subpixel_shift
+from savo.geometry import invert_se3, pose_vec_to_mat
 from savo.train import builders
 from savo.train import losses as L
 from savo.train.presets import PRESETS
@@ -147,20 +147,20 @@ def test_real_views_of_the_discriminator_carry_the_samplers_blur(plane):
         out = compute_losses(system, batch)
         target = out.preds["target"].flatten(0, 1)
         assert torch.equal(gan_real(out.preds, "raw"), target)
-        torch.manual_seed(5)
-        resampled = gan_real(out.preds, "resampled")
-        torch.manual_seed(5)
-        shift = torch.rand(target.shape[0], 2)
-        assert torch.equal(resampled, subpixel_shift(target, shift))
-        assert not torch.allclose(resampled, target)
+        warped = gan_real(out.preds, "warped")
+        assert not torch.allclose(warped, target)
         disc = system.discriminator
-        for kind, real in (("raw", target), ("resampled", resampled)):
+        for kind, real in (("raw", target), ("warped", warped)):
             torch.manual_seed(5)
             loss = critic_loss(system, batch, out, LossWeights(gan_real=kind, gan_blur=0.0))
             assert float(loss) == pytest.approx(float(L.lsgan_discriminator_loss(disc(real), disc(gan_fake(out.preds)))),
                                                 rel=1e-6), kind
     with pytest.raises(ConfigError, match="gan_real"):
         LossWeights(gan_real="blurred")
+    # a run trained with an option value this savo no longer has: one sentence, naming it and the savo
+    with pytest.raises(ConfigError, match=r"trained by savo 0\.0\.9 with w_gan_real=resampled, which this savo no "
+                                          r"longer offers \(replaced by warped"):
+        builders.loss_weights_from({"savo_version": "0.0.9", "loss_weights": {"gan_real": "resampled"}})
     # runs written before the options keep the raw, sharp targets they were trained with
     legacy = builders.loss_weights_from({"loss_weights": {}})
     assert (legacy.gan_real, legacy.gan_blur) == ("raw", 0.0)
