@@ -14,7 +14,7 @@ global code, for DispNet's flow channels (``model.disp_flow=pixels``) and for bo
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
 from pathlib import Path
 
@@ -34,7 +34,7 @@ def probe(checkpoint: Path, seq: Path, frames: int, shift: int) -> dict:
     items = list(source.sequence(streams[0].image_paths[:frames + 1], "probe", False))[1:]
     rgb = torch.cat([x for x, _ in items], 0)
     flows = torch.cat([f for _, f in items], 0)
-    return {"checkpoint": str(checkpoint), **context_effect(system, rgb, flows, shift)}
+    return {"checkpoint": str(checkpoint), "preset": system.preset.name, **context_effect(system, rgb, flows, shift)}
 
 
 def main() -> None:
@@ -43,8 +43,9 @@ def main() -> None:
     ap.add_argument("--seq", type=Path, required=True, help="an odometry sequence folder (…/sequences/NN)")
     ap.add_argument("--frames", type=int, default=80)
     ap.add_argument("--shift", type=int, default=20)
-    ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    ap.add_argument("--json", type=Path, default=None, help="also write the rows here (bench/record.py)")
     args = ap.parse_args()
+    load_before = os.getloadavg()
     torch.set_num_threads(1)
     rows = []
     print(f"{'checkpoint':60s} {'|ctx|':>6s} {'code':>9s} {'flow':>9s} {'both':>9s} | {'code':>9s} {'flow':>9s} "
@@ -55,9 +56,11 @@ def main() -> None:
         print(f"{str(ck)[-60:]:60s} {r['code_size']:6.2g} {r['code']:9.2e} {r['flow']:9.2e} {r['both']:9.2e} | "
               f"{r['code_shape']:9.2e} {r['flow_shape']:9.2e} {r['both_shape']:9.2e}")
     if args.json:
-        from savo.atomic import atomic_write_text
+        sys.path.insert(0, str(Path(__file__).parent))
+        import record
 
-        atomic_write_text(args.json, json.dumps({"rows": rows, "command": " ".join(["python"] + sys.argv)}, indent=2))
+        record.write(args.json, "context_effect", {"rows": rows, "seq": str(args.seq), "frames": args.frames,
+                                                   "shift": args.shift}, load_before=load_before)
 
 
 if __name__ == "__main__":

@@ -358,6 +358,28 @@ def render_oracle(records: Sequence[Record]) -> List[str]:
     return out
 
 
+def _run_name(checkpoint: str) -> str:
+    """``preset/seed0/at_minutes.pt`` of a checkpoint path: its last four parts less ``checkpoints``."""
+    parts = [x for x in Path(checkpoint).parts if x != "checkpoints"]
+    return "/".join(parts[-3:])
+
+
+def render_context_effect(records: Sequence[Record]) -> List[str]:
+    """Per checkpoint of bench/context_effect.py: the context's size and how much another frame's context moves
+    the disparity (all of it, and the median-scaled disparity)."""
+    out = []
+    for r in records:
+        rows = [(f"`{x['preset']}`", f"`{_run_name(x['checkpoint'])}`", num(x["code_size"], 3),
+                 f"{x['code']:.1%}", f"{x['code_shape']:.1%}", f"{x['both']:.1%}", f"{x['both_shape']:.1%}")
+                for x in r["rows"]]
+        out.append(f"Frames 1–{r['frames']} of `{Path(r['seq']).name}`, each given the context of the frame "
+                   f"{r['shift']} on: the mean relative change of the finest disparity."
+                   + "\n\n" + table(["preset", "checkpoint", "mean |context|", "change (code)",
+                                      "change of the median-scaled disparity (code)", "change (code and flow pixels)",
+                                      "median-scaled (code and flow pixels)"], rows))
+    return out
+
+
 def render_gpu(records: Sequence[Record]) -> List[str]:
     r = records[0]
     rows = [(f"`{x['preset']}`", x["batch"], "on" if x["amp"] else "off",
@@ -373,6 +395,8 @@ BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = 
     "learn": ("Learning on a CPU budget (bench/learn.py)", render_learn, False),
     "ablate": ("The seven presets at one budget (savo ablate)", render_ablate, False),
     "oracle": ("What a motion context gives depth and pose (bench/oracle.py)", render_oracle, False),
+    "context_effect": ("How much the motion context moves depth (bench/context_effect.py)", render_context_effect,
+                       False),
     "synth_stats": ("The synthetic drives' motion beside KITTI's (bench/synth_stats.py)", render_synth_stats, False),
     "ceiling": ("What the photometric loss can resolve with the true depth (bench/ceiling.py)", render_ceiling, False),
     "road": ("The lane ahead, real KITTI beside synthetic (bench/road.py)", render_road, False),

@@ -246,3 +246,19 @@ def test_a_record_names_the_command_as_typed_from_the_project_root(bench_script,
     assert data["bench"] == "loader" and data["rows"] == [1]
     assert data["command"] == "python bench/loader.py --json 'out dir/x.json'"
     assert data["machine"]["load_before"] == [1.0, 2.0, 3.0] and data["machine"]["cores"] >= 1
+
+
+def test_a_context_effect_record_gives_each_checkpoint_in_percent(bench_script, project, tmp_path):
+    report = bench_script("report")
+    row = {"checkpoint": "/x/ab/full/seed1/checkpoints/at_minutes.pt", "preset": "full", "code_size": 0.1234,
+           "code": 0.5, "code_shape": 0.25, "flow": 0.0, "flow_shape": 0.0, "both": 0.5, "both_shape": 0.25}
+    rec = record("context_effect", "python bench/context_effect.py c.pt --seq s/sequences/00", rows=[row],
+                 seq="s/sequences/00", frames=80, shift=20)
+    path = tmp_path / "ce.json"
+    path.write_text(json.dumps(rec))
+    (project / "docs" / "model.md").write_text("<!-- results:context_effect -->\n<!-- /results:context_effect -->\n")
+    assert report.main(["--root", str(project), "--collect", str(path)]) == 0
+    body = dict(MARKER.findall((project / "docs" / "model.md").read_text()))["context_effect"]
+    (header, _, got), = tables_of(body)
+    assert got == ["`full`", "`full/seed1/at_minutes.pt`", "0.123", "50.0%", "25.0%", "50.0%", "25.0%"]
+    assert "Frames 1–80 of `00`" in body
