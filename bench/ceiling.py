@@ -10,7 +10,7 @@ see an independently moving car (in either frame of a pair) are left out:
 no ego-motion explains them. Then every consecutive pose T_{t-1,t} is fitted
 by Adam (``--iters`` steps, lr 3e-3, started at the true pose) to the
 training loss (0.85 SSIM + 0.15 L1 over the pixels whose whole 3×3 SSIM window is in view, the
-defaults of ``savo.train.system.LossWeights``, as ``appearance_loss`` counts them) of warping frame
+defaults of ``savo.train.config.LossWeights``, as ``appearance_loss`` counts them) of warping frame
 t-1 into frame t with the *true* depth of frame t (sky at 1000 m) and the
 exact intrinsics of the averaged image. The composed optima are scored like
 a method: 5-frame snippet ATE (SfMLearner protocol), beside the mean
@@ -96,7 +96,7 @@ def fit_poses(imgs, depths, K, poses, static, iters: int, chunk: int = 32) -> np
 
     from savo.geometry import inverse_warp, mat_to_pose_vec, pose_vec_to_mat
     from savo.train.losses import photometric_map, window_valid
-    from savo.train.system import LossWeights
+    from savo.train.config import LossWeights
 
     lw = LossWeights()  # the training loss's defaults: α, SSIM window and kernel, which pixels count
     images = torch.from_numpy(imgs).permute(0, 3, 1, 2).float() / 255

@@ -109,7 +109,8 @@ def model_rate(cache: Path, preset: str, seq_len: int, width_mult: float, batch:
     import torch
 
     from savo.train.data import ShardWindows, collate_windows
-    from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+    from savo.train.config import LossWeights, ModelConfig
+    from savo.train.system import SavoSystem, compute_losses
 
     ds = ShardWindows(cache, "test", seq_len)
     system = SavoSystem(preset, ModelConfig(width_mult=width_mult, size=ds.size, seq_len=seq_len))

@@ -54,7 +54,8 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
     with ``optimizer`` each step ends with the generator's Adam update."""
     import torch
 
-    from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
+    from savo.train.config import LossWeights, ModelConfig
+    from savo.train.system import SavoSystem, compute_losses, critic_loss
 
     torch.manual_seed(0)
     w, h = size

@@ -90,7 +90,8 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
 
     from savo.train.builders import adam, make_critic_optimizer
     from savo.train.config import TrainConfig
-    from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
+    from savo.train.config import LossWeights, ModelConfig
+    from savo.train.system import SavoSystem, compute_losses, critic_loss
     from savo.train.trainer import detached_output
 
     W, H = tier["size"]

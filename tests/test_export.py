@@ -30,7 +30,8 @@ def _tiny(preset: str, **model):
     import torch
     import torch.nn as nn
 
-    from savo.train.system import ModelConfig, SavoSystem
+    from savo.train.config import ModelConfig
+    from savo.train.system import SavoSystem
 
     system = SavoSystem(preset, ModelConfig(size=(64, 32), width_mult=0.25, seq_len=3, **model)).eval()
     g = torch.Generator().manual_seed(0)

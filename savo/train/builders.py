@@ -27,9 +27,9 @@ import torch
 
 from savo import __version__
 from savo.errors import ConfigError
-from savo.train.config import TrainConfig, dataclass_dict
 from savo.train.presets import get_preset
-from savo.train.system import LossWeights, ModelConfig, SavoSystem, resolve_model_config
+from savo.train.config import LossWeights, ModelConfig, TrainConfig, dataclass_dict, resolve_model_config
+from savo.train.system import SavoSystem
 
 
 def _tupled(value: Any) -> Any:
@@ -52,7 +52,7 @@ def _dataclass_from(cls: type, values: Dict[str, Any], what: str, prefix: str) -
 # ---------------------------------------------------------------------- the description
 def make_model_config(config: TrainConfig, size: Sequence[int]) -> ModelConfig:
     """The ModelConfig of a run: width_mult, size (W, H), seq_len, plus ``config.model``; the options left to
-    the preset's kind filled in (:func:`savo.train.system.resolve_model_config`), so config.json records them."""
+    the preset's kind filled in (:func:`savo.train.config.resolve_model_config`), so config.json records them."""
     values: Dict[str, Any] = {"width_mult": config.width_mult, "size": tuple(size), "seq_len": config.seq_len}
     values.update(config.model)
     return resolve_model_config(config.ablation, _dataclass_from(ModelConfig, values, "model option", "model."))

@@ -1,10 +1,11 @@
-"""The configuration of a training run: one flat dataclass, JSON in and out.
+"""The configuration of a training run: the networks' (ModelConfig), the loss's (LossWeights) and the run's
+(TrainConfig), JSON in and out.
 
 Sources, later ones win: the defaults below, the saved ``<out>/config.json``
 (when resuming), ``--config FILE`` (a JSON object of these keys, or a saved
 ``config.json``), the command-line options, then ``--set KEY=VALUE``.
 ``--set`` accepts every field below, ``w_<term>`` or ``loss.<term>`` for a
-loss weight (a field of ``savo.train.system.LossWeights``, e.g.
+loss weight (a field of ``savo.train.config.LossWeights``, e.g.
 ``w_smooth=0.05``, ``loss.intervals=[2,4]``), and ``model.<field>`` for any
 other field of ``ModelConfig``. Values are parsed by the field's type; dict
 entries as JSON (falling back to a string).
@@ -15,11 +16,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Tuple
 
 from savo.errors import ConfigError, file_error
+from savo.intrinsics import INTRINSICS_RULES
+from savo.train.models import POSE_SCALINGS
+from savo.train.models.common import FEATURE_NORMS, INPUT_NORMS, WEIGHT_INITS
+from savo.train.models.disp import CONTEXT_INJECTIONS
+from savo.train.models.flow import DISP_FLOWS
+from savo.train.presets import Preset, get_preset
 
 CRITIC_OPTIMIZERS = ("auto", "adam", "rmsprop", "sgd")
 LR_SCHEDULES = ("constant", "step", "cosine", "final")
@@ -27,6 +34,190 @@ DEVICES = ("auto", "cpu", "cuda")
 TENSORBOARD = ("auto", "on", "off")
 
 
+# --------------------------------------------------------------------------- the networks and the loss
+MIN_SIZE = 32  # PatchGAN and the 4-scale pyramid need at least 32 pixels each way
+
+
+@dataclass
+class ModelConfig:
+    """Network options. ``size`` is (W, H) of the training images; defaults are the paper's."""
+
+    width_mult: float = 1.0
+    size: Tuple[int, int] = (416, 128)
+    seq_len: int = 9
+    lstm_hidden: int = 128
+    explainability: bool = True
+    scales: int = 4
+    input_norm: str = "centered"        # centered: (x − 0.5) / 0.5 as SfMLearner | none: images in [0, 1]
+    flow_norm: str = "none"             # flow encoder's normalisation: none | batch (the paper's) | group
+    disp_norm: str = "none"             # DispNet's: none (SfMLearner's release) | batch (its paper) | group
+    pose_disp_grad: bool = False        # sequential PoseNet: whether its gradients reach DispNet through its disp input
+    pose_disp_input: bool = True        # sequential PoseNet: whether it reads the target's disparity (the paper's) at all
+    pose_scale: str = "free"            # PoseNet's translation: free (SfMLearner) | depth: in units of the target's mean depth
+    pose_out_scale: Optional[float] = None  # PoseNet's output factor; None: the kind's (POSE_OUT_SCALE; docs/learning.md)
+    critic_width: float = 0.25          # the discriminator's channels: width_mult × critic_width (docs/model.md)
+    critic_norm: str = "batch"          # the WGAN critic's normalisation: batch | group | none (docs/model.md)
+    # the motion context of the sequential presets (None: the kind's, SEQUENTIAL_CONTEXT; docs/model.md)
+    context_inject: Optional[str] = None  # where DispNet takes the context: bottleneck (the report's) | film
+    flow_init: Optional[str] = None     # the flow encoder's weights: xavier (the report's) | he
+    disp_flow: Optional[str] = None     # DispNet's flow input: none | pixels (the flow field, median-normalised)
+    pose_context: Optional[bool] = None  # PoseNet also takes the current frame's context
+
+    def __post_init__(self) -> None:
+        self.size = tuple(int(v) for v in self.size)  # type: ignore[assignment]
+        if not (0 < self.width_mult <= 4):
+            raise ConfigError(f"width_mult must be in (0, 4], got {self.width_mult}; use e.g. 1.0 or 0.25.")
+        if len(self.size) != 2 or min(self.size) < MIN_SIZE:
+            raise ConfigError(f"image size must be WxH with both at least {MIN_SIZE}, got {self.size}.")
+        if self.seq_len < 2:
+            raise ConfigError(f"seq_len must be at least 2, got {self.seq_len}.")
+        if not 1 <= self.scales <= 4:
+            raise ConfigError(f"scales must be 1..4, got {self.scales}.")
+        if self.lstm_hidden < 1:
+            raise ConfigError(f"lstm_hidden must be positive, got {self.lstm_hidden}.")
+        if not (0 < self.critic_width <= 4):
+            raise ConfigError(f"critic_width must be in (0, 4], got {self.critic_width}; use e.g. 1.0 or 0.25.")
+        if self.critic_norm not in FEATURE_NORMS:
+            raise ConfigError(f"critic_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.critic_norm!r}.")
+        if self.flow_norm not in FEATURE_NORMS:
+            raise ConfigError(f"flow_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.flow_norm!r}.")
+        if self.disp_norm not in FEATURE_NORMS:
+            raise ConfigError(f"disp_norm must be one of {', '.join(FEATURE_NORMS)}, got {self.disp_norm!r}.")
+        if self.pose_scale not in POSE_SCALINGS:
+            raise ConfigError(f"pose_scale must be one of {', '.join(POSE_SCALINGS)}, got {self.pose_scale!r}.")
+        if self.pose_out_scale is not None and not 0 < self.pose_out_scale <= 10:
+            raise ConfigError(f"pose_out_scale must be in (0, 10], got {self.pose_out_scale}; SfMLearner's is 0.01.")
+        if self.input_norm not in INPUT_NORMS:
+            raise ConfigError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {self.input_norm!r}.")
+        for name, allowed in (("context_inject", CONTEXT_INJECTIONS), ("flow_init", WEIGHT_INITS),
+                              ("disp_flow", DISP_FLOWS), ("pose_context", (True, False))):
+            value = getattr(self, name)
+            if value is not None and value not in allowed:
+                raise ConfigError(f"model.{name} must be one of {', '.join(map(str, allowed))}, got {value!r}.")
+
+
+GAN_REAL_VIEWS = ("warped", "raw")
+SCALE_WARPS = ("pyramid", "upsample")
+
+
+@dataclass
+class LossWeights:
+    """Loss weights and loss options (every one is an option: ``--set w_<name>=...``, docs/train.md).
+
+    ``total = appearance·(photometric + mask_reg·mask_reg_term) + smooth·smooth
+    + trajectory·trajectory + gan·gan + cycle·cycle``. ``gradient_penalty`` > 0
+    switches WGAN from weight clipping (``wgan_clip``) to WGAN-GP.
+    """
+
+    appearance: float = 0.75
+    smooth: float = 1e-3                # monodepth2's scale for the edge-aware, mean-normalised term (0.1 flattens)
+    trajectory: float = 0.14
+    gan: float = 0.01
+    ssim_alpha: float = 0.85
+    mask_reg: float = 0.2
+    cycle: float = 0.0
+    intervals: Tuple[int, ...] = (2, 4, 8)
+    ssim_window: int = 3
+    wgan_clip: float = 0.01
+    gradient_penalty: float = 0.0
+    trajectory_detach: bool = True
+    trajectory_units: str = "depth"     # depth: translations in units of the target's mean depth | raw: as warped (the report's)
+    ssim_valid: str = "window"          # window: SSIM only where its whole window is in view | pixel
+    ssim_kernel: str = "gaussian"       # gaussian (σ 1.5 px, kornia's values) | box (monodepth2)
+    photo_norm: str = "valid"           # valid: mean over counted pixels | all: mean over all (SfMLearner)
+    smooth_kind: str = "edge_aware"     # edge_aware (monodepth2) | second_order (SfMLearner)
+    smooth_target: str = "disp"         # disp | depth: the map the smoothness acts on
+    smooth_decay: float = 2.0           # per-scale divisor of the smoothness (SfmLearner-Pytorch: 2.3)
+    gan_real: str = "warped"            # real views: warped (the fake's grid) | raw (the report's plain targets)
+    gan_blur: float = 2.0               # σ (px) of a Gaussian low-pass on both views the discriminator sees; 0 = off
+    pyramid_intrinsics: str = "centre"  # K of the loss's coarser scales: centre (c+0.5)s-0.5 | plain c*s (SfMLearner)
+    pair_warp: str = "previous"         # sequential presets: a target is warped from previous | both neighbours
+    scale_warp: str = "pyramid"         # coarse scales warp: pyramid (at their own size, SfMLearner) | upsample
+                                        # (their disparity and mask upsampled to the input size, monodepth2)
+
+    def __post_init__(self) -> None:
+        self.intervals = tuple(int(k) for k in self.intervals)
+        for name, allowed in (("ssim_valid", ("window", "pixel")), ("photo_norm", ("valid", "all")),
+                              ("ssim_kernel", ("gaussian", "box")),
+                              ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth")),
+                              ("gan_real", GAN_REAL_VIEWS), ("pyramid_intrinsics", INTRINSICS_RULES),
+                              ("pair_warp", ("previous", "both")), ("trajectory_units", ("depth", "raw")),
+                              ("scale_warp", SCALE_WARPS)):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "
+                                  f"got {getattr(self, name)!r}.")
+        if not 0 <= self.gan_blur <= 8:
+            raise ConfigError(f"gan_blur is a Gaussian's σ in pixels, in [0, 8], got {self.gan_blur}.")
+        if not self.smooth_decay >= 1:
+            raise ConfigError(f"smooth_decay must be at least 1, got {self.smooth_decay}.")
+        for name in ("appearance", "smooth", "trajectory", "gan", "mask_reg", "cycle", "wgan_clip",
+                     "gradient_penalty"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"loss weight {name} must be non-negative, got {getattr(self, name)}.")
+        if not 0 <= self.ssim_alpha <= 1:
+            raise ConfigError(f"ssim_alpha must be in [0, 1], got {self.ssim_alpha}.")
+        if any(k < 2 for k in self.intervals):
+            raise ConfigError(f"trajectory intervals must be at least 2, got {self.intervals}.")
+        if self.ssim_window < 1 or self.ssim_window % 2 == 0:
+            raise ConfigError(f"ssim_window must be a positive odd number, got {self.ssim_window}.")
+
+
+#: PoseNet's output factor by kind when ``ModelConfig.pose_out_scale`` is None (docs/learning.md, "PoseNet's
+#: output factor, by kind"): in an hour-long run SfMLearner's PoseExpNet (``sfmlearner``) learnt better with
+#: 0.1 than with SfMLearner's own 0.01, the sequential PoseNet (``full``) better with 0.01.
+POSE_OUT_SCALE = {"snippet": 0.1, "sequential": 0.01}
+
+
+#: The motion context of the sequential presets where ``ModelConfig`` leaves it None (docs/model.md, "The motion
+#: context"). The snippet model (``sfmlearner``) has no context: there these options stay None.
+SEQUENTIAL_CONTEXT = {"context_inject": "film", "flow_init": "he", "disp_flow": "none", "pose_context": True}
+
+
+def resolve_model_config(preset: "str | Preset", cfg: ModelConfig) -> ModelConfig:
+    """``cfg`` with the options left to the preset's kind (None) filled in; ConfigError for a context option
+    set on a preset without a flow code."""
+    preset = get_preset(preset)
+    kind = "sequential" if preset.sequential else "snippet"
+    filled: Dict[str, Any] = {}
+    if cfg.pose_out_scale is None:
+        filled["pose_out_scale"] = POSE_OUT_SCALE[kind]
+    for name, value in SEQUENTIAL_CONTEXT.items():
+        given = getattr(cfg, name)
+        if preset.sequential and given is None:
+            filled[name] = value
+        elif not preset.sequential and given not in (None, False, "none"):
+            raise ConfigError(f"model.{name}={given} needs a preset with a flow code, and {preset.name!r} has none "
+                              "(it sees no flow); drop the option or pick a sequential preset such as flow-lstm.")
+    return replace(cfg, **filled) if filled else cfg
+
+
+# Smoothness-to-photometric weight ratios above which depth is flattened (docs/learning.md): the
+# edge-aware term at 0.1 / 0.75 = 0.13 gave a constant depth map; its default is 1e-3 / 0.75.
+SMOOTH_RATIO_LIMIT = {"edge_aware": 0.02, "second_order": 1.0}
+
+
+def loss_warnings(weights: LossWeights, model_cfg: Optional[ModelConfig] = None,
+                  gan: Optional[str] = None) -> List[str]:
+    """Sentences describing loss settings under which depth and pose cannot learn, or a critic cannot be
+    what its loss assumes (with the preset's ``gan`` and its ``model_cfg``); empty when sane."""
+    found = []
+    if gan == "wgan" and weights.gradient_penalty > 0 and model_cfg is not None and model_cfg.critic_norm == "batch":
+        found.append("the gradient penalty is computed per view, but the WGAN critic's batch norm mixes the views "
+                     "of a batch; set model.critic_norm=group for WGAN-GP.")
+    if weights.appearance == 0:
+        found.append("the appearance weight is 0, so nothing photometric trains depth or pose; "
+                     "set w_appearance to e.g. 0.75.")
+        return found
+    ratio = weights.smooth / weights.appearance
+    limit = SMOOTH_RATIO_LIMIT[weights.smooth_kind]
+    if ratio > limit:
+        found.append(f"the {weights.smooth_kind} smoothness weight {weights.smooth:g} is {ratio:.3g}× the appearance "
+                     f"weight (sane up to {limit:g}×); depth will come out flat. Lower w_smooth (default "
+                     f"{LossWeights.smooth:g}).")
+    return found
+
+
+# --------------------------------------------------------------------------- the run
 @dataclass
 class TrainConfig:
     """Every option of ``savo train``. Sizes are (W, H) pixels; learning rates per step."""

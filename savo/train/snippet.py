@@ -38,7 +38,8 @@ from savo.errors import ConfigError
 from savo.geometry import compose, invert_se3, mat_to_pose_vec, pose_vec_to_mat
 from savo.train.models import SfMDispNet, SfMPoseNet, scale_translation
 from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
-from savo.train.system import Frames, LossWeights, SavoSystem, StreamPrediction, check_snippet_steps, chunks
+from savo.train.config import LossWeights
+from savo.train.system import Frames, SavoSystem, StreamPrediction, check_snippet_steps, chunks
 
 
 class SnippetSystem(SavoSystem):

@@ -53,7 +53,8 @@ from savo.train.distributed import (DistContext, all_true, average_gradients, br
 from savo.train.ema import WeightAverage
 from savo.train.history import HISTORY, record_configuration
 from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
-from savo.train.system import LossWeights, StepOutput, compute_losses, critic_loss
+from savo.train.config import LossWeights
+from savo.train.system import StepOutput, compute_losses, critic_loss
 
 
 class NonFiniteLossError(SavoError):
@@ -495,11 +496,11 @@ class Trainer:
 
     def _warn_about_losses(self) -> None:
         """Warn (:class:`savo.errors.SavoWarning`) at the start of training about loss weights that cannot
-        learn (:func:`savo.train.system.loss_warnings`), and keep each sentence in the summary's notes."""
+        learn (:func:`savo.train.config.loss_warnings`), and keep each sentence in the summary's notes."""
         import warnings
 
         from savo.errors import SavoWarning
-        from savo.train.system import loss_warnings
+        from savo.train.config import loss_warnings
 
         found = loss_warnings(self.weights, self.system.cfg, self.system.preset.gan)
         for sentence in found:

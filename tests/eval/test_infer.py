@@ -165,7 +165,8 @@ def test_sfmlearner_centre_steps_use_the_snippet_centred_on_each_target(trained,
     import torch
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
-    from savo.train.system import ModelConfig, SavoSystem, compute_losses
+    from savo.train.config import ModelConfig
+    from savo.train.system import SavoSystem, compute_losses
 
     torch.manual_seed(0)
     system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
@@ -201,7 +202,8 @@ def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(train
     import torch
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
-    from savo.train.system import ModelConfig, SavoSystem, compute_losses
+    from savo.train.config import ModelConfig
+    from savo.train.system import SavoSystem, compute_losses
 
     torch.manual_seed(0)
     system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=seq_len)).eval()
@@ -251,7 +253,8 @@ def test_two_frame_snippets_give_one_prediction_a_step_whichever_way_they_are_re
     import torch
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
-    from savo.train.system import ModelConfig, SavoSystem
+    from savo.train.config import ModelConfig
+    from savo.train.system import SavoSystem
 
     torch.manual_seed(0)
     system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=2)).eval()
@@ -267,7 +270,8 @@ def test_an_unknown_way_of_reading_snippets_is_refused(trained):
     import torch
 
     from savo.errors import ConfigError
-    from savo.train.system import ModelConfig, SavoSystem
+    from savo.train.config import ModelConfig
+    from savo.train.system import SavoSystem
 
     frames = [(torch.rand(1, 3, PREP_SIZE[1], PREP_SIZE[0]), None) for _ in range(4)]
     for preset in ("sfmlearner", "flow-lstm"):
@@ -548,7 +552,8 @@ def test_batched_sequential_stream_equals_frame_by_frame(trained, stream01, batc
 def test_batched_sfmlearner_stream_equals_unbatched(trained, stream01):
     import torch
 
-    from savo.train.system import ModelConfig, SavoSystem
+    from savo.train.config import ModelConfig
+    from savo.train.system import SavoSystem
 
     torch.manual_seed(1)
     system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()

@@ -9,7 +9,8 @@ import torch
 from savo.errors import ConfigError
 from savo.train.models import DispNet, PoseNet
 from savo.train.models.flow import MIN_MEDIAN_FLOW, backward_flow, flow_pixels
-from savo.train.system import LossWeights, ModelConfig, SavoSystem, stream_by_steps
+from savo.train.config import LossWeights, ModelConfig
+from savo.train.system import SavoSystem, stream_by_steps
 
 H, W = 32, 64
 

@@ -20,7 +20,8 @@ from savo.geometry import mat_to_pose_vec
 from savo.synth.drive import make_drive, render_frame
 from savo.synth.render import render_view
 from savo.train.losses import photometric_map
-from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+from savo.train.config import LossWeights, ModelConfig
+from savo.train.system import SavoSystem, compute_losses
 
 SIZE = (320, 160)   # W, H; at 160x80 the textured frames hold detail near the pixel scale that bilinear warping cannot reproduce
 FRAME = 6          # the pair (5, 6) of drive 0 of seed 0: 0.47 m forward in a bend turning 1.6°

@@ -320,7 +320,7 @@ def test_second_order_smoothness_by_hand():
 
 
 def test_loss_configurations_that_cannot_learn_are_named():
-    from savo.train.system import LossWeights, loss_warnings
+    from savo.train.config import LossWeights, loss_warnings
 
     assert loss_warnings(LossWeights()) == []
     assert loss_warnings(LossWeights(smooth_kind="second_order", smooth=0.02)) == []
@@ -331,7 +331,7 @@ def test_loss_configurations_that_cannot_learn_are_named():
 
 
 def test_wgan_gp_with_a_batch_normalised_critic_is_named():
-    from savo.train.system import LossWeights, ModelConfig, loss_warnings
+    from savo.train.config import LossWeights, ModelConfig, loss_warnings
 
     gp = LossWeights(gradient_penalty=10.0)
     (mixed,) = loss_warnings(gp, ModelConfig(), "wgan")

@@ -13,7 +13,8 @@ from savo.errors import ConfigError
 from savo.train.models import (DispNet, FlowEncoder, PatchGAN, PoseNet, SequenceModel, SfMDispNet, SfMPoseNet,
                                WGANCritic)
 from savo.train.presets import PRESETS, get_preset
-from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss
+from savo.train.config import LossWeights, ModelConfig
+from savo.train.system import SavoSystem, compute_losses, critic_loss
 
 SIZES = [(64, 32), (96, 48), (61, 37)]  # W, H; the last is odd on purpose
 

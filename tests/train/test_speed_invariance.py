@@ -15,7 +15,8 @@ import pytest
 import torch
 
 from savo.runtime import available_cores
-from savo.train.system import LossWeights, ModelConfig, SavoSystem, compute_losses
+from savo.train.config import LossWeights, ModelConfig
+from savo.train.system import SavoSystem, compute_losses
 
 BEFORE = {  # compute_losses(...).terms of _system(preset, n) on _batch(n)
     "sfmlearner": {"photometric": 0.030856922268867493, "mask_reg": 0.6930994987487793,

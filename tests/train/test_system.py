@@ -13,8 +13,8 @@ from savo.geometry import invert_se3, pose_vec_to_mat
 from savo.train import builders
 from savo.train import losses as L
 from savo.train.presets import PRESETS
-from savo.train.system import (LossWeights, ModelConfig, SavoSystem, compute_losses, critic_loss, gan_fake, gan_lowpass,
-                               gan_real)
+from savo.train.config import LossWeights, ModelConfig
+from savo.train.system import SavoSystem, compute_losses, critic_loss, gan_fake, gan_lowpass, gan_real
 
 W, H = 64, 32
 

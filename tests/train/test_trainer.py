@@ -17,7 +17,8 @@ from savo.train import run_train_command
 from savo.train.checkpoint import load_system
 from savo.train.config import build_config
 from savo.train.presets import PRESETS
-from savo.train.system import LossWeights, compute_losses
+from savo.train.config import LossWeights
+from savo.train.system import compute_losses
 from savo.train.trainer import NonFiniteLossError, train
 
 TINY = dict(batch_size=1, seq_len=3, width_mult=0.25, log_every=1)

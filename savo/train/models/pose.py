@@ -3,7 +3,7 @@
 Conventions: poses are 6-vectors (translation, axis-angle in radians) of
 ``T_src_tgt`` (target camera → source camera), scaled at the output by
 ``out_scale`` (SfMLearner's 0.01 unless given; the systems pass their kind's
-factor, savo.train.system.POSE_OUT_SCALE), so an untrained net predicts
+factor, savo.train.config.POSE_OUT_SCALE), so an untrained net predicts
 near-identity motion. Masks
 are sigmoid maps in (0, 1) at 4 scales, finest first, each the size of the
 matching DispNet scale (encoder stride 2^s; scale 0 = input size).
