@@ -41,7 +41,7 @@ def main() -> None:
     from savo.train.builders import loss_weights_from
     from savo.train.checkpoint import load_system
     from savo.train.data import ShardWindows, collate_windows
-    from savo.train.system import compute_losses, gan_fake, gan_lowpass, gan_real
+    from savo.train.losses import gan_fake, gan_lowpass, gan_real
 
     system, description = load_system(args.checkpoint)
     if system.discriminator is None:
@@ -56,7 +56,7 @@ def main() -> None:
     for mode in ("eval", "train"):  # eval first: a training-mode pass updates BatchNorm's running averages
         system.train(mode == "train")
         with torch.no_grad():
-            out = compute_losses(system, batch, weights)
+            out = system.losses(batch, weights)
             real = out.preds["target"].flatten(0, 1)
             n = real.shape[0]
 

@@ -110,7 +110,7 @@ def model_rate(cache: Path, preset: str, seq_len: int, width_mult: float, batch:
 
     from savo.train.data import ShardWindows, collate_windows
     from savo.train.config import LossWeights, ModelConfig
-    from savo.train.system import SavoSystem, compute_losses
+    from savo.train.system import SavoSystem
 
     ds = ShardWindows(cache, "test", seq_len)
     system = SavoSystem(preset, ModelConfig(width_mult=width_mult, size=ds.size, seq_len=seq_len))
@@ -121,7 +121,7 @@ def model_rate(cache: Path, preset: str, seq_len: int, width_mult: float, batch:
         if i == 1:  # the first step warms up the allocator
             t0 = time.perf_counter()
         opt.zero_grad()
-        compute_losses(system, batch_data, weights).total.backward()
+        system.losses(batch_data, weights).total.backward()
         opt.step()
     return batch * steps / (time.perf_counter() - t0)
 

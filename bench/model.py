@@ -8,7 +8,7 @@
     python bench/model.py --sizes 128x64 --threads 1 --rounds 5    # medians of 5 interleaved rounds, ratio per round
     python bench/model.py --sizes 128x64 --threads 1 --optimizer   # with the generator's Adam update in each step
 
-One step = ``compute_losses`` + backward of the total, plus the critic's loss
+One step = ``system.losses`` + backward of the total, plus the critic's loss
 and backward for GAN presets; no optimiser update unless ``--optimizer``, which
 adds the generator's Adam step as the trainer makes it (``savo.train.builders.adam``;
 ``torch.optim.Adam`` for a ``--before`` tree that has none). Inputs are random images
@@ -55,7 +55,7 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
     import torch
 
     from savo.train.config import LossWeights, ModelConfig
-    from savo.train.system import SavoSystem, compute_losses, critic_loss
+    from savo.train.system import SavoSystem
 
     torch.manual_seed(0)
     w, h = size
@@ -76,12 +76,12 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
 
     def step() -> None:
         system.zero_grad(set_to_none=True)
-        out = compute_losses(system, data, weights)
+        out = system.losses(data, weights)
         out.total.backward()
         if opt is not None:
             opt.step()
         if system.discriminator is not None:
-            critic_loss(system, data, out, weights).backward()
+            system.critic_loss(data, out, weights).backward()
 
     def sync() -> None:
         if device == "cuda":

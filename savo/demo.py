@@ -91,7 +91,7 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     from savo.train.builders import adam, make_critic_optimizer
     from savo.train.config import TrainConfig
     from savo.train.config import LossWeights, ModelConfig
-    from savo.train.system import SavoSystem, compute_losses, critic_loss
+    from savo.train.system import SavoSystem
     from savo.train.trainer import detached_output
 
     W, H = tier["size"]
@@ -110,13 +110,13 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
-        out = compute_losses(system, batch, weights)
+        out = system.losses(batch, weights)
         opt.zero_grad()
         out.total.backward()
         opt.step()
         if critic_opt is not None:
             critic_opt.zero_grad()
-            critic_loss(system, batch, detached_output(out), weights).backward()
+            system.critic_loss(batch, detached_output(out), weights).backward()
             critic_opt.step()
             system.after_critic_step(weights)
         times.append(time.perf_counter() - t0)

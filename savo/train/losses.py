@@ -22,13 +22,15 @@ Conventions
 
 from __future__ import annotations
 
-from typing import Optional
+import math
+from contextlib import contextmanager
+from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from savo.geometry import full_precision, mat_to_pose_vec
+from savo.geometry import full_precision, inverse_warp, mat_to_pose_vec, sample_at, scale_intrinsics
 
 
 def window_valid(valid: torch.Tensor, window: int) -> torch.Tensor:
@@ -228,3 +230,162 @@ def lsgan_discriminator_loss(real_scores: torch.Tensor, fake_scores: torch.Tenso
 def lsgan_generator_loss(fake_scores: torch.Tensor) -> torch.Tensor:
     """Least-squares GAN generator loss mean((D(fake) − 1)²), over every patch."""
     return ((fake_scores - 1.0) ** 2).mean()
+
+
+# --------------------------------------------------------------------------- over the scales
+# The view-synthesis terms over the disparity pyramid, shared by both kinds of model.
+# 
+# Scale s uses the disparity (and explainability mask) of scale s. With
+# ``LossWeights.scale_warp = "pyramid"`` (SfMLearner, the default) the images are
+# area-downsampled to that size and K scaled to it (fx by w_s/W, fy by h_s/H, the
+# principal point by ``LossWeights.pyramid_intrinsics``: the pixel-centre rule
+# ``(c + 0.5)·s − 0.5`` by default, SfMLearner's plain ``c·s`` as an option;
+# docs/conventions.md). With ``"upsample"`` (monodepth2's full-resolution
+# multi-scale) the disparity and mask of scale s are bilinearly upsampled to the
+# input size (``align_corners=False``) and warped with the input images and K, so
+# every scale's photometric error is measured at full resolution. Pairs are
+# flattened: N = number of target/source pairs of the batch.
+
+def resize_area(x: torch.Tensor, size: Tuple[int, int]) -> torch.Tensor:
+    """``x`` (N×C×H×W) area-resized to ``size`` = (h, w); unchanged when already that size."""
+    return x if tuple(x.shape[-2:]) == tuple(size) else F.interpolate(x, size=size, mode="area")
+
+
+def upsample_to(x: torch.Tensor, size: Tuple[int, int]) -> torch.Tensor:
+    """``x`` (N×C×h×w) bilinearly resized to ``size`` = (H, W), pixel centres aligned (``align_corners=False``)."""
+    return x if tuple(x.shape[-2:]) == tuple(size) else F.interpolate(x, size=size, mode="bilinear",
+                                                                      align_corners=False)
+
+
+def appearance_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: List[torch.Tensor],
+                           T_src_tgt: torch.Tensor, K: torch.Tensor, masks: Optional[List[torch.Tensor]],
+                           weights, n_scales: int) -> Tuple[torch.Tensor, torch.Tensor, Dict]:
+    """Photometric and mask-regulariser terms averaged over scales.
+
+    targets, sources N×3×H×W; disps: per-scale target disparities N×1×h×w; T_src_tgt N×4×4;
+    K N×3×3 at H×W; masks: per-scale N×1×h×w or None; weights: LossWeights.
+    Returns (photometric, mask_reg, scale-0 ``{"warped", "valid", "grid", "mask"}``; ``grid``: the
+    detached sampling grid of the finest warp, N×H×W×2, savo.geometry.warp_grid).
+    """
+    h, w = targets.shape[-2:]
+    photo, reg, scale0 = targets.new_zeros(()), targets.new_zeros(()), {}
+    upsample = weights.scale_warp == "upsample"
+    for s in range(n_scales):
+        disp, mask = disps[s], (masks[s] if masks is not None else None)
+        if upsample:
+            tgt_s, src_s, K_s = targets, sources, K
+            disp = upsample_to(disp, (h, w))
+            mask = upsample_to(mask, (h, w)) if mask is not None else None
+        else:
+            size = tuple(disp.shape[-2:])
+            tgt_s, src_s = resize_area(targets, size), resize_area(sources, size)
+            K_s = scale_intrinsics(K, size[1] / w, size[0] / h, weights.pyramid_intrinsics)
+        warped, valid, grid = inverse_warp(src_s, 1.0 / disp, T_src_tgt, K_s, with_grid=True)
+        photo = photo + appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
+                                          weights.ssim_valid, weights.photo_norm, weights.ssim_kernel)
+        if mask is not None:
+            reg = reg + mask_regulariser(masks[s])
+        if s == 0:
+            scale0 = {"warped": warped, "valid": valid, "grid": grid.detach(),
+                      "mask": mask if mask is not None else torch.ones_like(valid)}
+    return photo / n_scales, reg / n_scales, scale0
+
+
+def smoothness_over_scales(disps: List[torch.Tensor], images: torch.Tensor, n_scales: int, weights
+                           ) -> torch.Tensor:
+    """Smoothness of each scale's disparity (N×1×h×w) guided by ``images`` (N×3×H×W), scale s weighted 1/decay^s."""
+    total = images.new_zeros(())
+    for s in range(n_scales):
+        term = smoothness_loss(disps[s], resize_area(images, tuple(disps[s].shape[-2:])), weights.smooth_kind,
+                                 weights.smooth_target)
+        total = total + term / weights.smooth_decay ** s
+    return total / n_scales
+
+
+# --------------------------------------------------------------------------- the discriminator's views
+@contextmanager
+def _frozen(module: nn.Module) -> Iterator[None]:
+    """Temporarily stop gradients into ``module``'s parameters (they stay in the graph as constants)."""
+    flags = [p.requires_grad for p in module.parameters()]
+    for p in module.parameters():
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, f in zip(module.parameters(), flags):
+            p.requires_grad_(f)
+
+
+def gan_fake(preds: Dict[str, Any]) -> torch.Tensor:
+    """The synthesized views shown to the discriminator: warped where valid, the target elsewhere (N×3×H×W).
+
+    Filling the invalid border with the target keeps the discriminator from
+    spotting fakes by their black out-of-view margins alone.
+    """
+    valid, warped, target = preds["valid"], preds["warped"], preds["target"]
+    return (valid * warped + (1 - valid) * target).flatten(0, 1)
+
+
+def gan_real(preds: Dict[str, Any], kind: str = "warped") -> torch.Tensor:
+    """The real views shown to the discriminator (N×3×H×W, detached): the targets ``warped`` or ``raw``.
+
+    ``raw``, the report's, shows the plain targets, which a discriminator tells from the bilinearly
+    sampled fakes by the sampler's blur alone (docs/notes/discriminator-blur-cues.md). ``warped``
+    samples each target at the fake's own grid (``preds["grid"]``, where the warp sampled its
+    source; the target where that grid leaves the view, as in :func:`gan_fake`), so every pixel of
+    a real view has the interpolation weights and the magnification of the same pixel of its fake.
+    """
+    real = preds["target"].flatten(0, 1).detach()
+    if kind == "raw":
+        return real
+    valid = preds["valid"].flatten(0, 1).detach()
+    return valid * sample_at(real, preds["grid"].flatten(0, 1)) + (1 - valid) * real
+
+
+def gan_lowpass(images: torch.Tensor, sigma: float) -> torch.Tensor:
+    """``images`` (N×C×H×W) through a separable Gaussian low-pass of ``sigma`` px (reflected borders); as given for 0.
+
+    Both the real and the synthesized views pass through it before the discriminator, so the
+    high frequencies, where the bilinear sampler's blur differs between them, are taken from
+    what it can judge (for σ = 2 px the response is 0.29 at an eighth of the sampling rate and
+    0.007 at a quarter; docs/learning.md, "The discriminator's second blur cue"). The kernel
+    has ``2·ceil(3σ) + 1`` taps, normalised to sum 1, and at most ``2·(min(H, W) − 1) + 1`` on
+    images too small for it (a reflected border cannot be wider than the image less one pixel).
+    """
+    if sigma <= 0:
+        return images
+    radius = min(max(1, math.ceil(3 * sigma)), min(images.shape[-2:]) - 1)
+    return gaussian_filter(images, sigma, radius) if radius >= 1 else images
+
+
+# --------------------------------------------------------------------------- the loss as a whole
+def total_loss(terms: Dict[str, torch.Tensor], weights) -> torch.Tensor:
+    """The generator's loss from its unweighted ``terms`` and ``weights`` (LossWeights):
+    ``appearance·(photometric + mask_reg·mask_reg) + smooth·smooth + trajectory·trajectory + gan·gan
+    + cycle·cycle``, a missing term counting 0."""
+    total = weights.appearance * (terms["photometric"] + weights.mask_reg * terms["mask_reg"])
+    total = total + weights.smooth * terms["smooth"]
+    total = total + weights.trajectory * terms.get("trajectory", 0.0) + weights.gan * terms.get("gan", 0.0)
+    return total + weights.cycle * terms.get("cycle", 0.0)
+
+
+def generator_gan_term(discriminator: nn.Module, kind: str, preds: Dict[str, Any], weights) -> torch.Tensor:
+    """The adversarial term of the generator: the ``kind`` ("wgan" | "patchgan") discriminator's scores of the
+    synthesized views (:func:`gan_fake` through :func:`gan_lowpass`), its parameters frozen meanwhile."""
+    with _frozen(discriminator):
+        scores = discriminator(gan_lowpass(gan_fake(preds), weights.gan_blur))
+    return wgan_generator_loss(scores) if kind == "wgan" else lsgan_generator_loss(scores)
+
+
+def discriminator_loss(discriminator: nn.Module, kind: str, preds: Dict[str, Any], weights) -> torch.Tensor:
+    """The discriminator's loss for its own step on detached predictions: WGAN, mean D(fake) − mean D(real)
+    (+ gradient_penalty · GP); PatchGAN, least-squares targets 1 for the real views (:func:`gan_real`) and 0
+    for the synthesized ones, per patch."""
+    real = gan_lowpass(gan_real(preds, weights.gan_real), weights.gan_blur)
+    fake = gan_lowpass(gan_fake(preds).detach(), weights.gan_blur)
+    if kind == "wgan":
+        loss = wgan_critic_loss(discriminator(real), discriminator(fake))
+        if weights.gradient_penalty > 0:
+            loss = loss + weights.gradient_penalty * gradient_penalty(discriminator, real, fake)
+        return loss
+    return lsgan_discriminator_loss(discriminator(real), discriminator(fake))

@@ -42,7 +42,7 @@ from savo.geometry import invert_se3, pose_vec_to_mat
 from savo.train import losses as L
 from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel, in_depth_units
 from savo.train.models.flow import flow_pixels
-from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
+from savo.train.losses import appearance_over_scales, smoothness_over_scales
 from savo.train.config import LossWeights
 from savo.train.system import Frames, SavoSystem, StreamPrediction, check_snippet_steps, chunks
 

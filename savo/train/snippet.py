@@ -7,7 +7,7 @@ centre frame c = L // 2 and every other frame is a source. The PoseNet sees
 them stacked and predicts ``T_{s,c}`` for each source s (frame order, centre
 skipped); ``preds["warped" / "valid" / "mask"]`` index those sources. DispNet
 runs on the target only with gradients (the other frames' disparities are
-filled in without gradients only when ``compute_losses(..., all_disps=True)``
+filled in without gradients only when ``system.losses(..., all_disps=True)``
 asks). The consecutive poses ``preds["T_src_tgt"]`` are derived:
 ``T_{t−1,t} = T_{t−1,c} @ inv(T_{t,c})`` (:meth:`SnippetSystem.snippet_poses`).
 
@@ -37,7 +37,7 @@ import torch
 from savo.errors import ConfigError
 from savo.geometry import compose, invert_se3, mat_to_pose_vec, pose_vec_to_mat
 from savo.train.models import SfMDispNet, SfMPoseNet, scale_translation
-from savo.train.multiscale import appearance_over_scales, smoothness_over_scales
+from savo.train.losses import appearance_over_scales, smoothness_over_scales
 from savo.train.config import LossWeights
 from savo.train.system import Frames, SavoSystem, StreamPrediction, check_snippet_steps, chunks
 

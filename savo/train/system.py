@@ -10,7 +10,7 @@ returns the class of the preset's kind:
   DispNet and SfMLearner's snippet PoseExpNet around a centre target frame.
 
 Callers (trainer, inference, predict, demo, tests) use only the interface:
-``losses`` (what :func:`compute_losses` runs), ``critic_loss``,
+``losses`` (the loss of a batch), ``critic_loss``,
 ``generator_parameters``, ``after_critic_step``, and for inference
 ``init_state`` / ``predict_step`` (one frame), ``predict_stream`` (a whole
 stream), ``first_frame_disparity`` (images without motion context) and
@@ -23,8 +23,8 @@ maps target-camera points into the source camera, so a trajectory composes as
 
 Losses: all scales s < ``ModelConfig.scales`` use the disparity and mask of
 scale s with images area-downsampled to that size and K scaled accordingly
-(:mod:`savo.train.multiscale`); appearance terms are averaged over scales,
-smoothness terms with weight 1/smooth_decay^s (2 by default). ``compute_losses`` never puts
+(:mod:`savo.train.losses`); appearance terms are averaged over scales,
+smoothness terms with weight 1/smooth_decay^s (2 by default). ``losses`` never puts
 gradients into the discriminator (its parameters are frozen while the
 generator term is built); ``critic_loss`` uses the detached predictions of the
 same :class:`StepOutput`. WGAN weight clipping is ``after_critic_step``, which
@@ -34,8 +34,6 @@ each term's conventions.
 
 from __future__ import annotations
 
-import math
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Tuple
 
@@ -43,7 +41,6 @@ import torch
 import torch.nn as nn
 
 from savo.errors import ConfigError
-from savo.geometry import sample_at
 from savo.train import losses as L
 from savo.train.config import LossWeights, ModelConfig, resolve_model_config
 from savo.train.models import PatchGAN, WGANCritic
@@ -52,7 +49,7 @@ from savo.train.presets import Preset, get_preset
 
 @dataclass
 class StepOutput:
-    """What ``compute_losses`` returns: the weighted total, every term (detached) and the predictions."""
+    """What ``system.losses`` returns: the weighted total, every term (detached) and the predictions."""
 
     total: torch.Tensor
     terms: Dict[str, torch.Tensor]
@@ -139,7 +136,7 @@ class SavoSystem(nn.Module):
 
     def terms_and_preds(self, batch: Dict[str, torch.Tensor], weights: LossWeights, all_disps: bool
                         ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
-        """The unweighted view-synthesis terms and the predictions of a checked batch (see compute_losses)."""
+        """The unweighted view-synthesis terms and the predictions of a checked batch (see :meth:`losses`)."""
         raise NotImplementedError
 
     @property
@@ -206,38 +203,37 @@ class SavoSystem(nn.Module):
 
     def losses(self, batch: Dict[str, torch.Tensor], weights: Optional[LossWeights] = None,
                all_disps: bool = False) -> StepOutput:
-        """The weighted total, every term and the predictions of a batch; see :func:`compute_losses`."""
+        """Run the networks on a batch: the weighted total (:func:`savo.train.losses.total_loss`), every term
+        and the predictions.
+
+        batch: ``{"rgb": B×L×3×H×W [0,1], "flow": B×(L−1)×2×H×W px, "K": B×3×3}`` (flow unused by
+        ``sfmlearner``). Terms: photometric, mask_reg, smooth, and trajectory / gan / cycle where the
+        preset or weights turn them on; all detached, ``total`` carries the graph.
+        ``preds["disp"]`` is B×F×1×H×W for the frames ``preds["disp_frames"]``: the targets only, since
+        the loss uses no other (the sequential presets: frames 1..L−1, and frame 0 too when the cycle term
+        is on; ``sfmlearner``: the centre frame), unless ``all_disps`` asks for every frame (the others
+        computed without gradients, for pictures and tests).
+        ``preds["target_frames"]`` names the window frame of each target (``preds["target"]`` B×T×3×H×W).
+        The discriminator gets no gradient here (it is frozen while its term is built).
+        """
         weights = weights or LossWeights()
         self.check_batch(batch)
         terms, preds = self.terms_and_preds(batch, weights, all_disps)
         if self.discriminator is not None and weights.gan > 0:  # w_gan = 0: no adversarial term at all
-            with _frozen(self.discriminator):
-                scores = self.discriminator(gan_lowpass(gan_fake(preds), weights.gan_blur))
-            terms["gan"] = (L.wgan_generator_loss(scores) if self.preset.gan == "wgan"
-                            else L.lsgan_generator_loss(scores))
-        total = weights.appearance * (terms["photometric"] + weights.mask_reg * terms["mask_reg"])
-        total = total + weights.smooth * terms["smooth"]
-        total = total + weights.trajectory * terms.get("trajectory", 0.0) + weights.gan * terms.get("gan", 0.0)
-        total = total + weights.cycle * terms.get("cycle", 0.0)
+            terms["gan"] = L.generator_gan_term(self.discriminator, self.preset.gan, preds, weights)
+        total = L.total_loss(terms, weights)
         out_terms = {k: v.detach() for k, v in terms.items()}
         out_terms["total"] = total.detach()
         return StepOutput(total=total, terms=out_terms, preds=preds)
 
     def critic_loss(self, batch: Dict[str, torch.Tensor], out: StepOutput,
                     weights: Optional[LossWeights] = None) -> torch.Tensor:
-        """The discriminator's loss for its own step; see :func:`critic_loss`."""
+        """The discriminator's loss for its own step on the detached predictions of ``out``
+        (:func:`savo.train.losses.discriminator_loss`)."""
         weights = weights or LossWeights()
-        disc = self.discriminator
-        if disc is None:
+        if self.discriminator is None:
             raise ConfigError(f"preset {self.preset.name!r} has no discriminator; critic_loss needs a GAN preset.")
-        real = gan_lowpass(gan_real(out.preds, weights.gan_real), weights.gan_blur)
-        fake = gan_lowpass(gan_fake(out.preds).detach(), weights.gan_blur)
-        if self.preset.gan == "wgan":
-            loss = L.wgan_critic_loss(disc(real), disc(fake))
-            if weights.gradient_penalty > 0:
-                loss = loss + weights.gradient_penalty * L.gradient_penalty(disc, real, fake)
-            return loss
-        return L.lsgan_discriminator_loss(disc(real), disc(fake))
+        return L.discriminator_loss(self.discriminator, self.preset.gan, out.preds, weights)
 
 
 def chunks(frames: Frames, size: int) -> Iterator[List[Tuple[torch.Tensor, Optional[torch.Tensor]]]]:
@@ -268,84 +264,3 @@ def stream_by_steps(system: Any, frames: Frames, want_depth: bool = False) -> St
         raise ValueError("predict_stream needs at least one frame")
     T_all = torch.stack(steps, 1) if steps else torch.zeros(prev.shape[0], 0, 4, 4)
     return StreamPrediction(T_all, torch.stack(disps, 1) if want_depth else None)
-
-
-@contextmanager
-def _frozen(module: nn.Module) -> Iterator[None]:
-    """Temporarily stop gradients into ``module``'s parameters (they stay in the graph as constants)."""
-    flags = [p.requires_grad for p in module.parameters()]
-    for p in module.parameters():
-        p.requires_grad_(False)
-    try:
-        yield
-    finally:
-        for p, f in zip(module.parameters(), flags):
-            p.requires_grad_(f)
-
-
-def gan_fake(preds: Dict[str, Any]) -> torch.Tensor:
-    """The synthesized views shown to the discriminator: warped where valid, the target elsewhere (N×3×H×W).
-
-    Filling the invalid border with the target keeps the discriminator from
-    spotting fakes by their black out-of-view margins alone.
-    """
-    valid, warped, target = preds["valid"], preds["warped"], preds["target"]
-    return (valid * warped + (1 - valid) * target).flatten(0, 1)
-
-
-def gan_real(preds: Dict[str, Any], kind: str = "warped") -> torch.Tensor:
-    """The real views shown to the discriminator (N×3×H×W, detached): the targets ``warped`` or ``raw``.
-
-    ``raw``, the report's, shows the plain targets, which a discriminator tells from the bilinearly
-    sampled fakes by the sampler's blur alone (docs/notes/discriminator-blur-cues.md). ``warped``
-    samples each target at the fake's own grid (``preds["grid"]``, where the warp sampled its
-    source; the target where that grid leaves the view, as in :func:`gan_fake`), so every pixel of
-    a real view has the interpolation weights and the magnification of the same pixel of its fake.
-    """
-    real = preds["target"].flatten(0, 1).detach()
-    if kind == "raw":
-        return real
-    valid = preds["valid"].flatten(0, 1).detach()
-    return valid * sample_at(real, preds["grid"].flatten(0, 1)) + (1 - valid) * real
-
-
-def gan_lowpass(images: torch.Tensor, sigma: float) -> torch.Tensor:
-    """``images`` (N×C×H×W) through a separable Gaussian low-pass of ``sigma`` px (reflected borders); as given for 0.
-
-    Both the real and the synthesized views pass through it before the discriminator, so the
-    high frequencies, where the bilinear sampler's blur differs between them, are taken from
-    what it can judge (for σ = 2 px the response is 0.29 at an eighth of the sampling rate and
-    0.007 at a quarter; docs/learning.md, "The discriminator's second blur cue"). The kernel
-    has ``2·ceil(3σ) + 1`` taps, normalised to sum 1, and at most ``2·(min(H, W) − 1) + 1`` on
-    images too small for it (a reflected border cannot be wider than the image less one pixel).
-    """
-    if sigma <= 0:
-        return images
-    radius = min(max(1, math.ceil(3 * sigma)), min(images.shape[-2:]) - 1)
-    return L.gaussian_filter(images, sigma, radius) if radius >= 1 else images
-
-
-def compute_losses(system: SavoSystem, batch: Dict[str, torch.Tensor],
-                   weights: Optional[LossWeights] = None, all_disps: bool = False) -> StepOutput:
-    """Run the preset's networks on a batch and return the weighted total, every term and the predictions.
-
-    batch: ``{"rgb": B×L×3×H×W [0,1], "flow": B×(L−1)×2×H×W px, "K": B×3×3}`` (flow unused by
-    ``sfmlearner``). Terms: photometric, mask_reg, smooth, and trajectory / gan / cycle where the
-    preset or weights turn them on; all detached, ``total`` carries the graph.
-    ``preds["disp"]`` is B×F×1×H×W for the frames ``preds["disp_frames"]``: the targets only, since
-    the loss uses no other (the sequential presets: frames 1..L−1, and frame 0 too when the cycle term
-    is on; ``sfmlearner``: the centre frame), unless ``all_disps`` asks for every frame (the others
-    computed without gradients, for pictures and tests).
-    ``preds["target_frames"]`` names the window frame of each target (``preds["target"]`` B×T×3×H×W).
-    """
-    return system.losses(batch, weights, all_disps)
-
-
-def critic_loss(system: SavoSystem, batch: Dict[str, torch.Tensor], out: StepOutput,
-                weights: Optional[LossWeights] = None) -> torch.Tensor:
-    """The discriminator's loss for its own step, on the detached predictions of ``out``.
-
-    WGAN: mean D(fake) − mean D(real) (+ gradient_penalty · GP); PatchGAN: least-squares targets
-    1 for the real target frames and 0 for the synthesized views, per patch.
-    """
-    return system.critic_loss(batch, out, weights)

@@ -13,7 +13,7 @@ writes the run folder::
     <out>/loss_curves.png, <out>/samples.png, <out>/tb/ (TensorBoard: see TrainConfig.tensorboard)
 
 One step (:meth:`Trainer.train_step`): the generator (flow encoder, LSTM,
-DispNet, PoseNet) takes an Adam step on ``compute_losses(...).total``; then,
+DispNet, PoseNet) takes an Adam step on ``system.losses(...).total``; then,
 for GAN presets, the critic takes ``critic_steps`` steps on ``critic_loss``
 with the generator's predictions detached (:meth:`Trainer.critic_step`;
 RMSprop with weight clipping for WGAN, Adam for PatchGAN, unless
@@ -54,7 +54,7 @@ from savo.train.ema import WeightAverage
 from savo.train.history import HISTORY, record_configuration
 from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
 from savo.train.config import LossWeights
-from savo.train.system import StepOutput, compute_losses, critic_loss
+from savo.train.system import StepOutput
 
 
 class NonFiniteLossError(SavoError):
@@ -367,7 +367,7 @@ class Trainer:
         batch = _to_device(batch, self.device)
         try:
             with self._autocast():
-                res = compute_losses(self.system, batch, self.weights)
+                res = self.system.losses(batch, self.weights)
         except Exception as exc:  # with --compile the networks are compiled on their first call
             if self.config.compile and builders.is_compile_error(exc):
                 raise builders.compile_failure(exc) from exc
@@ -413,7 +413,7 @@ class Trainer:
         for _ in range(self.config.critic_steps):
             self.critic_opt.zero_grad(set_to_none=True)
             with self._autocast():
-                c_loss = critic_loss(self.system, batch, detached, self.weights)
+                c_loss = self.system.critic_loss(batch, detached, self.weights)
             c_loss.backward()
             average_gradients(self.critic_params, self.ctx)
             self.critic_opt.step()
@@ -444,7 +444,7 @@ class Trainer:
                 if i >= self.config.val_batches:
                     break
                 with self._autocast():
-                    res = compute_losses(self.system, _to_device(batch, self.device), self.weights)
+                    res = self.system.losses(_to_device(batch, self.device), self.weights)
                 for k, v in {"total": res.total, **res.terms}.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
                 n += 1
@@ -568,7 +568,7 @@ class Trainer:
         was_training = self.system.training
         self.system.eval()
         with torch.no_grad(), self._averaged():
-            preds = compute_losses(self.system, batch, self.weights).preds
+            preds = self.system.losses(batch, self.weights).preds
         self.system.train(was_training)
         frame = preds["target_frames"][0]
         disp = preds["disp"][:, preds["disp_frames"].index(frame), 0].float().cpu().numpy()

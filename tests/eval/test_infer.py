@@ -3,7 +3,7 @@
 The session fixture renders two odometry sequences with savo synth, preps them
 with the Farnebäck backend and trains flow-lstm for two steps. Expectations
 come from elsewhere: flows recomputed with cv2 directly, one batched
-``compute_losses`` pass over the whole sequence, hand-composed poses, the
+``system.losses`` pass over the whole sequence, hand-composed poses, the
 synthetic dense depth.
 """
 
@@ -166,7 +166,7 @@ def test_sfmlearner_centre_steps_use_the_snippet_centred_on_each_target(trained,
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
     from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem, compute_losses
+    from savo.train.system import SavoSystem
 
     torch.manual_seed(0)
     system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
@@ -178,7 +178,7 @@ def test_sfmlearner_centre_steps_use_the_snippet_centred_on_each_target(trained,
     with torch.no_grad():
         for t in range(1, 5):
             start = min(t - 1, 2)  # the snippet t-1, t, t+1 has t at its centre; the last one shifts inwards
-            T = compute_losses(system, {"rgb": rgb[:, start:start + 3], "K": torch.eye(3)[None] * 30})
+            T = system.losses({"rgb": rgb[:, start:start + 3], "K": torch.eye(3)[None] * 30})
             steps.append(T.preds["T_src_tgt"][0, t - 1 - start].double().numpy())
     expected = [np.eye(4)]
     for step in steps:
@@ -203,7 +203,7 @@ def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(train
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
     from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem, compute_losses
+    from savo.train.system import SavoSystem
 
     torch.manual_seed(0)
     system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=seq_len)).eval()
@@ -216,7 +216,7 @@ def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(train
     held = {t: [] for t in range(1, n)}  # step t-1 -> t: its prediction by every snippet that holds it
     with torch.no_grad():
         for start in range(n - seq_len + 1):
-            T = compute_losses(system, {"rgb": rgb[:, start:start + seq_len], "K": torch.eye(3)[None] * 30})
+            T = system.losses({"rgb": rgb[:, start:start + seq_len], "K": torch.eye(3)[None] * 30})
             for j in range(seq_len - 1):
                 held[start + j + 1].append(T.preds["T_src_tgt"][0, j].double().numpy())
     expected = [np.eye(4)]
@@ -356,13 +356,13 @@ def test_streaming_equals_one_batched_forward(trained, stream01):
 
     from savo.eval.infer import predict_depth_sequence, predict_trajectory
     from savo.train.checkpoint import load_system
-    from savo.train.system import compute_losses
+
 
     system, _ = load_system(trained["ckpt"], "cpu")
     rgb, flow = _independent_inputs(trained, stream01)
     with torch.no_grad():
         # every frame's disparity (the loss itself needs only the targets', frames 1..L−1)
-        out = compute_losses(system, {"rgb": rgb, "flow": flow, "K": torch.eye(3)[None] * 30}, all_disps=True)
+        out = system.losses({"rgb": rgb, "flow": flow, "K": torch.eye(3)[None] * 30}, all_disps=True)
     assert out.preds["disp_frames"] == list(range(FRAMES))
     T = out.preds["T_src_tgt"][0].double().numpy()
     expected = [np.eye(4)]

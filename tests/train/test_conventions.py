@@ -1,7 +1,7 @@
 """The training loss end to end with the truth: a rendered synthetic pair, its true depth and true relative pose.
 
 ``T_src_tgt`` (src = t−1, tgt = t) is ``inv(T_w[t−1]) @ T_w[t]`` (docs/conventions.md).
-Fed through ``compute_losses`` in place of the networks' outputs, the true depth
+Fed through ``system.losses`` in place of the networks' outputs, the true depth
 of frame t and that pose warp frame t−1 onto frame t down to the sensor noise
 wherever one depth per pixel can explain the view (the median pixel; occlusion
 boundaries stay), and any error in the pose, a 1° yaw, the pose taken in the
@@ -21,7 +21,7 @@ from savo.synth.drive import make_drive, render_frame
 from savo.synth.render import render_view
 from savo.train.losses import photometric_map
 from savo.train.config import LossWeights, ModelConfig
-from savo.train.system import SavoSystem, compute_losses
+from savo.train.system import SavoSystem
 
 SIZE = (320, 160)   # W, H; at 160x80 the textured frames hold detail near the pixel scale that bilinear warping cannot reproduce
 FRAME = 6          # the pair (5, 6) of drive 0 of seed 0: 0.47 m forward in a bend turning 1.6°
@@ -78,7 +78,7 @@ def _yaw(deg: float) -> np.ndarray:
 
 
 def _loss(pair, preset: str, T_src_tgt: np.ndarray, weights: LossWeights):
-    """(photometric term, median per-pixel error of the warped source) of compute_losses with the given pose."""
+    """(photometric term, median per-pixel error of the warped source) of system.losses with the given pose."""
     # the given pose is metric, as the true disparity: PoseNet's free translation (no rescaling by the mean depth)
     system = SavoSystem(preset, ModelConfig(width_mult=0.25, size=SIZE, seq_len=2, scales=1, explainability=False,
                                             pose_scale="free"))
@@ -86,7 +86,7 @@ def _loss(pair, preset: str, T_src_tgt: np.ndarray, weights: LossWeights):
     system.pose_net = FixedPose(mat_to_pose_vec(torch.from_numpy(T_src_tgt).float()[None]), preset == "sfmlearner")
     batch = {"rgb": pair["rgb"], "flow": torch.zeros(1, 1, 2, SIZE[1], SIZE[0]), "K": pair["K"]}
     with torch.no_grad():
-        out = compute_losses(system, batch, weights)
+        out = system.losses(batch, weights)
     error = photometric_map(out.preds["target"][:, 0], out.preds["warped"][:, 0], weights.ssim_alpha,
                             weights.ssim_window, weights.ssim_kernel)
     return float(out.terms["photometric"]), float(error[out.preds["valid"][:, 0] > 0].median())

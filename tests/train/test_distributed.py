@@ -84,7 +84,7 @@ def test_two_ranks_read_disjoint_windows_and_step_as_one_process_on_both(shard_s
     from savo.train import builders
     from savo.train.config import build_config
     from savo.train.data import Augment, ShardWindows, collate_windows
-    from savo.train.system import compute_losses, critic_loss
+
 
     out, results = tmp_path / "run", tmp_path / "results"
     results.mkdir()
@@ -110,12 +110,12 @@ def test_two_ranks_read_disjoint_windows_and_step_as_one_process_on_both(shard_s
                            seed=config.seed)
     for step in range(2):
         batches = [collate_windows([windows[ranks[r]["keys"][step]]]) for r in (0, 1)]
-        outs = [compute_losses(system, b, weights) for b in batches]
+        outs = [system.losses(b, weights) for b in batches]
         gen_opt.zero_grad()
         (sum(o.total for o in outs) / 2).backward()
         gen_opt.step()
         critic_opt.zero_grad()
-        (sum(critic_loss(system, b, o, weights) for b, o in zip(batches, outs)) / 2).backward()
+        (sum(system.critic_loss(b, o, weights) for b, o in zip(batches, outs)) / 2).backward()
         critic_opt.step()
     expected = dict(system.named_parameters())
     for name, value in ranks[0]["params"].items():

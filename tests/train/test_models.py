@@ -14,7 +14,7 @@ from savo.train.models import (DispNet, FlowEncoder, PatchGAN, PoseNet, Sequence
                                WGANCritic)
 from savo.train.presets import PRESETS, get_preset
 from savo.train.config import LossWeights, ModelConfig
-from savo.train.system import SavoSystem, compute_losses, critic_loss
+from savo.train.system import SavoSystem
 
 SIZES = [(64, 32), (96, 48), (61, 37)]  # W, H; the last is odd on purpose
 
@@ -52,8 +52,8 @@ def test_every_preset_prediction_shapes(name, w, h):
     system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(w, h), seq_len=n))
     batch = _batch(2, n, w, h)
     with torch.no_grad():
-        out = compute_losses(system, batch, LossWeights())
-        every = compute_losses(system, batch, LossWeights(), all_disps=True)
+        out = system.losses(batch, LossWeights())
+        every = system.losses(batch, LossWeights(), all_disps=True)
     p = out.preds
     # the loss needs the targets' disparities only (sfmlearner: the centre frame; the sequential model:
     # frames 1..L−1, each warped from the one before); the others are computed on request
@@ -63,7 +63,7 @@ def test_every_preset_prediction_shapes(name, w, h):
     torch.testing.assert_close(every.preds["disp"][:, frames], p["disp"])
     assert float(every.total) == float(out.total)
     if name != "sfmlearner":  # the cycle term uses frame 0's disparity, so then the loss computes it
-        cycle = compute_losses(system, batch, LossWeights(cycle=0.1))
+        cycle = system.losses(batch, LossWeights(cycle=0.1))
         assert cycle.preds["disp_frames"] == list(range(n)) and "cycle" in cycle.terms
     assert p["T_src_tgt"].shape == (2, n - 1, 4, 4)
     assert p["warped"].shape == (2, n - 1, 3, h, w)
@@ -140,7 +140,7 @@ def test_gradients_reach_every_used_parameter_and_no_other(name):
     assert (system.discriminator is None) == (system.preset.gan is None)
     assert isinstance(system.pose_net, SfMPoseNet if name == "sfmlearner" else PoseNet)
     batch = _batch(2, n)
-    out = compute_losses(system, batch, LossWeights())
+    out = system.losses(batch, LossWeights())
     out.total.backward()
     gen = {id(p) for p in system.generator_parameters()}
     for pname, p in system.named_parameters():
@@ -152,7 +152,7 @@ def test_gradients_reach_every_used_parameter_and_no_other(name):
     assert top == _used_modules(system) | ({"discriminator"} if system.discriminator is not None else set())
     if system.discriminator is not None:
         system.zero_grad(set_to_none=True)
-        critic_loss(system, batch, out, LossWeights()).backward()
+        system.critic_loss(batch, out, LossWeights()).backward()
         for pname, p in system.named_parameters():
             if id(p) in gen:
                 assert p.grad is None, pname
@@ -307,10 +307,10 @@ def test_depth_scaled_poses_make_the_view_synthesis_blind_to_the_disparity_scale
         torch.manual_seed(0)
         system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale=scaling))
         with torch.no_grad():
-            plain = compute_losses(system, batch, LossWeights())
+            plain = system.losses(batch, LossWeights())
             forward = system.disp_net.forward
             system.disp_net.forward = lambda *a, **k: [3.0 * d for d in forward(*a, **k)]
-            tripled = compute_losses(system, batch, LossWeights())
+            tripled = system.losses(batch, LossWeights())
         terms[scaling] = (plain, tripled)
     plain, tripled = terms["depth"]
     for key in ("photometric", "smooth", "mask_reg"):
@@ -324,14 +324,14 @@ def test_depth_scaled_poses_make_the_view_synthesis_blind_to_the_disparity_scale
 
 def test_depth_scaled_poses_stream_as_they_train():
     """predict_stream with pose_scale=depth gives each step the translation of the training pass."""
-    from savo.train.system import compute_losses
+
 
     for name in ("sfmlearner", "full"):
         torch.manual_seed(1)
         system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale="depth")).eval()
         batch = _batch(1, 3, 64, 32, seed=5)
         with torch.no_grad():
-            trained = compute_losses(system, batch, LossWeights()).preds["T_src_tgt"][0]
+            trained = system.losses(batch, LossWeights()).preds["T_src_tgt"][0]
             frames = [(batch["rgb"][:, i], batch["flow"][:, i - 1] if i else None) for i in range(3)]
             streamed = system.predict_stream(frames, batch=2).T_src_tgt[0]
             centred = system.predict_stream(frames, batch=2, snippet_steps="centre").T_src_tgt[0]
@@ -435,7 +435,7 @@ def _gauge_terms(scaling: str, units: str, k: float, batch) -> tuple:
             return torch.cat([pose[..., :3] / k, pose[..., 3:]], -1), masks
         system.pose_net.forward = pose_divided
     with torch.no_grad():
-        terms = compute_losses(system, batch, LossWeights(trajectory_units=units)).terms
+        terms = system.losses(batch, LossWeights(trajectory_units=units)).terms
     return float(terms["photometric"]), float(terms["trajectory"])
 
 
@@ -462,7 +462,7 @@ def test_free_scale_trajectory_term_sends_no_gradient_into_dispnet():
     torch.manual_seed(0)
     system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5))
     only_trajectory = LossWeights(appearance=0.0, smooth=0.0, gan=0.0, mask_reg=0.0, trajectory=1.0)
-    res = compute_losses(system, _batch(2, 5, 64, 32, seed=4), only_trajectory)
+    res = system.losses(_batch(2, 5, 64, 32, seed=4), only_trajectory)
     res.total.backward()
     assert float(res.terms["trajectory"]) > 0
     assert all(p.grad is None or float(p.grad.abs().max()) == 0 for p in system.disp_net.parameters())

@@ -16,9 +16,9 @@ import torch
 
 from savo.runtime import available_cores
 from savo.train.config import LossWeights, ModelConfig
-from savo.train.system import SavoSystem, compute_losses
+from savo.train.system import SavoSystem
 
-BEFORE = {  # compute_losses(...).terms of _system(preset, n) on _batch(n)
+BEFORE = {  # system.losses(...).terms of _system(preset, n) on _batch(n)
     "sfmlearner": {"photometric": 0.030856922268867493, "mask_reg": 0.6930994987487793,
                    "smooth": 0.14075332880020142, "total": 0.1272483766078949},
     # the sequential presets re-pinned on purpose (2026-12-16): the flow encoder lost its BatchNorm
@@ -62,7 +62,7 @@ def _terms(system, batch):
     # low-pass of the discriminator's views (w_gan_blur, docs/learning.md "The discriminator's second blur
     # cue") moves the gan term
     weights = LossWeights(pyramid_intrinsics="plain", trajectory_units="raw", gan_blur=0.0)
-    return {k: float(v) for k, v in compute_losses(system, batch, weights).terms.items()}
+    return {k: float(v) for k, v in system.losses(batch, weights).terms.items()}
 
 
 def _same(got, want):
@@ -85,7 +85,7 @@ def test_thread_count_does_not_change_losses_or_gradients(plane):
     for threads in (1, 2):
         torch.set_num_threads(threads)
         system = _system(preset, n)
-        out = compute_losses(system, batch, LossWeights())
+        out = system.losses(batch, LossWeights())
         out.total.backward()
         grad = torch.cat([p.grad.flatten() for p in system.generator_parameters() if p.grad is not None])
         results.append(({k: float(v) for k, v in out.terms.items()}, grad))
@@ -142,7 +142,7 @@ def test_the_fused_optimiser_makes_the_steps_of_torchs_per_tensor_adam(preset, p
             assert opt.param_groups[0]["fused"] is True
         losses = []
         for _ in range(3):
-            out = compute_losses(system, batch)
+            out = system.losses(batch)
             opt.zero_grad(set_to_none=True)
             out.total.backward()
             opt.step()

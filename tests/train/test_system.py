@@ -14,7 +14,8 @@ from savo.train import builders
 from savo.train import losses as L
 from savo.train.presets import PRESETS
 from savo.train.config import LossWeights, ModelConfig
-from savo.train.system import SavoSystem, compute_losses, critic_loss, gan_fake, gan_lowpass, gan_real
+from savo.train.system import SavoSystem
+from savo.train.losses import gan_fake, gan_lowpass, gan_real
 
 W, H = 64, 32
 
@@ -41,14 +42,14 @@ def test_a_few_steps_reduce_the_photometric_loss(plane, name):
     d_opt = torch.optim.Adam(system.discriminator.parameters(), lr=1e-4) if system.discriminator else None
     history = []
     for _ in range(12):
-        out = compute_losses(system, batch, weights)
+        out = system.losses(batch, weights)
         history.append(float(out.terms["photometric"]))
         opt.zero_grad()
         out.total.backward()
         opt.step()
         if d_opt is not None:
             d_opt.zero_grad()
-            critic_loss(system, batch, out, weights).backward()
+            system.critic_loss(batch, out, weights).backward()
             d_opt.step()
             system.after_critic_step(weights)
     assert min(history[-3:]) < 0.95 * history[0], history
@@ -59,7 +60,7 @@ def test_terms_per_preset_and_weighted_total(plane):
     for name, preset in PRESETS.items():
         system = _system(name, n=5)
         with torch.no_grad():
-            out = compute_losses(system, batch, LossWeights(cycle=0.3))
+            out = system.losses(batch, LossWeights(cycle=0.3))
         expected = {"photometric", "mask_reg", "smooth", "total"}
         if preset.trajectory:
             expected.add("trajectory")
@@ -71,7 +72,7 @@ def test_terms_per_preset_and_weighted_total(plane):
     w = LossWeights(appearance=0.5, smooth=0.2, trajectory=0.3, gan=0.05, mask_reg=0.4, cycle=0.7)
     system = _system("full", n=5)
     with torch.no_grad():
-        out = compute_losses(system, batch, w)
+        out = system.losses(batch, w)
     t = {k: float(v) for k, v in out.terms.items()}
     hand = (0.5 * (t["photometric"] + 0.4 * t["mask_reg"]) + 0.2 * t["smooth"] + 0.3 * t["trajectory"]
             + 0.05 * t["gan"] + 0.7 * t["cycle"])
@@ -83,7 +84,7 @@ def test_sequential_pairing_is_previous_into_current(plane):
     batch = _plane_batch(plane, 4)
     system = _system("flow-lstm", n=4).eval()
     with torch.no_grad():
-        out = compute_losses(system, batch)
+        out = system.losses(batch)
         disp2 = out.preds["disp"][:, out.preds["disp_frames"].index(2)]
         ctx2 = system.contexts(batch["flow"])[:, 2]  # frame 2's context: the LSTM after flows 0→1 and 1→2
         pose, _ = system.pose_net(batch["rgb"][:, 1], batch["rgb"][:, 2], disp2, with_mask=False, context=ctx2)
@@ -95,7 +96,7 @@ def test_sfmlearner_snippet_and_consecutive_poses(plane):
     batch = _plane_batch(plane, 5)
     system = _system("sfmlearner", n=5)
     with torch.no_grad():
-        out = compute_losses(system, batch)
+        out = system.losses(batch)
     p = out.preds
     assert p["sources"] == [0, 1, 3, 4]
     T_sc, T = p["T_src_tgt_snippet"], p["T_src_tgt"]  # T_{s,2} for s = 0, 1, 3, 4
@@ -109,15 +110,15 @@ def test_bad_batches_raise_config_errors(plane):
     batch = _plane_batch(plane, 3)
     system = _system("flow-lstm")
     with pytest.raises(ConfigError, match="flow"):
-        compute_losses(system, {"rgb": batch["rgb"], "K": batch["K"]})
+        system.losses({"rgb": batch["rgb"], "K": batch["K"]})
     with pytest.raises(ConfigError, match="flow"):
-        compute_losses(system, dict(batch, flow=batch["flow"][:, :1]))
+        system.losses(dict(batch, flow=batch["flow"][:, :1]))
     with pytest.raises(ConfigError, match="K"):
-        compute_losses(system, dict(batch, K=batch["K"][0]))
+        system.losses(dict(batch, K=batch["K"][0]))
     with pytest.raises(ConfigError, match="snippets of 5"):
-        compute_losses(_system("sfmlearner", n=5), batch)
+        _system("sfmlearner", n=5).losses(batch)
     with pytest.raises(ConfigError, match="no discriminator"):
-        critic_loss(system, batch, compute_losses(system, batch))
+        system.critic_loss(batch, system.losses(batch))
 
 
 def test_wgan_clipping_and_gradient_penalty(plane):
@@ -128,11 +129,11 @@ def test_wgan_clipping_and_gradient_penalty(plane):
     assert max(float(p.detach().abs().max()) for m in linear for p in m.parameters()) <= 0.005
     norms = [m for m in system.discriminator.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     assert len(norms) == 14 and all(torch.all(m.weight.detach() == 1) for m in norms)  # left free: clip_weights
-    out = compute_losses(system, batch)
+    out = system.losses(batch)
     torch.manual_seed(3)
-    plain = float(critic_loss(system, batch, out, LossWeights()).detach())
+    plain = float(system.critic_loss(batch, out, LossWeights()).detach())
     torch.manual_seed(3)
-    gp = float(critic_loss(system, batch, out, LossWeights(gradient_penalty=10.0)).detach())
+    gp = float(system.critic_loss(batch, out, LossWeights(gradient_penalty=10.0)).detach())
     assert gp > plain  # the critic's gradients are far from unit norm after clipping
     patch = _system("full")
     before = [p.detach().clone() for p in patch.discriminator.parameters()]
@@ -144,7 +145,7 @@ def test_real_views_of_the_discriminator_carry_the_samplers_blur(plane):
     batch = _plane_batch(plane, 3)
     system = _system("full")
     with torch.no_grad():
-        out = compute_losses(system, batch)
+        out = system.losses(batch)
         target = out.preds["target"].flatten(0, 1)
         assert torch.equal(gan_real(out.preds, "raw"), target)
         warped = gan_real(out.preds, "warped")
@@ -152,7 +153,7 @@ def test_real_views_of_the_discriminator_carry_the_samplers_blur(plane):
         disc = system.discriminator
         for kind, real in (("raw", target), ("warped", warped)):
             torch.manual_seed(5)
-            loss = critic_loss(system, batch, out, LossWeights(gan_real=kind, gan_blur=0.0))
+            loss = system.critic_loss(batch, out, LossWeights(gan_real=kind, gan_blur=0.0))
             assert float(loss) == pytest.approx(float(L.lsgan_discriminator_loss(disc(real), disc(gan_fake(out.preds)))),
                                                 rel=1e-6), kind
     with pytest.raises(ConfigError, match="gan_real"):
@@ -194,7 +195,7 @@ def test_the_losses_record_the_finest_warps_grid_for_the_warped_real_views(plane
     system = _system("full")
     with torch.no_grad():
         sharp = LossWeights(gan_real="warped", gan_blur=0.0)
-        out = compute_losses(system, batch, sharp)
+        out = system.losses(batch, sharp)
         grid, target = out.preds["grid"].flatten(0, 1), out.preds["target"].flatten(0, 1)
         assert grid.shape == (target.shape[0], H, W, 2) and not grid.requires_grad
         # it is the grid the finest warp sampled its sources (frames t−1) at: sampling them there again gives the fakes
@@ -206,7 +207,7 @@ def test_the_losses_record_the_finest_warps_grid_for_the_warped_real_views(plane
         resampled = torch.nn.functional.grid_sample(target, grid, mode="bilinear", align_corners=True)
         torch.testing.assert_close(gan_real(out.preds, "warped"), valid * resampled + (1 - valid) * target)
         disc = system.discriminator
-        loss = critic_loss(system, batch, out, sharp)
+        loss = system.critic_loss(batch, out, sharp)
         assert float(loss) == pytest.approx(float(L.lsgan_discriminator_loss(
             disc(gan_real(out.preds, "warped")), disc(gan_fake(out.preds)))), rel=1e-6)
 
@@ -240,13 +241,13 @@ def test_both_views_of_the_discriminator_pass_through_its_low_pass(plane):
     weights = LossWeights(gan_blur=1.5, gan_real="raw")
     disc = system.discriminator
     with torch.no_grad():
-        out = compute_losses(system, batch, weights)
+        out = system.losses(batch, weights)
         fake = gan_lowpass(gan_fake(out.preds), 1.5)
         real = gan_lowpass(out.preds["target"].flatten(0, 1), 1.5)
         assert float(out.terms["gan"]) == pytest.approx(float(L.lsgan_generator_loss(disc(fake))), rel=1e-6)
-        assert float(critic_loss(system, batch, out, weights)) == pytest.approx(
+        assert float(system.critic_loss(batch, out, weights)) == pytest.approx(
             float(L.lsgan_discriminator_loss(disc(real), disc(fake))), rel=1e-6)
-        sharp = compute_losses(system, batch, LossWeights(gan_blur=0.0, gan_real="raw"))
+        sharp = system.losses(batch, LossWeights(gan_blur=0.0, gan_real="raw"))
         assert float(sharp.terms["gan"]) == pytest.approx(
             float(L.lsgan_generator_loss(disc(gan_fake(sharp.preds)))), rel=1e-6)
         assert float(sharp.terms["gan"]) != pytest.approx(float(out.terms["gan"]), rel=1e-6)
@@ -258,7 +259,7 @@ def test_streaming_inference_matches_the_batched_predictions(plane, name):
     batch = _plane_batch(plane, n, seeds=(4,))
     system = _system(name, n=n).eval()
     with torch.no_grad():
-        out = compute_losses(system, batch, all_disps=True)
+        out = system.losses(batch, all_disps=True)
     state = system.init_state()
     disps, poses = [], []
     for t in range(n):
@@ -280,9 +281,9 @@ def test_mixed_precision_keeps_geometry_in_float32(plane):
     batch = _plane_batch(plane, 3)
     system = _system("flow-lstm")
     with torch.no_grad():
-        ref = compute_losses(system, batch)
+        ref = system.losses(batch)
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            out = compute_losses(system, batch)
+            out = system.losses(batch)
     assert out.preds["T_src_tgt"].dtype == torch.float32 and out.preds["warped"].dtype == torch.float32
     assert float(out.terms["photometric"]) == pytest.approx(float(ref.terms["photometric"]), rel=0.05)
 
@@ -293,7 +294,7 @@ def test_coarse_scales_warp_best_with_pixel_centre_intrinsics(plane):
     # rule than by SfMLearner's plain c*s, which misplaces the principal point by up to half a pixel
     import torch.nn.functional as F
 
-    from savo.train.multiscale import appearance_over_scales
+    from savo.train.losses import appearance_over_scales
 
     seq = plane(2, size=(256, 128), seed=3)
     rgb = torch.from_numpy(seq["rgb"]).permute(0, 3, 1, 2).float() / 255
@@ -321,7 +322,7 @@ def test_scale_warp_upsample_measures_every_scale_at_the_input_size():
     # monodepth2's full-resolution multi-scale: a constant disparity (and mask) upsampled to the input size
     # is the same map at every scale, so four scales must give exactly the one full-size scale's terms;
     # SfMLearner's pyramid measures the coarse scales on downsampled images and must differ
-    from savo.train.multiscale import appearance_over_scales
+    from savo.train.losses import appearance_over_scales
 
     g = torch.Generator().manual_seed(5)
     rgb = torch.rand(2, 3, 64, 128, generator=g)
@@ -344,7 +345,7 @@ def test_scale_warp_upsample_is_bilinear_with_pixel_centres_aligned():
     # the coarse disparity is upsampled as OpenCV's INTER_LINEAR resizes (half-pixel centres, edges clamped)
     import cv2
 
-    from savo.train.multiscale import upsample_to
+    from savo.train.losses import upsample_to
 
     coarse = np.random.default_rng(2).uniform(0.05, 0.5, (8, 16)).astype(np.float32)
     expected = cv2.resize(coarse, (128, 64), interpolation=cv2.INTER_LINEAR)

@@ -18,7 +18,7 @@ from savo.train.checkpoint import load_system
 from savo.train.config import build_config
 from savo.train.presets import PRESETS
 from savo.train.config import LossWeights
-from savo.train.system import compute_losses
+
 from savo.train.trainer import NonFiniteLossError, train
 
 TINY = dict(batch_size=1, seq_len=3, width_mult=0.25, log_every=1)
@@ -91,7 +91,7 @@ def test_run_folder_outputs_and_load_system(shard_set, tmp_path):
     batch = collate_windows([ShardWindows(shard_set, "val", seq_len=3)[0]])
     result.system.eval()
     with torch.no_grad():
-        assert torch.allclose(compute_losses(system, batch).total, compute_losses(result.system, batch).total)
+        assert torch.allclose(system.losses(batch).total, result.system.losses(batch).total)
     assert not list(run.rglob("*.tmp"))
 
 
