@@ -409,6 +409,10 @@ BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = 
 }
 
 
+#: Pictures a benchmark writes beside its record, collected with it into docs/results/.
+PICTURES = {"ablate": "ablation.png"}
+
+
 # --------------------------------------------------------------------------- records
 def load_records(root: Path) -> Dict[str, List[Record]]:
     """The records under ``root``/docs/results by benchmark, each benchmark's in file-name order."""
@@ -445,6 +449,8 @@ def collect(root: Path, paths: Sequence[Path], command: Optional[str]) -> List[P
     from savo.atomic import atomic_write_text
 
     records = [as_record(Path(p), command) for p in paths]
+    pictures = {r["bench"]: Path(p).parent / PICTURES[r["bench"]] for p, r in zip(paths, records)
+                if r["bench"] in PICTURES and (Path(p).parent / PICTURES[r["bench"]]).is_file()}
     folder = root / RESULTS
     folder.mkdir(parents=True, exist_ok=True)
     written = []
@@ -456,6 +462,12 @@ def collect(root: Path, paths: Sequence[Path], command: Optional[str]) -> List[P
             path = folder / (f"{bench}.json" if len(mine) == 1 else f"{bench}-{i}.json")
             atomic_write_text(path, json.dumps(r, indent=1) + "\n")
             written.append(path)
+        if bench in pictures:  # the picture the command drew beside its record
+            from savo.atomic import atomic_write_bytes
+
+            picture = folder / PICTURES[bench]
+            atomic_write_bytes(picture, pictures[bench].read_bytes())
+            written.append(picture)
     return written
 
 

@@ -181,9 +181,11 @@ def test_savo_ablates_record_gives_a_table_per_budget_and_the_claims(bench_scrip
     report = bench_script("report")
     path = tmp_path / "ablation.json"
     path.write_text(json.dumps(ablation_json()))
+    (tmp_path / "ablation.png").write_bytes(b"\x89PNG the plot")
     (project / "README.md").write_text("<!-- results:ablate -->\n<!-- /results:ablate -->\n")
     (project / "docs" / "ablation.md").write_text("# a\n\n<!-- results:ablate -->\n<!-- /results:ablate -->\n")
     assert report.main(["--root", str(project), "--collect", str(path)]) == 0
+    assert (project / "docs" / "results" / "ablation.png").read_bytes() == b"\x89PNG the plot"  # its plot, collected
     readme = dict(MARKER.findall((project / "README.md").read_text()))["ablate"]
     tables = tables_of(readme)
     assert len(tables) == 1  # the README: the first budget's table
