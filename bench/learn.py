@@ -279,8 +279,7 @@ def train_savo(args, preset: str, cache: Path, out: Path, scorer: Scorer, budget
 
         def predict(stream, ckpt=ckpt, predicted=predicted):
             if stream.sequence not in predicted:
-                predicted[stream.sequence] = infer.predict_stream(ckpt, stream, device="cpu", progress=False,
-                                                                  snippet_steps=args.snippet_steps)
+                predicted[stream.sequence] = infer.predict_stream(ckpt, stream, device="cpu", progress=False)
             return predicted[stream.sequence]
 
         yield result.steps, seconds, scorer.score(f"{preset} ({result.steps} steps)", predict)
@@ -324,9 +323,6 @@ def main() -> None:
     ap.add_argument("--chunks", type=int, default=1,
                     help="split each budget into this many slices and score the last checkpoint after each "
                          "(a learning curve: learn_curve.png)")
-    ap.add_argument("--snippet-steps", choices=["mean", "centre"], default="mean",
-                    help="how sfmlearner's held-out trajectories combine its snippets (savo eval --snippet-steps; "
-                         "'centre': each step off the snippet centred on its target alone)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a training option for every savo preset (repeatable)")
     ap.add_argument("--no-baselines", action="store_true", help="leave the baseline rows out")
@@ -427,7 +423,7 @@ def main() -> None:
              f"{render_size[0]}x{render_size[1]}); training on drives {', '.join(train_names)} of {worlds_text(worlds, per_world)} "
              f"({args.frames} frames each); {budget_text} on {args.threads} CPU threads, "
              f"width {args.width_mult}, batch {args.batch}, windows of {args.seq_len} frames "
-             f"({args.sfm_seq_len} for sfmlearner and the reference; sfmlearner's steps: {args.snippet_steps} of its "
+             f"({args.sfm_seq_len} for sfmlearner and the reference; sfmlearner's steps: the mean of its "
              "snippets)" + (f", {' '.join(args.set)}" if args.set else "")
              + (f"; {runs_text}" if runs_text else "") + ".",
              "",

@@ -306,9 +306,6 @@ def train(**opts):
               help="CPU threads of torch [default: OMP_NUM_THREADS, else SLURM_CPUS_PER_TASK, else all cores].")
 @click.option("--batch", type=int, default=16, show_default=True,
               help="Frames per DispNet pass of a checkpoint's inference (results do not depend on it).")
-@click.option("--snippet-steps", type=click.Choice(["mean", "centre"]), default="mean", show_default=True,
-              help="sfmlearner: each step the mean of every snippet's prediction of it, or only the snippet "
-              "centred on its target (savo before 2026-12-24).")
 @click.option("--allow-train-overlap", is_flag=True,
               help="Score frames of drives the checkpoint was trained on (refused by default); the results "
                    "JSON records them.")
@@ -356,9 +353,6 @@ def eval_(**opts):
               "--video).")
 @click.option("--batch-size", type=int, default=8, show_default=True, help="Images per network pass.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-@click.option("--snippet-steps", type=click.Choice(["mean", "centre"]), default="mean", show_default=True,
-              help="sfmlearner, with --dir: each step the mean of every snippet's prediction of it, or only the "
-              "snippet centred on its target (as savo eval).")
 def predict(**opts):
     """Depth of your own images (and the trajectory of a folder of frames or a video) with a trained checkpoint.
 

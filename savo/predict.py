@@ -25,7 +25,7 @@ said so). ``--dir`` treats the folder's images, in natural name order, as
 consecutive frames: sequential presets compute optical flow between neighbours
 with the flow backend and parameters the checkpoint records, carry the LSTM
 state along, and the relative poses compose into the trajectory (a snippet
-model's step is read from its snippets as ``snippet_steps`` says). Single images
+model's step is the mean of its snippets' predictions of it). Single images
 (``IMAGES...``) are independent: they are run in batches of ``batch_size``, and a
 sequential preset sees each as the first frame of a sequence (no motion code,
 as the first frame of every training window).
@@ -188,14 +188,13 @@ def side_by_side(image: np.ndarray, preview: np.ndarray, width: int = PREVIEW_WI
 def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folder: "Path | str | None" = None,
             out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
             progress: bool = True, checkpoint_note: Optional[str] = None,
-            snippet_steps: str = "mean", video: "Path | str | None" = None, fps_stride: Optional[int] = None,
+            video: "Path | str | None" = None, fps_stride: Optional[int] = None,
             target_fps: Optional[float] = None, preview_video: bool = False,
             intrinsics: "Path | str | None" = None) -> PredictSummary:
     """Depth of every image (and, for ``folder`` or ``video``, the trajectory) with a savo checkpoint; see the
     module docstring.
 
-    ``snippet_steps`` (``savo.train.system.SNIPPET_STEPS``): how a snippet model's trajectory reads the
-    snippets' predictions of each step (as ``savo eval --snippet-steps``). ``fps_stride`` / ``target_fps``:
+    ``fps_stride`` / ``target_fps``:
     which frames of ``folder`` or ``video`` to run (as ``savo prep``'s); ``preview_video`` writes
     ``preview.mp4`` of a ``folder`` or ``video``; ``intrinsics`` (a calibration file with distortion)
     undistorts every image first, as ``savo prep --intrinsics`` did for training, and the outputs are
@@ -209,17 +208,15 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     from savo.kitti.images import png_size
     from savo.prep.frames import resize_frame
     from savo.prep.sources import check_stride, frame_stride
-    from savo.train.system import check_snippet_steps
 
     if not isinstance(batch_size, int) or batch_size < 1:
         raise ConfigError(f"--batch-size {batch_size} is not a positive number of images; use e.g. 8.")
-    check_snippet_steps(snippet_steps)
     check_stride(fps_stride, target_fps)
     if video is not None:
         if images or folder is not None:
             raise ConfigError("savo predict takes one input: images, --dir FOLDER or --video FILE.")
         return _predict_video(checkpoint, Path(video), Path(out), batch_size, device, progress, checkpoint_note,
-                              snippet_steps, fps_stride, target_fps, preview_video, intrinsics)
+                              fps_stride, target_fps, preview_video, intrinsics)
     if folder is None and (fps_stride is not None or target_fps is not None or preview_video):
         raise ConfigError("--fps-stride, --target-fps and --preview-video apply to consecutive frames (--dir or "
                           "--video), not to single images.")
@@ -237,8 +234,7 @@ def predict(checkpoint: "Path | str", images: Sequence["Path | str"] = (), folde
     summary = PredictSummary(out, checkpoint_note or f"checkpoint {checkpoint}", len(paths), notes)
     bar = dict(unit="image", disable=not progress, dynamic_ncols=True)
     if folder is not None:
-        run = run_system(system, source, paths, want_depth=True, progress=progress, batch=batch_size,
-                         snippet_steps=snippet_steps)
+        run = run_system(system, source, paths, want_depth=True, progress=progress, batch=batch_size)
         with _preview(out, preview_video, PREVIEW_FPS) as write_frame:
             for path, disp in tqdm(list(zip(paths, run.disps)), desc="savo predict: writing", **bar):
                 image = undistort(read_image(path), path)
@@ -267,7 +263,7 @@ PREVIEW_FPS = 10.0
 
 
 def _predict_video(checkpoint, video: Path, out: Path, batch_size: int, device: str, progress: bool,
-                   checkpoint_note: Optional[str], snippet_steps: str, fps_stride, target_fps,
+                   checkpoint_note: Optional[str], fps_stride, target_fps,
                    preview_video: bool, intrinsics) -> PredictSummary:
     """:func:`predict` of the frames of a video: one pass through the networks, a second to write at full size."""
     import torch
@@ -294,7 +290,7 @@ def _predict_video(checkpoint, video: Path, out: Path, batch_size: int, device: 
     frames = source.images(read_video(video, numbers, info.frames), "savo predict: inference", progress,
                            total=len(numbers))
     with torch.no_grad():
-        run = system.predict_stream(frames, True, batch=batch_size, snippet_steps=snippet_steps)
+        run = system.predict_stream(frames, True, batch=batch_size)
     disps = run.disp[0].numpy()
     with _preview(out, preview_video, info.fps / stride if info.fps else PREVIEW_FPS) as write_frame:
         for n, image, disp in tqdm(zip(numbers, read_video(video, numbers, info.frames), disps), total=len(numbers),
@@ -368,7 +364,7 @@ def _trajectory(summary: PredictSummary, poses: np.ndarray, title: str) -> None:
 def run_predict_command(*, images: Sequence[Path] = (), folder: Optional[Path] = None,
                         checkpoint: Optional[Path] = None, run: Optional[str] = None,
                         out: "Path | str" = Path("predictions"), batch_size: int = 8, device: str = "auto",
-                        progress: bool = True, snippet_steps: str = "mean", video: Optional[Path] = None,
+                        progress: bool = True, video: Optional[Path] = None,
                         fps_stride: Optional[int] = None, target_fps: Optional[float] = None,
                         preview_video: bool = False, intrinsics: Optional[Path] = None, **_ignored) -> str:
     """Body of ``savo predict``: pick the checkpoint (:func:`savo.defaults.choose_checkpoint`), predict, summarise."""
@@ -376,6 +372,5 @@ def run_predict_command(*, images: Sequence[Path] = (), folder: Optional[Path] =
 
     choice = choose_checkpoint(checkpoint, run, command="savo predict")
     return str(predict(choice.path, images=tuple(images), folder=folder, out=out, batch_size=batch_size,
-                       device=device, progress=progress, checkpoint_note=choice.note, snippet_steps=snippet_steps,
-                       video=video, fps_stride=fps_stride, target_fps=target_fps, preview_video=preview_video,
+                       device=device, progress=progress, checkpoint_note=choice.note, video=video, fps_stride=fps_stride, target_fps=target_fps, preview_video=preview_video,
                        intrinsics=intrinsics))

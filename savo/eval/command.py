@@ -35,14 +35,13 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
                      depth_dir: Optional[Path] = None, align: str = "sim3", device: str = "auto",
                      out: "Path | str | None" = None, segment_lengths: "str | Sequence[float] | None" = None,
                      settings: Optional["Settings"] = None, threads: Optional[int] = None,
-                     batch: Optional[int] = None, snippet_steps: str = "mean", allow_train_overlap: bool = False,
+                     batch: Optional[int] = None, allow_train_overlap: bool = False,
                      **_ignored) -> str:
     """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths).
 
     ``threads``: torch's CPU threads (None: as the machine says, savo.runtime.resolve_threads), set before
     anything else; ``allow_train_overlap``: score drives the checkpoint was trained on (module docstring);
-    ``batch``: frames per network pass of a checkpoint's inference (None: savo.eval.infer.DEFAULT_BATCH);
-    ``snippet_steps``: how a snippet model's trajectory combines its snippets (savo.train.system.SNIPPET_STEPS).
+    ``batch``: frames per network pass of a checkpoint's inference (None: savo.eval.infer.DEFAULT_BATCH).
     """
     from savo.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.infer import DEFAULT_BATCH, check_batch
@@ -75,7 +74,7 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
     if depth_dir is not None or split_file is not None:
         raise ConfigError("--split-file and --depth-dir go with --depth; add --depth or drop them.")
     return _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
-                 batch, snippet_steps, allow_train_overlap)
+                 batch, allow_train_overlap)
 
 
 def _speed(result) -> list:
@@ -94,7 +93,7 @@ def _stream_drive(stream) -> str:
 
 
 def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
-          batch, snippet_steps, allow_train_overlap) -> str:
+          batch, allow_train_overlap) -> str:
     from savo.eval.overlap import check_overlap
     from savo.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.run import (evaluate_sequence, find_sequence, format_table, parse_lengths,
@@ -108,8 +107,7 @@ def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, devic
     elif run is not None:
         raise ConfigError("--run picks a checkpoint to score; --poses and --method score something else, so pass "
                           "one of them.")
-    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device, batch=batch,
-                                    snippet_steps=snippet_steps)
+    name, predictor = predictor_for(poses=poses, method=method, checkpoint=checkpoint, device=device, batch=batch)
     tree = kitti_tree(settings, data_root, "odometry", "savo eval")
     stream = find_sequence(tree.value, seq)
     out = Path(out) if out is not None else results_folder(choice)

@@ -166,10 +166,9 @@ def check_batch(batch: Any) -> int:
 
 
 def run_system(system, source: FrameSource, paths: Sequence["Path | str"], want_depth: bool = False,
-               progress: bool = True, batch: int = DEFAULT_BATCH, snippet_steps: str = "mean") -> StreamRun:
+               progress: bool = True, batch: int = DEFAULT_BATCH) -> StreamRun:
     """Run ``system`` (eval mode) over the frames ``paths`` in order (its ``predict_stream``), ``batch`` frames
-    per network pass; ``snippet_steps`` (savo.train.system.SNIPPET_STEPS): how the snippet model combines
-    its snippets' predictions of a step."""
+    per network pass."""
     import torch
 
     if len(paths) == 0:
@@ -177,8 +176,7 @@ def run_system(system, source: FrameSource, paths: Sequence["Path | str"], want_
     batch = check_batch(batch)
     start = time.perf_counter()
     with torch.no_grad():
-        run = system.predict_stream(source.sequence(paths, "inference", progress), want_depth, batch=batch,
-                                    snippet_steps=snippet_steps)
+        run = system.predict_stream(source.sequence(paths, "inference", progress), want_depth, batch=batch)
     disps = run.disp[0].numpy() if want_depth else None
     return StreamRun(compose(run.T_src_tgt[0].double().numpy()), disps, time.perf_counter() - start, batch)
 
@@ -194,11 +192,10 @@ def load(checkpoint: "Path | str", device: str = "auto"):
 
 
 def predict_trajectory(checkpoint: "Path | str", stream, device: str = "auto",
-                       progress: bool = True, batch: int = DEFAULT_BATCH, snippet_steps: str = "mean") -> np.ndarray:
+                       progress: bool = True, batch: int = DEFAULT_BATCH) -> np.ndarray:
     """(N, 4, 4) T_w_c of every frame of ``stream`` (first = I, in the network's scale)."""
     system, source = load(checkpoint, device)
-    return run_system(system, source, stream.image_paths, progress=progress, batch=batch,
-                      snippet_steps=snippet_steps).poses
+    return run_system(system, source, stream.image_paths, progress=progress, batch=batch).poses
 
 
 def disp_to_depth(disp: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
@@ -210,13 +207,12 @@ def disp_to_depth(disp: np.ndarray, size: Tuple[int, int]) -> np.ndarray:
 
 
 def predict_stream(checkpoint: "Path | str", stream, device: str = "auto", progress: bool = True,
-                   batch: int = DEFAULT_BATCH, snippet_steps: str = "mean") -> Tuple[np.ndarray, List[np.ndarray]]:
+                   batch: int = DEFAULT_BATCH) -> Tuple[np.ndarray, List[np.ndarray]]:
     """One pass over ``stream``: (N, 4, 4) T_w_c and the depth of each frame at its original size."""
     from savo.kitti import stream_image_size
 
     system, source = load(checkpoint, device)
-    run = run_system(system, source, stream.image_paths, want_depth=True, progress=progress, batch=batch,
-                     snippet_steps=snippet_steps)
+    run = run_system(system, source, stream.image_paths, want_depth=True, progress=progress, batch=batch)
     size = stream_image_size(stream)
     return run.poses, [disp_to_depth(d, size) for d in run.disps]
 

@@ -143,29 +143,24 @@ def poses_file(path: "Path | str") -> TrajectoryPredictor:
     return predict
 
 
-def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto", batch: Optional[int] = None,
-                         snippet_steps: str = "mean") -> TrajectoryPredictor:
+def checkpoint_predictor(checkpoint: "Path | str", device: str = "auto", batch: Optional[int] = None
+                         ) -> TrajectoryPredictor:
     """A predictor running a savo checkpoint over the stream (:func:`savo.eval.infer.run_system`, ``batch``
-    frames per network pass, the snippet model's steps combined as ``snippet_steps`` says); its info adds
-    the inference figures (frames, seconds, frames/s, batch, threads) and ``snippet_steps``."""
-    from savo.train.system import check_snippet_steps
-
-    check_snippet_steps(snippet_steps)
+    frames per network pass); its info adds the inference figures (frames, seconds, frames/s, batch, threads)."""
 
     def predict(stream) -> "tuple[np.ndarray, dict]":
         from savo.eval.infer import DEFAULT_BATCH, load, run_system
 
         system, source = load(Path(checkpoint), device)
-        run = run_system(system, source, stream.image_paths, batch=batch or DEFAULT_BATCH,
-                         snippet_steps=snippet_steps)
-        return run.poses, {**run.info(), "snippet_steps": snippet_steps}
+        run = run_system(system, source, stream.image_paths, batch=batch or DEFAULT_BATCH)
+        return run.poses, run.info()
 
     return predict
 
 
 def predictor_for(*, poses: Optional[Path] = None, method: Optional[str] = None,
                   checkpoint: Optional[Path] = None, device: str = "auto",
-                  batch: Optional[int] = None, snippet_steps: str = "mean") -> "tuple[str, TrajectoryPredictor]":
+                  batch: Optional[int] = None) -> "tuple[str, TrajectoryPredictor]":
     """(method name, predictor) for exactly one of ``--poses``, ``--method``, ``--checkpoint``."""
     given = [name for name, v in (("--poses", poses), ("--method", method), ("--checkpoint", checkpoint)) if v]
     if len(given) != 1:
@@ -179,7 +174,7 @@ def predictor_for(*, poses: Optional[Path] = None, method: Optional[str] = None,
         return "zero", zero_motion
     if method:
         raise ConfigError(f"Unknown --method {method!r}; use orb or zero.")
-    return f"checkpoint:{Path(checkpoint).name}", checkpoint_predictor(checkpoint, device, batch, snippet_steps)
+    return f"checkpoint:{Path(checkpoint).name}", checkpoint_predictor(checkpoint, device, batch)
 
 
 # --------------------------------------------------------------------------- scoring

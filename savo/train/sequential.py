@@ -44,7 +44,7 @@ from savo.train.models import DispNet, FlowEncoder, PoseNet, SequenceModel, in_d
 from savo.train.models.flow import flow_pixels
 from savo.train.losses import appearance_over_scales, smoothness_over_scales
 from savo.train.config import LossWeights
-from savo.train.system import Frames, SavoSystem, StreamPrediction, check_snippet_steps, chunks
+from savo.train.system import Frames, SavoSystem, StreamPrediction, chunks
 
 
 class SequentialSystem(SavoSystem):
@@ -217,18 +217,14 @@ class SequentialSystem(SavoSystem):
         return disp, pose_vec_to_mat(pose), state
 
     @torch.no_grad()
-    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16,
-                       snippet_steps: str = "mean") -> StreamPrediction:
+    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16) -> StreamPrediction:
         """:meth:`predict_step` over a stream, ``batch`` frames per pass of the convolutional networks.
-
-        One prediction per step: ``snippet_steps`` is checked and has nothing to combine.
 
         Within a chunk the flow codes come from one FlowEncoder pass, the LSTM runs over them
         in order from the carried state, then DispNet sees the chunk's frames with their
         contexts in one pass and PoseNet the chunk's (previous, current) pairs in another.
         The first frame of the stream gets a zero context and no pose, as in predict_step.
         """
-        check_snippet_steps(snippet_steps)
         state: Any = None
         prev: Optional[torch.Tensor] = None  # the last frame of the previous chunk
         steps, disps = [], []

@@ -13,16 +13,13 @@ asks). The consecutive poses ``preds["T_src_tgt"]`` are derived:
 
 Streaming has no state to carry: :meth:`SnippetSystem.predict_stream` runs
 every L-frame snippet of the stream (one starting at each frame; a stream
-shorter than L is padded by repeating its last frame) and, by default
-(``snippet_steps="mean"``), takes each step t−1 → t as the mean of the L−1
+shorter than L is padded by repeating its last frame) and takes each step
+t−1 → t as the mean of the L−1
 predictions of it by the snippets that hold it (:func:`mean_of_overlapping_steps`;
 the first and last steps are held by fewer). That costs what one snippet per
 step costs and uses every prediction the network makes; on the held-out drives
 of bench/learn.py it lowered the 5-frame ATE and the step-length jitter
-(docs/learning.md, "Every snippet's prediction of a step"). With
-``snippet_steps="centre"`` each step is read off the snippet centred on frame t
-alone (shifted inwards at the ends of the stream), the network's direct
-prediction for the source t−1 of target t: savo's stream before 2026-12-24.
+(docs/notes/snippet-steps.md).
 :meth:`SnippetSystem.predict_step` (one frame at a time, no future frames) runs
 the snippet ending at the new frame instead, its first frames padded with the
 stream's first frame.
@@ -39,7 +36,7 @@ from savo.geometry import compose, invert_se3, mat_to_pose_vec, pose_vec_to_mat
 from savo.train.models import SfMDispNet, SfMPoseNet, scale_translation
 from savo.train.losses import appearance_over_scales, smoothness_over_scales
 from savo.train.config import LossWeights
-from savo.train.system import Frames, SavoSystem, StreamPrediction, check_snippet_steps, chunks
+from savo.train.system import Frames, SavoSystem, StreamPrediction, chunks
 
 
 class SnippetSystem(SavoSystem):
@@ -123,16 +120,13 @@ class SnippetSystem(SavoSystem):
         return disp, T_all[:, -1], state
 
     @torch.no_grad()
-    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16,
-                       snippet_steps: str = "mean") -> StreamPrediction:
+    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 16) -> StreamPrediction:
         """Snippets over the whole stream (module docstring); every frame's disparity on its own.
 
-        ``snippet_steps="mean"``: every L-frame snippet of the stream, and each step the mean of
-        its L−1 predictions; ``"centre"``: each step off the snippet centred on its target only.
+        Every L-frame snippet of the stream, and each step the mean of its L−1 predictions.
         ``batch`` snippets go through PoseNet, and ``batch`` frames through DispNet, per pass. With
         ``pose_scale="depth"`` each snippet's translations take the centre frame's disparity of that pass.
         """
-        check_snippet_steps(snippet_steps)
         images = [rgb for rgb, _ in frames]
         n, length = len(images), self.cfg.seq_len
         if n == 0:
@@ -147,10 +141,7 @@ class SnippetSystem(SavoSystem):
             disp = torch.cat(parts, 1)  # B×N×1×H×W
         padded = images + [images[-1]] * max(0, length - n)
         c = length // 2
-        if snippet_steps == "centre":  # the snippet of each target t = 1 .. n−1
-            starts = [min(max(t - c, 0), len(padded) - length) for t in range(1, n)]
-        else:  # every snippet once
-            starts = list(range(len(padded) - length + 1))
+        starts = list(range(len(padded) - length + 1))  # every snippet once
         parts = []
         for group in chunks([(s, None) for s in starts], batch):
             first = [s for s, _ in group]
@@ -160,11 +151,7 @@ class SnippetSystem(SavoSystem):
             parts.append(self.snippet_poses(snippets, disp_c=disp_c)[0].reshape(len(first), b, length - 1, 4, 4)
                          .float().cpu())
         T_snip = torch.cat(parts, 0) if parts else torch.zeros(0, b, length - 1, 4, 4)  # start × B × step in snippet
-        if snippet_steps == "centre":
-            T_all = (torch.stack([T_snip[i, :, t - 1 - s] for i, (t, s) in enumerate(zip(range(1, n), starts))], 1)
-                     if n > 1 else torch.zeros(b, 0, 4, 4))
-        else:
-            T_all = mean_of_overlapping_steps(T_snip, n)
+        T_all = mean_of_overlapping_steps(T_snip, n)
         return StreamPrediction(T_all, disp[:, :, 0].float().cpu() if want_depth else None)
 
     @torch.no_grad()

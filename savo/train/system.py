@@ -70,20 +70,6 @@ class StreamPrediction:
 
 Frames = Iterable[Tuple[torch.Tensor, Optional[torch.Tensor]]]
 
-#: How the snippet model (``sfmlearner``) reads a stream's steps off its snippets (:meth:`SavoSystem.predict_stream`):
-#: ``mean`` of every snippet's prediction of a step (the default), or only the snippet ``centre``-d on its target.
-SNIPPET_STEPS = ("mean", "centre")
-
-
-def check_snippet_steps(snippet_steps: Any) -> str:
-    """``snippet_steps`` if it is one of :data:`SNIPPET_STEPS`, else a ConfigError naming them."""
-    if snippet_steps not in SNIPPET_STEPS:
-        raise ConfigError(f"snippet_steps {snippet_steps!r} is not one of {', '.join(SNIPPET_STEPS)}: pass 'mean' "
-                          "(each step averaged over the snippets that hold it) or 'centre' (the snippet centred "
-                          "on its target only).")
-    return snippet_steps
-
-
 def system_class(preset: "str | Preset") -> type:
     """The SavoSystem subclass of a preset's kind: SequentialSystem for flow presets, SnippetSystem otherwise."""
     from savo.train.sequential import SequentialSystem
@@ -175,17 +161,13 @@ class SavoSystem(nn.Module):
         return {}
 
     @torch.no_grad()
-    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 1,
-                       snippet_steps: str = "mean") -> StreamPrediction:
+    def predict_stream(self, frames: Frames, want_depth: bool = False, batch: int = 1) -> StreamPrediction:
         """Run a whole stream of ``(rgb B×3×H×W, flow into it B×2×H×W or None)`` frames in order.
 
         ``batch``: frames per network pass where the networks allow it (the result does not
-        depend on it beyond float rounding; both kinds override this). ``snippet_steps``
-        (:data:`SNIPPET_STEPS`): how the snippet model combines the predictions of a step by the
-        snippets that hold it; a model with one prediction per step checks it and has nothing
-        to combine. The default carries ``predict_step``'s state from frame to frame.
+        depend on it beyond float rounding; both kinds override this). The default carries
+        ``predict_step``'s state from frame to frame.
         """
-        check_snippet_steps(snippet_steps)
         return stream_by_steps(self, frames, want_depth)
 
     def check_batch(self, batch: Dict[str, torch.Tensor]) -> None:

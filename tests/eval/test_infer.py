@@ -108,7 +108,7 @@ class _ForwardStub:
     def init_state(self):
         return {}
 
-    def predict_stream(self, frames, want_depth=False, batch=1, snippet_steps="mean"):  # the interface's, unused
+    def predict_stream(self, frames, want_depth=False, batch=1):
         from savo.train.system import stream_by_steps
 
         return stream_by_steps(self, frames, want_depth)
@@ -161,32 +161,6 @@ def test_training_size_other_than_shard_size_resizes_frames_and_flow(trained, st
             torch.testing.assert_close(f, want, atol=1e-3, rtol=1e-3)
 
 
-def test_sfmlearner_centre_steps_use_the_snippet_centred_on_each_target(trained, stream01):
-    import torch
-
-    from savo.eval.infer import FramePrep, FrameSource, run_system
-    from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem
-
-    torch.manual_seed(0)
-    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
-    paths = stream01.image_paths[:5]
-    run = run_system(system, FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu"), paths,
-                     progress=False, snippet_steps="centre")
-    rgb, _ = _independent_inputs(trained, dataclasses.replace(stream01, image_paths=paths))
-    steps = []
-    with torch.no_grad():
-        for t in range(1, 5):
-            start = min(t - 1, 2)  # the snippet t-1, t, t+1 has t at its centre; the last one shifts inwards
-            T = system.losses({"rgb": rgb[:, start:start + 3], "K": torch.eye(3)[None] * 30})
-            steps.append(T.preds["T_src_tgt"][0, t - 1 - start].double().numpy())
-    expected = [np.eye(4)]
-    for step in steps:
-        expected.append(expected[-1] @ step)
-    assert np.abs(np.stack(steps)[:, :3, 3]).max() > 1e-6  # the untrained network still moves
-    np.testing.assert_allclose(run.poses, np.stack(expected), atol=1e-6)
-
-
 def _mean_pose(Ts):
     """Mean of 4×4 poses by hand: translations averaged, rotation from the mean of cv2.Rodrigues' vectors."""
     import cv2
@@ -210,8 +184,7 @@ def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(train
     n = 7
     paths = stream01.image_paths[:n]
     source = FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu")
-    run = run_system(system, source, paths, progress=False, batch=2)  # the default: "mean"
-    centre = run_system(system, source, paths, progress=False, snippet_steps="centre")
+    run = run_system(system, source, paths, progress=False, batch=2)
     rgb, _ = _independent_inputs(trained, dataclasses.replace(stream01, image_paths=paths))
     held = {t: [] for t in range(1, n)}  # step t-1 -> t: its prediction by every snippet that holds it
     with torch.no_grad():
@@ -223,8 +196,8 @@ def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(train
     for t in range(1, n):
         expected.append(expected[-1] @ _mean_pose(held[t]))
     np.testing.assert_allclose(run.poses, np.stack(expected), atol=1e-5)
-    # the snippets disagree, so the mean is not the centred snippet's reading
-    assert np.abs(run.poses[:, :3, 3] - centre.poses[:, :3, 3]).max() > 1e-4
+    # the snippets disagree, so the mean is not any one snippet's reading
+    assert max(np.abs(held[t][0][:3, 3] - held[t][-1][:3, 3]).max() for t in range(2, n - 1)) > 1e-4
 
 
 @pytest.mark.parametrize("n, length, want", [
@@ -249,7 +222,7 @@ def test_each_step_is_averaged_over_exactly_the_snippets_that_hold_it(n, length,
     np.testing.assert_allclose(got[:, :3, :3].numpy(), np.broadcast_to(np.eye(3), (n - 1, 3, 3)), atol=1e-6)
 
 
-def test_two_frame_snippets_give_one_prediction_a_step_whichever_way_they_are_read(trained, stream01):
+def test_two_frame_snippets_give_one_prediction_a_step(trained, stream01):
     import torch
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
@@ -261,32 +234,14 @@ def test_two_frame_snippets_give_one_prediction_a_step_whichever_way_they_are_re
     source = FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu")
     paths = stream01.image_paths[:5]
     mean = run_system(system, source, paths, progress=False).poses
-    centre = run_system(system, source, paths, progress=False, snippet_steps="centre").poses
+    rgb, _ = _independent_inputs(trained, dataclasses.replace(stream01, image_paths=paths))
+    expected = [np.eye(4)]
+    with torch.no_grad():
+        for t in range(1, 5):  # the pair t-1, t alone
+            out = system.losses({"rgb": rgb[:, t - 1:t + 1], "K": torch.eye(3)[None] * 30})
+            expected.append(expected[-1] @ out.preds["T_src_tgt"][0, 0].double().numpy())
     assert np.abs(mean[:, :3, 3]).max() > 1e-6
-    np.testing.assert_allclose(mean, centre, atol=1e-6)
-
-
-def test_an_unknown_way_of_reading_snippets_is_refused(trained):
-    import torch
-
-    from savo.errors import ConfigError
-    from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem
-
-    frames = [(torch.rand(1, 3, PREP_SIZE[1], PREP_SIZE[0]), None) for _ in range(4)]
-    for preset in ("sfmlearner", "flow-lstm"):
-        system = SavoSystem(preset, ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
-        with pytest.raises(ConfigError, match="'middle' is not one of mean, centre"):
-            system.predict_stream(iter(frames), snippet_steps="middle")
-
-
-def test_the_cli_offers_the_ways_of_reading_snippets_that_the_model_knows():
-    from savo.cli import eval_, predict
-    from savo.train.system import SNIPPET_STEPS
-
-    for command in (eval_, predict):
-        option = next(p for p in command.params if p.name == "snippet_steps")
-        assert tuple(option.type.choices) == SNIPPET_STEPS and option.default == SNIPPET_STEPS[0]
+    np.testing.assert_allclose(mean, np.stack(expected), atol=1e-6)
 
 
 @pytest.fixture(scope="session")
@@ -304,30 +259,17 @@ def trained_sfmlearner(trained):
     return train(config, progress=False).last_checkpoint
 
 
-def test_savo_predict_dir_reads_snippets_as_asked(trained_sfmlearner, stream01, tmp_path):
+def test_savo_predict_dir_gives_the_trajectory_savo_eval_scores(trained_sfmlearner, stream01, tmp_path):
     from savo.eval.infer import predict_trajectory
     from savo.kitti import read_poses
     from savo.predict import predict
 
     folder = Path(stream01.image_paths[0]).parent
-    poses = {}
-    for way in ("mean", "centre"):
-        summary = predict(trained_sfmlearner, folder=folder, out=tmp_path / way, device="cpu", progress=False,
-                          snippet_steps=way)
-        poses[way] = read_poses(summary.poses)
-        np.testing.assert_allclose(poses[way], predict_trajectory(trained_sfmlearner, stream01, device="cpu",
-                                                                  progress=False, snippet_steps=way), atol=1e-6)
-    assert np.abs(poses["mean"][:, :3, 3] - poses["centre"][:, :3, 3]).max() > 1e-5  # the snippets disagree
-
-
-def test_savo_predict_refuses_an_unknown_way_of_reading_snippets(trained_sfmlearner, stream01, tmp_path):
-    from savo.errors import ConfigError
-    from savo.predict import predict
-
-    with pytest.raises(ConfigError, match="'middle' is not one of mean, centre"):
-        predict(trained_sfmlearner, folder=Path(stream01.image_paths[0]).parent, out=tmp_path / "p",
-                device="cpu", progress=False, snippet_steps="middle")
-    assert not (tmp_path / "p").exists()
+    summary = predict(trained_sfmlearner, folder=folder, out=tmp_path / "p", device="cpu", progress=False)
+    poses = read_poses(summary.poses)
+    assert np.abs(poses[:, :3, 3]).max() > 1e-6
+    np.testing.assert_allclose(poses, predict_trajectory(trained_sfmlearner, stream01, device="cpu", progress=False),
+                               atol=1e-6)
 
 
 # --------------------------------------------------------------------------- against the batched model

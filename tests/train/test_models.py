@@ -334,10 +334,8 @@ def test_depth_scaled_poses_stream_as_they_train():
             trained = system.losses(batch, LossWeights()).preds["T_src_tgt"][0]
             frames = [(batch["rgb"][:, i], batch["flow"][:, i - 1] if i else None) for i in range(3)]
             streamed = system.predict_stream(frames, batch=2).T_src_tgt[0]
-            centred = system.predict_stream(frames, batch=2, snippet_steps="centre").T_src_tgt[0]
-        # three frames hold one snippet: either reading of sfmlearner's steps is that pass's
+        # three frames hold one snippet: sfmlearner's steps are that pass's
         torch.testing.assert_close(streamed, trained, rtol=1e-4, atol=1e-6)
-        torch.testing.assert_close(centred, trained, rtol=1e-4, atol=1e-6)
 
 
 def test_depth_scaled_streaming_steps_run_dispnet_once_a_frame():
