@@ -450,6 +450,33 @@ def plot_ablation(path: Path, runs: Sequence[Dict[str, Any]], budgets: Sequence[
 
 
 # --------------------------------------------------------------------------- the command
+def _check_base(base, minutes: Optional[float]) -> None:
+    """ConfigError for training options savo ablate cannot budget: epochs, or a step-dependent schedule with
+    --minutes."""
+    if base.epochs is not None:
+        raise ConfigError(f"--config sets epochs = {base.epochs}; savo ablate's step budget is --steps, so drop it.")
+    if minutes is not None and (base.lr_schedule == "cosine" or (base.lr_schedule in ("step", "final")
+                                                                 and not base.lr_step)):
+        raise ConfigError(f"--minutes needs a learning-rate schedule that does not depend on the step count, and "
+                          f"lr_schedule {base.lr_schedule!r} without lr_step does; pass --set lr_step=N, or "
+                          "--set lr_schedule=constant, or --steps alone.")
+
+
+def _run_spec(base, preset: str, seed: int, out: Path, steps, minutes, budgets, eval_options, jobs: int,
+              threads: int, progress: bool) -> "RunSpec":
+    """The RunSpec of one (preset, seed): its run folder, configuration and the key its reruns must match."""
+    from savo.train.config import dataclass_dict
+
+    run_dir = out / preset / f"seed{seed}"
+    config = base.replace(ablation=preset, seed=seed, out=str(run_dir), threads=threads, epochs=None)
+    key = {k: v for k, v in dataclass_dict(config).items() if k not in OWN_FIELDS}
+    key.update({"preset": preset, "seed": seed, "steps": steps, "minutes": minutes})
+    if minutes is not None:  # the wall clock depends on what shares the cores
+        key.update({"jobs": jobs, "threads": threads})
+    return RunSpec(preset, seed, run_dir, config, steps, minutes, key, budgets, eval_options, threads,
+                   progress=progress)
+
+
 def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = None, steps: Optional[int] = None,
                        minutes: Optional[float] = None, test_root: Optional[Path] = None, seqs: str = "09,10",
                        presets: Optional[str] = None, device: str = "auto", seeds: str = "0",
@@ -471,7 +498,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
     from savo.eval.depth import check_split_frames, parse_split_file
     from savo.eval.run import evaluate_sequence, find_sequence, orb_baseline, parse_lengths, write_json
     from savo.prep.config import parse_seqs
-    from savo.train.config import build_config, dataclass_dict
+    from savo.train.config import build_config
 
     if data is None or out is None:
         raise ConfigError("savo ablate needs --data (a prep output folder) and --out (the results folder).")
@@ -494,27 +521,12 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
     base = build_config(cli={"data": Path(data).absolute(), "out": out, "steps": steps, "device": device,
                              "batch_size": batch_size, "seq_len": seq_len, "width_mult": width_mult, "size": size},
                         config_file=config_file, overrides=overrides)
-    if base.epochs is not None:
-        raise ConfigError(f"--config sets epochs = {base.epochs}; savo ablate's step budget is --steps, so drop it.")
-    if minutes is not None and (base.lr_schedule == "cosine" or (base.lr_schedule in ("step", "final")
-                                                                 and not base.lr_step)):
-        raise ConfigError(f"--minutes needs a learning-rate schedule that does not depend on the step count, and "
-                          f"lr_schedule {base.lr_schedule!r} without lr_step does; pass --set lr_step=N, or "
-                          "--set lr_schedule=constant, or --steps alone.")
+    _check_base(base, minutes)
     eval_options = {"device": device, "test_root": str(test_root), "seqs": seq_names, "align": align,
                     "lengths": list(lengths), "split_file": str(split_file) if split_file else None,
                     "depth_root": str(depth_root) if depth_root else None}
-    specs = []
-    for preset in names:
-        for seed in seed_list:
-            run_dir = out / preset / f"seed{seed}"
-            config = base.replace(ablation=preset, seed=seed, out=str(run_dir), threads=threads, epochs=None)
-            key = {k: v for k, v in dataclass_dict(config).items() if k not in OWN_FIELDS}
-            key.update({"preset": preset, "seed": seed, "steps": steps, "minutes": minutes})
-            if minutes is not None:  # the wall clock depends on what shares the cores
-                key.update({"jobs": jobs, "threads": threads})
-            specs.append(RunSpec(preset, seed, run_dir, config, steps, minutes, key, budgets, eval_options, threads,
-                                 progress=progress and jobs == 1))
+    specs = [_run_spec(base, preset, seed, out, steps, minutes, budgets, eval_options, jobs, threads,
+                       progress and jobs == 1) for preset in names for seed in seed_list]
     results = run_all(specs, jobs, progress)
 
     runs = [{"preset": s.preset, "seed": s.seed, "budget": b, "steps": r[b]["step"], "seconds": r[b]["seconds"],
