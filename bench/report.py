@@ -324,6 +324,11 @@ def render_ablate(records: Sequence[Record]) -> List[str]:
     return out
 
 
+def _share(value: float) -> str:
+    """A relative change as a percentage (one decimal), or in scientific notation when under 0.1 %."""
+    return f"{value:.1%}" if value >= 1e-3 else f"{value:.1e}"
+
+
 def _seeds_cell(values: Sequence[float], digits: int, signed: bool = False) -> str:
     """``mean ± half the range (each value)`` of one figure over the seeds."""
     mean, half = sum(values) / len(values), (max(values) - min(values)) / 2
@@ -343,8 +348,8 @@ def render_oracle(records: Sequence[Record]) -> List[str]:
 
             effect = ""
             if mine and all("context_effect" in x for x in mine):
-                effect = (", ".join(num(x["context_effect"]["both"], 2) for x in mine) + " / "
-                          + ", ".join(num(x["context_effect"]["both_shape"], 2) for x in mine))
+                effect = (", ".join(_share(x["context_effect"]["both"]) for x in mine) + " / "
+                          + ", ".join(_share(x["context_effect"]["both_shape"]) for x in mine))
             options = " ".join(o.removeprefix("model.") for o in arm["options"]) or "–"
             rows.append((arm["name"], arm["context"], options, _seeds_cell([x["ate5"] for x in mine], 4),
                          _seeds_cell([x["depth"]["abs_rel"] for x in mine], 3), _seeds_cell([x["depth"]["a1"] for x in mine], 3),
@@ -370,7 +375,7 @@ def render_context_effect(records: Sequence[Record]) -> List[str]:
     out = []
     for r in records:
         rows = [(f"`{x['preset']}`", f"`{_run_name(x['checkpoint'])}`", num(x["code_size"], 3),
-                 f"{x['code']:.1%}", f"{x['code_shape']:.1%}", f"{x['both']:.1%}", f"{x['both_shape']:.1%}")
+                 _share(x["code"]), _share(x["code_shape"]), _share(x["both"]), _share(x["both_shape"]))
                 for x in r["rows"]]
         out.append(f"Frames 1–{r['frames']} of `{Path(r['seq']).name}`, each given the context of the frame "
                    f"{r['shift']} on: the mean relative change of the finest disparity."

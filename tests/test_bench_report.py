@@ -212,24 +212,29 @@ def test_an_oracle_record_gives_each_arm_with_its_seeds(bench_script, project, t
 
     def row(arm, seed, ate, abs_rel, effect=None):
         r = {"arm": arm, "seed": seed, "ate5": ate, "depth": dict(depth, abs_rel=abs_rel)}
+        if effect == 0:  # an inert context: too small for a percentage
+            return dict(r, context_effect={"both": 1.6e-6, "both_shape": 2.2e-6})
         return r if effect is None else dict(r, context_effect={"both": effect, "both_shape": effect / 2})
 
     rec = record("oracle", "python bench/oracle.py --data d --preset flow-lstm", preset="flow-lstm", steps=2000,
                  seeds=[0, 1], score_on="val", scored_drives=["00", "01"], width_mult=0.5, batch=4, seq_len=5,
                  threads=1, set=[], arms=[{"name": "code", "context": "flow", "options": ["model.pose_context=true"]},
-                                          {"name": "zeros", "context": "zeros", "options": []}],
+                                          {"name": "zeros", "context": "zeros", "options": []},
+                                          {"name": "inert", "context": "flow", "options": []}],
                  rows=[row("code", 0, 0.02, 0.19, 1.0), row("code", 1, 0.03, 0.21, 2.0),
-                       row("zeros", 0, 0.05, 0.25), row("zeros", 1, 0.07, 0.23)])
+                       row("zeros", 0, 0.05, 0.25), row("zeros", 1, 0.07, 0.23),
+                       row("inert", 0, 0.05, 0.25, 0), row("inert", 1, 0.05, 0.25, 0)])
     path = tmp_path / "oracle.json"
     path.write_text(json.dumps(rec))
     (project / "docs" / "model.md").write_text("# m\n\n<!-- results:oracle -->\n<!-- /results:oracle -->\n")
     assert report.main(["--root", str(project), "--collect", str(path)]) == 0
     body = dict(MARKER.findall((project / "docs" / "model.md").read_text()))["oracle"]
-    (header, _, code, zeros), = tables_of(body)
+    (header, _, code, zeros, inert), = tables_of(body)
     assert code == ["code", "flow", "pose_context=true", "0.0250 ± 0.0050 (0.0200, 0.0300)",
                     "0.200 ± 0.010 (0.190, 0.210)", "0.700 ± 0.000 (0.700, 0.700)", "+0.90 ± 0.00 (+0.90, +0.90)",
-                    "1.00, 2.00 / 0.50, 1.00"]
+                    "100.0%, 200.0% / 50.0%, 100.0%"]
     assert zeros[2] == "–" and zeros[-1] == ""
+    assert inert[-1] == "1.6e-06, 1.6e-06 / 2.2e-06, 2.2e-06"  # under 0.1 %: no rounding to 0.0%
     assert "`python bench/oracle.py --data d --preset flow-lstm`" in body
 
 
