@@ -178,7 +178,8 @@ def trajectory_loss(direct: torch.Tensor, composed: torch.Tensor, detach_compose
     ``detach_composed`` stops the gradient into the consecutive poses, so the
     term teaches the long-range predictions without pulling the photometrically
     supervised short-range poses toward the untrained (near-zero) long-range
-    ones — the collapse to zero motion that the seed report describes.
+    ones — the collapse to zero motion that "Sequential Adversarial Learning for
+    Self-Supervised Deep Visual Odometry" describes.
     """
     return pose_l1(direct, composed.detach() if detach_composed else composed)
 

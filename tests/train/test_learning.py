@@ -8,26 +8,17 @@ is whether the training recipe drives depth and pose toward the truth at
 all). Checked against the renderer's exact depth and poses:
 
 - the per-image Spearman ρ of predicted and true depth ≥ ``MIN_RHO`` (0 for a
-  flat map, negative for the inverted depth that the recipe before
-  2026-12-16 learnt);
+  flat map, negative for an inverted depth);
 - the median angle between the predicted and the true translation of each
   step ≤ ``MAX_DIRECTION_DEG`` (90° for no motion, 180° for backwards).
 
 The learning rate is 1e-3 rather than the paper's 2e-4: networks this small
 go through an early phase of inverted depth at 2e-4 (``full``: ρ −0.33 after
-200 steps) that 1e-3 shortens. Measured on this drive with these settings
-(2026-12-16, the discriminator's real views resampled, no PoseNet gradient
-into DispNet): ``sfmlearner`` ρ +0.50, direction 13.0°; ``full`` ρ +0.71,
-12.6° (+0.77, 13.4° with PoseNet's gradient; +0.66, 9.5° with raw real views
-too; after 100 steps it was still inverted, ρ −0.23, so the steps stay).
-With ``sfmlearner``'s PoseNet factor 0.1 (its default since 2026-12-21):
-ρ +0.86, direction 4.1°.
-The two presets train at once, a process and a thread each: 88 s in all on the
-2-core development machine (175 s one after the other).
-The recipe before 2026-12-16 (edge-aware smoothness 0.1, SSIM at every valid
-pixel: :data:`OLD_RECIPE`) fails it (docs/learning.md, "The regression
-test"); measured: ρ +0.20 (``sfmlearner``) and +0.22 (``full``); +0.13 for
-``sfmlearner`` with the factor 0.1.
+200 steps) that 1e-3 shortens (after 100 steps ``full`` was still inverted,
+ρ −0.23, so the steps stay). The two presets train at once, a process and a
+thread each. An older recipe (edge-aware smoothness 0.1, SSIM at every valid
+pixel: :data:`OLD_RECIPE`) fails it, as it should
+(docs/notes/regression-test.md).
 """
 
 from __future__ import annotations

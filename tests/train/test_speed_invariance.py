@@ -21,7 +21,7 @@ from savo.train.system import SavoSystem
 BEFORE = {  # system.losses(...).terms of _system(preset, n) on _batch(n)
     "sfmlearner": {"photometric": 0.030856922268867493, "mask_reg": 0.6930994987487793,
                    "smooth": 0.14075332880020142, "total": 0.1272483766078949},
-    # the sequential presets re-pinned on purpose (2026-12-16): the flow encoder lost its BatchNorm
+    # the sequential presets re-pinned on purpose when the flow encoder lost its BatchNorm
     # (model.flow_norm), frame 0, which is no target, left the smoothness term, and the discriminator
     # is a quarter of the networks' width (model.critic_width)
     "full": {"photometric": 0.029605483636260033, "mask_reg": 0.6930241584777832, "smooth": 0.15047918260097504,
@@ -45,7 +45,7 @@ def _system(preset, n):
     # normalisation's scale and shift free of the weight clipping) moves the WGAN presets' gan term on
     # purpose (tests/train/test_losses.py: a clipped critic without it cannot learn), so the speed
     # check keeps the network BEFORE was computed with; likewise PoseNet's output factor, 0.01 for every
-    # kind then, 0.1 for sfmlearner since 2026-12-21 (docs/learning.md, "PoseNet's output factor, by kind");
+    # kind then, 0.1 for sfmlearner now (docs/learning.md, "PoseNet's output factor, by kind");
     # and the report's motion context of the sequential presets (bottleneck code, Xavier flow encoder, no
     # context for PoseNet), which savo's default replaced on purpose (docs/model.md, "The motion context")
     torch.manual_seed(0)

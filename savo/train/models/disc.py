@@ -18,8 +18,8 @@ class WGANCritic(nn.Module):
     """WGAN critic: DispNet's 7-block encoder (LeakyReLU 0.2), global average pooling and a linear layer to
     one unbounded score per image: B×3×H×W → B.
 
-    ``norm`` follows every conv (one of FEATURE_NORMS). ``batch`` (the default) is what the seed report's
-    DispNet encoder blocks carry and what the original WGAN's DCGAN critic uses: with weight clipping at
+    ``norm`` follows every conv (one of FEATURE_NORMS). ``batch`` (the default) is what the DispNet encoder
+    blocks of "Sequential Adversarial Learning for Self-Supervised Deep Visual Odometry" carry and what the original WGAN's DCGAN critic uses: with weight clipping at
     0.01 its batch norm rescales each layer, where the 14 convs without it shrink the scores to about
     1e-18 (a critic that cannot learn). ``group`` normalises per image (for WGAN-GP, whose penalty is per
     sample); ``none`` is the critic of runs before this option.
