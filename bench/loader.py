@@ -110,10 +110,10 @@ def model_rate(cache: Path, preset: str, seq_len: int, width_mult: float, batch:
 
     from savo.train.data import ShardWindows, collate_windows
     from savo.train.config import LossWeights, ModelConfig
-    from savo.train.system import SavoSystem
+    from savo.train.kinds import make_system
 
     ds = ShardWindows(cache, "test", seq_len)
-    system = SavoSystem(preset, ModelConfig(width_mult=width_mult, size=ds.size, seq_len=seq_len))
+    system = make_system(preset, ModelConfig(width_mult=width_mult, size=ds.size, seq_len=seq_len))
     opt = torch.optim.Adam(system.generator_parameters(), lr=1e-4)
     batch_data = collate_windows([ds[i] for i in range(batch)])
     weights = LossWeights()

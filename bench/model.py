@@ -55,11 +55,11 @@ def measure(preset: str, device: str, size, batch: int, seq_len: int, width: flo
     import torch
 
     from savo.train.config import LossWeights, ModelConfig
-    from savo.train.system import SavoSystem
+    from savo.train.kinds import make_system
 
     torch.manual_seed(0)
     w, h = size
-    system = SavoSystem(preset, ModelConfig(width_mult=width, size=(w, h), seq_len=seq_len)).to(device)
+    system = make_system(preset, ModelConfig(width_mult=width, size=(w, h), seq_len=seq_len)).to(device)
     if compiled:
         from savo.train.builders import compile_system
 

@@ -91,14 +91,14 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     from savo.train.builders import adam, make_critic_optimizer
     from savo.train.config import TrainConfig
     from savo.train.config import LossWeights, ModelConfig
-    from savo.train.system import SavoSystem
+    from savo.train.kinds import make_system
     from savo.train.trainer import detached_output
 
     W, H = tier["size"]
     L = _window(tier["seq_len"], preset)
     B = tier["batch_size"]
     gen = torch.Generator().manual_seed(0)
-    system = SavoSystem(preset, ModelConfig(width_mult=tier["width_mult"], size=(W, H), seq_len=L)).to(device)
+    system = make_system(preset, ModelConfig(width_mult=tier["width_mult"], size=(W, H), seq_len=L)).to(device)
     opt = adam(system.generator_parameters(), lr=1e-4)  # as the trainer's
     critic = system.discriminator
     critic_opt = (make_critic_optimizer(TrainConfig(), system.preset.gan, list(critic.parameters()))

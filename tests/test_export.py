@@ -1,6 +1,6 @@
 """savo export: every preset's networks to ONNX, onnxruntime against torch, and docs/export.md run as printed.
 
-The parity tests build each preset with ``SavoSystem(preset, ModelConfig(...))`` at a tiny size and width,
+The parity tests build each preset with ``make_system(preset, ModelConfig(...))`` at a tiny size and width,
 so options added to the models are exported and checked too; the stream check holds the exported models,
 run as the docs run them, against the system's own ``predict_step``.
 """
@@ -31,9 +31,9 @@ def _tiny(preset: str, **model):
     import torch.nn as nn
 
     from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem
+    from savo.train.kinds import make_system
 
-    system = SavoSystem(preset, ModelConfig(size=(64, 32), width_mult=0.25, seq_len=3, **model)).eval()
+    system = make_system(preset, ModelConfig(size=(64, 32), width_mult=0.25, seq_len=3, **model)).eval()
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for m in system.modules():

@@ -11,9 +11,6 @@ import pytest
 
 SAVO = Path(__file__).resolve().parent.parent / "savo"
 
-#: Cycles that are known and being removed (the preset -> model-kind factory in savo.train.system).
-#: A new cycle fails the test, and so does removing a known one until it is struck from this list.
-KNOWN_CYCLES = {frozenset({"savo.train.sequential", "savo.train.snippet", "savo.train.system"})}
 
 
 def module_names() -> dict:
@@ -93,12 +90,11 @@ def test_the_graph_sees_a_lazy_import():
 @pytest.mark.parametrize("lazy", [False, True], ids=["module-level", "lazy-included"])
 def test_no_import_cycles(lazy):
     found = cycles(import_graph(module_names(), lazy))
-    assert found == (KNOWN_CYCLES if lazy else set()), \
-        f"import cycles: {[sorted(c) for c in found]} (known: {[sorted(c) for c in KNOWN_CYCLES]})"
+    assert found == set(), f"import cycles: {[sorted(c) for c in found]}"
 
 
 @pytest.mark.parametrize("module", ["savo.synth.rays", "savo.synth.shade", "savo.synth.render", "savo.synth.world",
-                                    "savo.synth.terrain", "savo.demo"])
+                                    "savo.synth.terrain", "savo.demo", "savo.train.system", "savo.train.kinds"])
 def test_module_imports_alone_in_a_fresh_interpreter(module):
     done = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True,
                           cwd=SAVO.parent)

@@ -30,6 +30,7 @@ from savo.errors import ConfigError
 from savo.train.presets import get_preset
 from savo.train.config import LossWeights, ModelConfig, TrainConfig, dataclass_dict, resolve_model_config
 from savo.train.system import SavoSystem
+from savo.train.kinds import make_system
 
 
 def _tupled(value: Any) -> Any:
@@ -108,7 +109,7 @@ def build_system(description: Dict[str, Any]) -> SavoSystem:
     legacy = {**LEGACY_MODEL_FIELDS, **(LEGACY_CONTEXT_FIELDS if get_preset(preset).sequential else {})}
     values = {**legacy, **description["model_config"]}
     model_cfg = _dataclass_from(ModelConfig, values, "model option", "model.")
-    return SavoSystem(preset, model_cfg)
+    return make_system(preset, model_cfg)
 
 
 #: LossWeights fields added after runs were written without them, with the value those runs used.

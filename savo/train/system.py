@@ -1,7 +1,7 @@
 """One interface for the two kinds of model, and the loss entry points (their configuration: savo.train.config).
 
-Every preset builds a :class:`SavoSystem`; ``SavoSystem(preset, model_cfg)``
-returns the class of the preset's kind:
+Every preset builds a :class:`SavoSystem`; ``savo.train.kinds.make_system(preset,
+model_cfg)`` returns the class of the preset's kind:
 
 - :class:`~savo.train.sequential.SequentialSystem` (every preset but
   ``sfmlearner``): flow encoder → code → (LSTM) → DispNet conditioned on the
@@ -70,19 +70,11 @@ class StreamPrediction:
 
 Frames = Iterable[Tuple[torch.Tensor, Optional[torch.Tensor]]]
 
-def system_class(preset: "str | Preset") -> type:
-    """The SavoSystem subclass of a preset's kind: SequentialSystem for flow presets, SnippetSystem otherwise."""
-    from savo.train.sequential import SequentialSystem
-    from savo.train.snippet import SnippetSystem
-
-    return SequentialSystem if get_preset(preset).flow_code else SnippetSystem
-
-
 class SavoSystem(nn.Module):
     """Every network of one preset: DispNet, PoseNet, the motion-context networks and the discriminator.
 
-    ``SavoSystem(preset, model_cfg)`` builds the subclass of the preset's kind
-    (:func:`system_class`). ``generator_parameters()`` are the depth, pose,
+    :func:`savo.train.kinds.make_system` builds the subclass of a preset's kind.
+    ``generator_parameters()`` are the depth, pose,
     flow-encoder and LSTM weights (one optimiser); ``discriminator`` is the
     critic (its own optimiser) or None. ``flow_encoder`` and ``sequence`` (the
     LSTM) are None where the preset has none; ``context_dim`` is the size of the
@@ -91,11 +83,6 @@ class SavoSystem(nn.Module):
 
     #: Keys a training batch must hold (savo.train.data serves rgb, flow and K).
     required_inputs: Tuple[str, ...] = ("rgb", "K")
-
-    def __new__(cls, *args: Any, **kwargs: Any) -> "SavoSystem":
-        if cls is SavoSystem:  # SavoSystem(preset, ...) builds the class of the preset's kind
-            cls = system_class(args[0] if args else kwargs["preset"])
-        return super().__new__(cls)
 
     def __init__(self, preset: "str | Preset", model_cfg: Optional[ModelConfig] = None) -> None:
         super().__init__()

@@ -177,10 +177,10 @@ def test_sfmlearner_mean_steps_average_every_snippets_prediction_of_a_step(train
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
     from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem
+    from savo.train.kinds import make_system
 
     torch.manual_seed(0)
-    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=seq_len)).eval()
+    system = make_system("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=seq_len)).eval()
     n = 7
     paths = stream01.image_paths[:n]
     source = FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu")
@@ -227,10 +227,10 @@ def test_two_frame_snippets_give_one_prediction_a_step(trained, stream01):
 
     from savo.eval.infer import FramePrep, FrameSource, run_system
     from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem
+    from savo.train.kinds import make_system
 
     torch.manual_seed(0)
-    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=2)).eval()
+    system = make_system("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=2)).eval()
     source = FrameSource(FramePrep(PREP_SIZE, PREP_SIZE, "farneback", {}), "cpu")
     paths = stream01.image_paths[:5]
     mean = run_system(system, source, paths, progress=False).poses
@@ -495,10 +495,10 @@ def test_batched_sfmlearner_stream_equals_unbatched(trained, stream01):
     import torch
 
     from savo.train.config import ModelConfig
-    from savo.train.system import SavoSystem
+    from savo.train.kinds import make_system
 
     torch.manual_seed(1)
-    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
+    system = make_system("sfmlearner", ModelConfig(width_mult=0.25, size=PREP_SIZE, seq_len=3)).eval()
     _, frames = _frames(trained, stream01)
     one = system.predict_stream(iter(frames), want_depth=True, batch=1)
     with torch.no_grad():  # DispNet on each frame alone

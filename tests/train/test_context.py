@@ -10,7 +10,8 @@ from savo.errors import ConfigError
 from savo.train.models import DispNet, PoseNet
 from savo.train.models.flow import MIN_MEDIAN_FLOW, backward_flow, flow_pixels
 from savo.train.config import LossWeights, ModelConfig
-from savo.train.system import SavoSystem, stream_by_steps
+from savo.train.system import stream_by_steps
+from savo.train.kinds import make_system
 
 H, W = 32, 64
 
@@ -107,14 +108,14 @@ def test_posenet_context_scales_the_pose_features():
 
 def test_context_options_need_a_preset_with_flow_and_valid_values():
     with pytest.raises(ConfigError, match="model.disp_flow=pixels.*sfmlearner"):
-        SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3, disp_flow="pixels"))
+        make_system("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3, disp_flow="pixels"))
     with pytest.raises(ConfigError, match="model.pose_context"):
-        SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3, pose_context=True))
+        make_system("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3, pose_context=True))
     with pytest.raises(ConfigError, match="model.disp_flow must be one of none, pixels"):
         ModelConfig(disp_flow="dense")
     with pytest.raises(ConfigError, match="model.context_inject"):
         ModelConfig(context_inject="everywhere")
-    plain = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
+    plain = make_system("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
     assert plain.cfg.disp_flow is None and plain.cfg.context_inject is None
 
 
@@ -128,7 +129,7 @@ def _batch(n: int = 5, b: int = 2):
 def test_every_context_option_trains_and_streams_as_one_batched_pass(preset):
     cfg = ModelConfig(width_mult=0.25, size=(W, H), seq_len=5, context_inject="film", flow_init="he",
                       disp_flow="pixels", pose_context=True)
-    system = SavoSystem(preset, cfg)
+    system = make_system(preset, cfg)
     batch = _batch()
     out = system.losses(batch, LossWeights(intervals=(2, 4)))
     out.total.backward()
@@ -144,7 +145,7 @@ def test_every_context_option_trains_and_streams_as_one_batched_pass(preset):
 
 def test_the_flow_input_is_the_incoming_flow_of_each_target():
     """Window frame t's flow channels come from flow t−1 (frame 0: zeros), as a stream feeds them."""
-    system = SavoSystem("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=4, disp_flow="pixels"))
+    system = make_system("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=4, disp_flow="pixels"))
     batch = _batch(4, 1)
     window = system.window_depth_input(batch["rgb"], batch["flow"], first=0)
     assert torch.equal(window[0, 3:], torch.zeros(2, H, W))
@@ -157,13 +158,13 @@ def test_the_flow_input_is_the_incoming_flow_of_each_target():
 def test_legacy_sequential_runs_keep_the_reports_context():
     from savo.train.builders import LEGACY_CONTEXT_FIELDS, build_system
 
-    system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
+    system = make_system("full", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
     description = {"preset": {"name": "full"},
                    "model_config": {k: v for k, v in vars(system.cfg).items() if k not in LEGACY_CONTEXT_FIELDS}}
     old = build_system(description)
     assert old.cfg.context_inject == "bottleneck" and old.cfg.flow_init == "xavier"
     assert old.disp_net.code_proj is not None and old.disp_net.film is None and old.flow_channels == 0
-    snippet = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
+    snippet = make_system("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
     assert build_system({"preset": {"name": "sfmlearner"}, "model_config": vars(snippet.cfg)}).cfg.disp_flow is None
 
 
@@ -173,7 +174,7 @@ def test_a_checkpoint_this_savo_cannot_build_names_its_savo_version(tmp_path):
     from savo.errors import CheckpointError
     from savo.train.checkpoint import Keys, load_system, save_checkpoint
 
-    system = SavoSystem("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
+    system = make_system("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3))
     description = {"savo_version": "9.9.9", "preset": {"name": "flow-lstm"},
                    "model_config": {**vars(system.cfg), "size": [W, H], "context_inject": "attention"}}
     path = save_checkpoint(tmp_path / "new.pt", {Keys.CONFIG: json.dumps(description),
@@ -189,7 +190,7 @@ def test_the_trainers_inputs_are_frames_flow_and_intrinsics(shard_set):
     item = ShardWindows(shard_set, "train", 3)[0]
     assert set(item) == {"rgb", "flow", "K"}
     for preset in ("sfmlearner", "flow-lstm", "full"):
-        assert set(SavoSystem(preset, ModelConfig(width_mult=0.25, size=(W, H), seq_len=3)).required_inputs) <= set(item)
+        assert set(make_system(preset, ModelConfig(width_mult=0.25, size=(W, H), seq_len=3)).required_inputs) <= set(item)
 
 
 def test_context_effect_is_zero_without_a_path_for_the_context_and_positive_with_one():
@@ -198,7 +199,7 @@ def test_context_effect_is_zero_without_a_path_for_the_context_and_positive_with
     torch.manual_seed(0)
     batch = _batch(9, 1)
     rgb, flows = batch["rgb"][0, 1:], batch["flow"][0]
-    system = SavoSystem("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=5, context_inject="film",
+    system = make_system("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=5, context_inject="film",
                                                  flow_init="he", disp_flow="pixels")).eval()
     effect = context_effect(system, rgb, flows, shift=3)
     assert effect["code"] > 1e-3 and effect["flow"] > 1e-3 and effect["both"] > 1e-3
@@ -207,9 +208,9 @@ def test_context_effect_is_zero_without_a_path_for_the_context_and_positive_with
         torch.nn.init.zeros_(layer.bias)
     still = context_effect(system, rgb, flows, shift=3)
     assert still["code"] == 0.0 and still["code_shape"] == 0.0 and still["flow_shape"] > 1e-3
-    plain = SavoSystem("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=5)).eval()
+    plain = make_system("flow-lstm", ModelConfig(width_mult=0.25, size=(W, H), seq_len=5)).eval()
     assert context_effect(plain, rgb, flows, shift=3)["flow"] == 0.0
     with pytest.raises(ConfigError, match="no motion context"):
-        context_effect(SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3)), rgb, flows)
+        context_effect(make_system("sfmlearner", ModelConfig(width_mult=0.25, size=(W, H), seq_len=3)), rgb, flows)
     with pytest.raises(ConfigError, match="shift"):
         context_effect(system, rgb, flows, shift=8)

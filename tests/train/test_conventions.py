@@ -21,7 +21,7 @@ from savo.synth.drive import make_drive, render_frame
 from savo.synth.render import render_view
 from savo.train.losses import photometric_map
 from savo.train.config import LossWeights, ModelConfig
-from savo.train.system import SavoSystem
+from savo.train.kinds import make_system
 
 SIZE = (320, 160)   # W, H; at 160x80 the textured frames hold detail near the pixel scale that bilinear warping cannot reproduce
 FRAME = 6          # the pair (5, 6) of drive 0 of seed 0: 0.47 m forward in a bend turning 1.6°
@@ -80,7 +80,7 @@ def _yaw(deg: float) -> np.ndarray:
 def _loss(pair, preset: str, T_src_tgt: np.ndarray, weights: LossWeights):
     """(photometric term, median per-pixel error of the warped source) of system.losses with the given pose."""
     # the given pose is metric, as the true disparity: PoseNet's free translation (no rescaling by the mean depth)
-    system = SavoSystem(preset, ModelConfig(width_mult=0.25, size=SIZE, seq_len=2, scales=1, explainability=False,
+    system = make_system(preset, ModelConfig(width_mult=0.25, size=SIZE, seq_len=2, scales=1, explainability=False,
                                             pose_scale="free"))
     system.disp_net = TrueDisparity(pair["disp"])
     system.pose_net = FixedPose(mat_to_pose_vec(torch.from_numpy(T_src_tgt).float()[None]), preset == "sfmlearner")

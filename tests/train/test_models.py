@@ -15,6 +15,7 @@ from savo.train.models import (DispNet, FlowEncoder, PatchGAN, PoseNet, Sequence
 from savo.train.presets import PRESETS, get_preset
 from savo.train.config import LossWeights, ModelConfig
 from savo.train.system import SavoSystem
+from savo.train.kinds import make_system
 
 SIZES = [(64, 32), (96, 48), (61, 37)]  # W, H; the last is odd on purpose
 
@@ -49,7 +50,7 @@ def test_network_output_shapes(w, h):
 @pytest.mark.parametrize("w,h", [(64, 32), (80, 48)])
 def test_every_preset_prediction_shapes(name, w, h):
     n = 3
-    system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(w, h), seq_len=n))
+    system = make_system(name, ModelConfig(width_mult=0.25, size=(w, h), seq_len=n))
     batch = _batch(2, n, w, h)
     with torch.no_grad():
         out = system.losses(batch, LossWeights())
@@ -133,7 +134,7 @@ def _used_modules(system: SavoSystem):
 def test_gradients_reach_every_used_parameter_and_no_other(name):
     torch.manual_seed(0)
     n = 5 if get_preset(name).trajectory else 3
-    system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n))
+    system = make_system(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n))
     # the modules a preset does not use are not built at all
     assert (system.flow_encoder is None) != system.preset.flow_code
     assert (system.sequence is None) != system.preset.lstm
@@ -266,7 +267,7 @@ def test_flow_norm_is_checked_and_old_runs_rebuild_with_batch_norm():
 
     with pytest.raises(ConfigError, match="flow_norm"):
         ModelConfig(flow_norm="layer")
-    assert not any(isinstance(m, nn.BatchNorm2d) for m in SavoSystem("full", ModelConfig()).flow_encoder.modules())
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in make_system("full", ModelConfig()).flow_encoder.modules())
     model_config = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
                     if k != "flow_norm"}  # a run written before the option existed trained with BatchNorm
     old = build_system({"preset": {"name": "full"}, "model_config": model_config})
@@ -276,7 +277,7 @@ def test_flow_norm_is_checked_and_old_runs_rebuild_with_batch_norm():
 def test_posenet_reads_the_disparity_detached_unless_a_run_recorded_otherwise():
     from savo.train.builders import build_system
 
-    assert SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).pose_net.disp_grad is False
+    assert make_system("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).pose_net.disp_grad is False
     recorded = vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_disp_grad=True))
     assert build_system({"preset": {"name": "full"}, "model_config": recorded}).pose_net.disp_grad is True
     unrecorded = {k: v for k, v in recorded.items() if k != "pose_disp_grad"}  # the coupling was the only behaviour
@@ -305,7 +306,7 @@ def test_depth_scaled_poses_make_the_view_synthesis_blind_to_the_disparity_scale
     terms = {}
     for scaling in ("free", "depth"):
         torch.manual_seed(0)
-        system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale=scaling))
+        system = make_system(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale=scaling))
         with torch.no_grad():
             plain = system.losses(batch, LossWeights())
             forward = system.disp_net.forward
@@ -328,7 +329,7 @@ def test_depth_scaled_poses_stream_as_they_train():
 
     for name in ("sfmlearner", "full"):
         torch.manual_seed(1)
-        system = SavoSystem(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale="depth")).eval()
+        system = make_system(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale="depth")).eval()
         batch = _batch(1, 3, 64, 32, seed=5)
         with torch.no_grad():
             trained = system.losses(batch, LossWeights()).preds["T_src_tgt"][0]
@@ -342,7 +343,7 @@ def test_depth_scaled_streaming_steps_run_dispnet_once_a_frame():
     """sfmlearner's predict_step with pose_scale=depth reuses the disparities it keeps beside the frames:
     one DispNet pass a frame, and the poses of snippet passes that run DispNet on their centre themselves."""
     torch.manual_seed(2)
-    system = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale="depth")).eval()
+    system = make_system("sfmlearner", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, pose_scale="depth")).eval()
     rgb = _batch(1, 5, 64, 32, seed=7)["rgb"]
     calls = []
     hook = system.disp_net.register_forward_hook(lambda *_: calls.append(1))
@@ -409,10 +410,10 @@ def test_pose_out_scale_defaults_by_kind_and_config_json_records_it():
 
     small = ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)
     assert small.pose_out_scale is None
-    assert SavoSystem("sfmlearner", small).pose_net.net.out_scale == 0.1
+    assert make_system("sfmlearner", small).pose_net.net.out_scale == 0.1
     for preset in ("full", "flow-lstm"):
-        assert SavoSystem(preset, small).pose_net.net.out_scale == 0.01
-    assert SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, pose_out_scale=0.01)).pose_net.net.out_scale == 0.01
+        assert make_system(preset, small).pose_net.net.out_scale == 0.01
+    assert make_system("sfmlearner", ModelConfig(width_mult=0.25, pose_out_scale=0.01)).pose_net.net.out_scale == 0.01
     for preset, expected in (("sfmlearner", 0.1), ("full", 0.01)):
         config = build_config(cli={"data": "d", "out": "o", "ablation": preset})
         assert make_model_config(config, (64, 32)).pose_out_scale == expected
@@ -424,7 +425,7 @@ def _gauge_terms(scaling: str, units: str, k: float, batch) -> tuple:
     """``full``'s photometric and trajectory terms with DispNet's disparities times ``k`` and the translations
     divided by ``k``: by PoseNet's ``pose_scale=depth`` itself, or (free scale) by hand."""
     torch.manual_seed(0)
-    system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5, pose_scale=scaling))
+    system = make_system("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5, pose_scale=scaling))
     disp_forward, pose_forward = system.disp_net.forward, system.pose_net.forward
     system.disp_net.forward = lambda *a, **kw: [k * d for d in disp_forward(*a, **kw)]
     if scaling == "free":
@@ -458,7 +459,7 @@ def test_free_scale_trajectory_term_sends_no_gradient_into_dispnet():
     """With the free scale the mean disparity that puts the trajectory term in depth units is a constant:
     were it not, the term would shrink by pulling every disparity down."""
     torch.manual_seed(0)
-    system = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5))
+    system = make_system("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=5))
     only_trajectory = LossWeights(appearance=0.0, smooth=0.0, gan=0.0, mask_reg=0.0, trajectory=1.0)
     res = system.losses(_batch(2, 5, 64, 32, seed=4), only_trajectory)
     res.total.backward()
@@ -472,7 +473,7 @@ def test_disp_norm_follows_every_conv_but_the_disparity_heads_and_old_runs_rebui
 
     with pytest.raises(ConfigError, match="disp_norm"):
         ModelConfig(disp_norm="layer")
-    plain = SavoSystem("sfmlearner", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).disp_net
+    plain = make_system("sfmlearner", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).disp_net
     assert not any(isinstance(m, (nn.BatchNorm2d, nn.GroupNorm)) for m in plain.modules())
     net = SfMDispNet(0.25, "centered", norm="batch")
     # 7 encoder blocks of two convs, 7 transposed convs, 7 iconvs; the 4 heads stay bare
@@ -483,7 +484,7 @@ def test_disp_norm_follows_every_conv_but_the_disparity_heads_and_old_runs_rebui
         assert all(isinstance(layers[i + 1], nn.BatchNorm2d) for i in convs)
     assert all(isinstance(h, nn.Conv2d) for h in net.heads)
     assert set(plain.state_dict()) < set(SfMDispNet(0.25, "centered", norm="batch").state_dict())
-    seq = SavoSystem("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, disp_norm="group")).disp_net
+    seq = make_system("full", ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3, disp_norm="group")).disp_net
     assert sum(isinstance(m, nn.GroupNorm) for m in seq.modules()) == 28
     model_config = {k: v for k, v in vars(ModelConfig(width_mult=0.25, size=(64, 32), seq_len=3)).items()
                     if k != "disp_norm"}  # a run written before the option existed: DispNet without normalisation

@@ -16,7 +16,7 @@ import torch
 
 from savo.runtime import available_cores
 from savo.train.config import LossWeights, ModelConfig
-from savo.train.system import SavoSystem
+from savo.train.kinds import make_system
 
 BEFORE = {  # system.losses(...).terms of _system(preset, n) on _batch(n)
     "sfmlearner": {"photometric": 0.030856922268867493, "mask_reg": 0.6930994987487793,
@@ -51,7 +51,7 @@ def _system(preset, n):
     torch.manual_seed(0)
     context = ({} if preset == "sfmlearner" else
                {"context_inject": "bottleneck", "flow_init": "xavier", "pose_context": False})
-    return SavoSystem(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none",
+    return make_system(preset, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n, critic_norm="none",
                                           pose_out_scale=0.01, **context)).train()
 
 

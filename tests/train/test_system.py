@@ -15,6 +15,7 @@ from savo.train import losses as L
 from savo.train.presets import PRESETS
 from savo.train.config import LossWeights, ModelConfig
 from savo.train.system import SavoSystem
+from savo.train.kinds import make_system
 from savo.train.losses import gan_fake, gan_lowpass, gan_real
 
 W, H = 64, 32
@@ -30,7 +31,7 @@ def _plane_batch(plane, n: int, seeds=(1, 2)) -> dict:
 
 def _system(name, n=3, **kw) -> SavoSystem:
     torch.manual_seed(0)
-    return SavoSystem(name, ModelConfig(width_mult=0.25, size=(W, H), seq_len=n, **kw))
+    return make_system(name, ModelConfig(width_mult=0.25, size=(W, H), seq_len=n, **kw))
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
