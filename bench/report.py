@@ -289,7 +289,7 @@ def _pm(stat: Optional[Dict[str, Any]], digits: int) -> str:
 def render_ablate(records: Sequence[Record]) -> List[str]:
     """Per budget of savo ablate's ablation.json: the presets' depth and pose as mean ± spread over the seeds
     (with each seed's steps and ORB's row), then the report's claims judged at that budget."""
-    from savo.claims import claims_table
+    from savo.commands.claims import claims_table
 
     r = records[0]
     seqs = r["test_sequences"]

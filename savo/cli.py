@@ -371,7 +371,7 @@ def predict(**opts):
       savo predict --video my_drive.mp4 --target-fps 10 --preview-video --out pred_drive
     """
     _settings()
-    from savo.predict import run_predict_command
+    from savo.commands.predict import run_predict_command
 
     click.echo(run_predict_command(**opts))
 
@@ -399,7 +399,7 @@ def export(**opts):
       savo export --run sfmlearner
     """
     _settings()
-    from savo.export import run_export_command
+    from savo.commands.export import run_export_command
 
     click.echo(run_export_command(**opts))
 
@@ -472,7 +472,7 @@ def ablate(**opts):
           --test-root synth --seqs 01 --presets sfmlearner,full
     """
     _settings()
-    from savo.ablate import run_ablate_command
+    from savo.commands.ablate import run_ablate_command
 
     click.echo(run_ablate_command(**opts, command_line=_command_line(click.get_current_context())))
 
@@ -512,7 +512,7 @@ def demo(out, minutes, device, fresh, threads):
       savo demo --out demo --minutes 10
     """
     _settings()
-    from savo.demo import run_demo
+    from savo.commands.demo import run_demo
 
     click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh, threads=threads))
 

@@ -1,7 +1,7 @@
 """Result tables and number formatting: the one place that turns results into Markdown and CSV.
 
-``savo eval`` (:mod:`savo.eval.command`), ``savo ablate`` (:mod:`savo.ablate`)
-and ``savo demo`` (:mod:`savo.demo`) print their results with these. A table
+``savo eval`` (:mod:`savo.eval.command`), ``savo ablate`` (:mod:`savo.commands.ablate`)
+and ``savo demo`` (:mod:`savo.commands.demo`) print their results with these. A table
 is a list of :class:`Row` (a label and the values of its columns by key) over
 columns ``[(key, heading), ...]``; numbers are written by :func:`format_number`
 (4 decimals below 10, else 2), missing or non-finite values as the table's

@@ -87,7 +87,7 @@ def test_the_plans_step_timing_includes_the_critics_step(monkeypatch, preset, cr
     """The plan divides the budget by a timed training step, so a GAN preset's timing must hold its critic's
     step as the trainer makes it (three timed steps: three critic losses, each followed by its backward)."""
     import savo.train.system as system_module
-    from savo.demo import _seconds_per_step, _tier
+    from savo.commands.demo import _seconds_per_step, _tier
 
     calls = []
     real = system_module.critic_loss

@@ -48,7 +48,7 @@ def _tiny(preset: str, **model):
 
 
 def _export(system, folder: Path):
-    from savo import export as E
+    from savo.commands import export as E
 
     models = E.models_of(system)
     for model in models:
@@ -88,7 +88,7 @@ CONTEXTS = {"report": dict(context_inject="bottleneck", flow_init="xavier", pose
 def test_every_preset_kind_exports_and_onnxruntime_reproduces_torch(preset, context, tmp_path):
     import onnx
 
-    from savo import export as E
+    from savo.commands import export as E
 
     system = _tiny(preset, **CONTEXTS.get(context, {}))
     models, sessions = _export(system, tmp_path)
@@ -114,7 +114,7 @@ def test_every_preset_kind_exports_and_onnxruntime_reproduces_torch(preset, cont
 
 def test_the_stream_check_catches_an_adapter_that_no_longer_mirrors_the_system(tmp_path, monkeypatch):
     """A PoseNet adapter that feeds the frames the wrong way round exports fine and runs; the check refuses it."""
-    from savo import export as E
+    from savo.commands import export as E
     from savo.geometry import pose_vec_to_mat
 
     monkeypatch.setattr(E.SequentialPose, "forward", lambda self, prev, cur, disp, context=None: pose_vec_to_mat(

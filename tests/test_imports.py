@@ -94,7 +94,7 @@ def test_no_import_cycles(lazy):
 
 
 @pytest.mark.parametrize("module", ["savo.synth.rays", "savo.synth.shade", "savo.synth.render", "savo.synth.world",
-                                    "savo.synth.terrain", "savo.demo", "savo.train.system", "savo.train.kinds"])
+                                    "savo.synth.terrain", "savo.commands.demo", "savo.train.system", "savo.train.kinds"])
 def test_module_imports_alone_in_a_fresh_interpreter(module):
     done = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True,
                           cwd=SAVO.parent)

@@ -280,7 +280,7 @@ def _stats(means, spread=0.01):
 
 
 def test_claims_verdicts_by_hand():
-    from savo.claims import judge_all
+    from savo.commands.claims import judge_all
 
     means = {"sfmlearner": 0.30, "flow-lstm": 0.25,          # (a): 0.05 apart, spreads 0.02 together: holds
              "flow-lstm-wgan": 0.26, "flow-lstm-patchgan": 0.20,  # (c): wgan 0.01 worse (within), patchgan holds
@@ -335,7 +335,7 @@ def test_bad_input_is_one_sentence_naming_the_option(world, tmp_path, capsys, ar
 
 
 def test_unknown_preset_and_missing_sequence_fail_before_training(world, tmp_path):
-    from savo.ablate import run_ablate_command
+    from savo.commands.ablate import run_ablate_command
 
     with pytest.raises(ConfigError, match="unknown ablation preset 'nope'"):
         run_ablate_command(data=world / "cache", out=tmp_path / "x", test_root=world / "odo", seqs="01", steps=1,

@@ -262,7 +262,7 @@ def trained_sfmlearner(trained):
 def test_savo_predict_dir_gives_the_trajectory_savo_eval_scores(trained_sfmlearner, stream01, tmp_path):
     from savo.eval.infer import predict_trajectory
     from savo.kitti import read_poses
-    from savo.predict import predict
+    from savo.commands.predict import predict
 
     folder = Path(stream01.image_paths[0]).parent
     summary = predict(trained_sfmlearner, folder=folder, out=tmp_path / "p", device="cpu", progress=False)

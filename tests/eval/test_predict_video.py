@@ -92,7 +92,7 @@ def test_phone_video_chain_prep_train_predict_eval(chain, tmp_path):
 
 def test_predict_video_equals_predict_dir_on_the_same_frames(chain, tmp_path):
     """A lossless video of the drive's PNGs: --video gives what --dir gives, also at a stride."""
-    from savo.predict import predict
+    from savo.commands.predict import predict
 
     lossless = _video(tmp_path / "drive.avi", chain["pngs"], "FFV1")
     kw = dict(device="cpu", progress=False)

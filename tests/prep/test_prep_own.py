@@ -148,7 +148,7 @@ def test_distortion_is_removed_before_resizing(tmp_path, lossless):
     record = json.loads((tmp_path / "o" / "manifest.json").read_text())["config"]["footage"]["camera"][0]
     assert record["distortion"] == dist and np.allclose(record["K_undistorted"], K_new, atol=1e-5)
     # savo predict --intrinsics undistorts as prep did: the network sees the training frames' pixels
-    from savo.predict import Undistorter
+    from savo.commands.predict import Undistorter
     from savo.prep.frames import resize_frame
 
     undistort = Undistorter(tmp_path / "c.yaml")

@@ -1,13 +1,13 @@
 """``savo ablate``: train every preset once per seed under a wall-clock and/or step budget, score the snapshot
 each budget ends at, and write the paper's two tables as mean ± spread over the seeds, the report's claims
-(:mod:`savo.claims`) and a plot. Spread = half the range of the seeds' values. How to run it and read it:
+(:mod:`savo.commands.claims`) and a plot. Spread = half the range of the seeds' values. How to run it and read it:
 docs/ablation.md.
 
 Under ``out``: ``<preset>/seed<k>/`` (a ``savo train`` run folder with ``checkpoints/at_minutes.pt`` and
 ``at_steps.pt``, the snapshots, and ``ablate_run.json``, the record that lets a rerun reuse or resume it),
 ``<preset>/seed<k>/eval_<budget>/`` (savo eval's ``<seq>.json``, ``pred_<seq>.txt``, ``trajectory_<seq>.png``,
 ``depth.json``), ``orb/``, ``tables.md``, ``tables.csv``, ``ablation.json``, ``ablation.png``.
-It sits beside :mod:`savo.demo` rather than in :mod:`savo.eval` because, like the demo, it trains.
+It sits beside :mod:`savo.commands.demo` rather than in :mod:`savo.eval` because, like the demo, it trains.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from savo.claims import claims_table, judge_all
+from savo.commands.claims import claims_table, judge_all
 from savo.errors import ConfigError, DataError, file_error
 from savo.tables import DEPTH_COLUMNS as ALL_DEPTH_COLUMNS
 from savo.tables import Row, is_number, markdown_table, tables_csv

@@ -297,7 +297,7 @@ def check_export(sessions: Dict[str, Any], system, folder: Path, frames: int = 3
         if not err <= TOLERANCE:
             raise ExportError(f"{folder}: the exported models run as docs/export.md runs them give {name} "
                               f"{err:.2e} away from savo's own predict_step (relative; at most {TOLERANCE:g}), so "
-                              "the adapters of savo/export.py no longer mirror the system; update them.")
+                              "the adapters of savo/commands/export.py no longer mirror the system; update them.")
     return errors
 
 
