@@ -86,17 +86,17 @@ def test_the_plan_records_the_demo_learning_rate(demo_dir):
 def test_the_plans_step_timing_includes_the_critics_step(monkeypatch, preset, critic_steps):
     """The plan divides the budget by a timed training step, so a GAN preset's timing must hold its critic's
     step as the trainer makes it (three timed steps: three critic losses, each followed by its backward)."""
-    import savo.train.system as system_module
+    import savo.train.losses as losses_module
     from savo.commands.demo import _seconds_per_step, _tier
 
     calls = []
-    real = system_module.critic_loss
+    real = losses_module.discriminator_loss
 
     def counting(*args, **kwargs):
         loss = real(*args, **kwargs)
         calls.append(loss)
         return loss
 
-    monkeypatch.setattr(system_module, "critic_loss", counting)
+    monkeypatch.setattr(losses_module, "discriminator_loss", counting)
     assert _seconds_per_step(preset, _tier(0.2), "cpu") > 0
     assert len(calls) == critic_steps and all(c.grad_fn is not None for c in calls)

@@ -89,8 +89,7 @@ def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
     import torch
 
     from savo.train.builders import adam, make_critic_optimizer
-    from savo.train.config import TrainConfig
-    from savo.train.config import LossWeights, ModelConfig
+    from savo.train.config import LossWeights, ModelConfig, TrainConfig
     from savo.train.kinds import make_system
     from savo.train.trainer import detached_output
 

@@ -46,14 +46,13 @@ from savo.errors import CheckpointError, ConfigError, SavoError, file_error
 from savo.prep.manifest import prep_record, read_manifest
 from savo.train import builders
 from savo.train.checkpoint import Keys, load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from savo.train.config import TrainConfig
+from savo.train.config import LossWeights, TrainConfig
 from savo.train.data import Augment, ShardWindows, WindowSampler, available_splits, collate_windows, served
 from savo.train.distributed import (DistContext, all_true, average_gradients, broadcast_buffers,
                                     broadcast_module, broadcast_object, cleanup, mean_values, setup)
 from savo.train.ema import WeightAverage
 from savo.train.history import HISTORY, record_configuration
 from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
-from savo.train.config import LossWeights
 from savo.train.system import StepOutput
 
 

@@ -15,9 +15,8 @@ from savo.cli import main
 from savo.errors import CheckpointError, ConfigError, ShardError
 from savo.train import run_train_command
 from savo.train.checkpoint import load_system
-from savo.train.config import build_config
+from savo.train.config import LossWeights, build_config
 from savo.train.presets import PRESETS
-from savo.train.config import LossWeights
 
 from savo.train.trainer import NonFiniteLossError, train
 
