@@ -63,7 +63,9 @@ def machine_text(records: Sequence[Record], timing: bool) -> str:
     average and whether other jobs shared it."""
     parts = []
     for r in records:
-        m = r.get("machine", {})
+        if "machine" not in r:  # a record that does not say (savo ablate's names its jobs and threads instead)
+            continue
+        m = r["machine"]
         load = [v for v in (m.get("load_before", [None])[0], m.get("load_after", [None])[0]) if v is not None]
         text = f"{m.get('cores', '?')} cores ({m.get('cpu', 'unknown CPU')})"
         if m.get("torch"):
@@ -76,7 +78,7 @@ def machine_text(records: Sequence[Record], timing: bool) -> str:
                         "absolute times" if busy else ""))
         if text not in parts:
             parts.append(text)
-    return "Measured on " + "; ".join(parts) + "."
+    return ("Measured on " + "; ".join(parts) + ".") if parts else ""
 
 
 def commands_text(records: Sequence[Record]) -> str:
@@ -379,7 +381,7 @@ def render_context_effect(records: Sequence[Record]) -> List[str]:
                 for x in r["rows"]]
         out.append(f"Frames 1–{r['frames']} of `{Path(r['seq']).name}`, each given the context of the frame "
                    f"{r['shift']} on: the mean relative change of the finest disparity."
-                   + "\n\n" + table(["preset", "checkpoint", "mean |context|", "change (code)",
+                   + "\n\n" + table(["preset", "checkpoint", "mean context size", "change (code)",
                                       "change of the median-scaled disparity (code)", "change (code and flow pixels)",
                                       "median-scaled (code and flow pixels)"], rows))
     return out
@@ -483,12 +485,13 @@ def section(name: str, records: Sequence[Record], level: str, readme: bool) -> s
     heading, render, timing = BENCHES[name]
     tables = render(records)
     by = "Command" if len(records) == 1 else "Commands (the run column)"
+    machine = machine_text(records, timing)
     if readme:
         return "\n\n".join([f"{level} {heading}", tables[0],
-                             f"{by}: {commands_text(records)}" + ("\n" if len(records) > 1 else " · ")
-                             + machine_text(records, timing)])
-    return "\n\n".join([f"{level} {heading}", *tables, f"{by}: {commands_text(records)}",
-                        machine_text(records, timing)])
+                             f"{by}: {commands_text(records)}"
+                             + (("\n" if len(records) > 1 else " · ") + machine if machine else "")])
+    return "\n\n".join([f"{level} {heading}", *tables, f"{by}: {commands_text(records)}"]
+                       + ([machine] if machine else []))
 
 
 def results_page(records: Dict[str, List[Record]]) -> str:

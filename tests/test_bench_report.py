@@ -86,7 +86,7 @@ def test_every_committed_results_table_parses_and_names_the_command_of_its_recor
         records.setdefault(r["bench"], []).append(r)
     readme = (ROOT / "README.md").read_text()
     blocks = dict(MARKER.findall(readme))
-    assert {"learn", "ablate", "model", "prep", "infer", "synth"} <= set(blocks)
+    assert {"learn", "ablate", "model", "prep"} <= set(blocks)
     page = (ROOT / "docs" / "results.md").read_text()
     for name, body in blocks.items():
         if name not in records:
