@@ -76,3 +76,24 @@ def bench_script():
         spec.loader.exec_module(module)
         return module
     return load
+
+
+@pytest.fixture(scope="session")
+def savo():
+    """``savo(*argv) -> (exit status, stdout, stderr)``: the command line run in this process."""
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from savo.cli import main
+
+    def run(*argv):
+        out, err = io.StringIO(), io.StringIO()
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                main([str(a) for a in argv])
+                code = 0
+            except SystemExit as exc:
+                code = exc.code
+        return code, out.getvalue(), err.getvalue()
+
+    return run

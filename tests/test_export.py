@@ -7,10 +7,8 @@ run as the docs run them, against the system's own ``predict_step``.
 
 from __future__ import annotations
 
-import io
 import json
 import re
-from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -127,21 +125,10 @@ def test_the_stream_check_catches_an_adapter_that_no_longer_mirrors_the_system(t
 
 
 # --------------------------------------------------------------------------- the command and the docs
-def savo(*argv):
-    from savo.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with redirect_stdout(out), redirect_stderr(err):
-        try:
-            main([str(a) for a in argv])
-            code = 0
-        except SystemExit as exc:
-            code = exc.code
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained(savo, tmp_path_factory):
     """A synthetic drive, its shards at 64x32 and a flow-lstm checkpoint trained for one step (width x0.25)."""
     from savo.synth import synthesize
 
@@ -159,7 +146,7 @@ def trained(tmp_path_factory):
             "frames": base / "odo" / "sequences" / "00" / "image_2"}
 
 
-def test_savo_export_writes_checked_models_and_the_docs_snippet_runs_them(trained, tmp_path, monkeypatch):
+def test_savo_export_writes_checked_models_and_the_docs_snippet_runs_them(savo, trained, tmp_path, monkeypatch):
     code, out, err = savo("export", "--checkpoint", trained["checkpoint"], "--out", tmp_path / "export" / "full")
     assert code == 0, err
     assert out.startswith(f"savo export: flow-lstm at 64x32 -> {tmp_path / 'export' / 'full'}: motion.onnx, disp.onnx, "
@@ -192,7 +179,7 @@ def test_savo_export_writes_checked_models_and_the_docs_snippet_runs_them(traine
                                    np.load(tmp_path / "pred" / "depth" / f"{path.stem}.npy"), rtol=1e-4)
 
 
-def test_savo_export_without_the_extra_is_one_sentence(trained, tmp_path, hide_modules):
+def test_savo_export_without_the_extra_is_one_sentence(savo, trained, tmp_path, hide_modules):
     hide_modules("onnxruntime")
     code, out, err = savo("export", "--checkpoint", trained["checkpoint"], "--out", tmp_path / "e")
     assert code == 2

@@ -7,8 +7,6 @@ to the PNGs' bytes and --video can be held against --dir exactly; MPEG-4 for the
 
 from __future__ import annotations
 
-import io
-from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import cv2
@@ -21,17 +19,6 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 FRAMES = 12
 
 
-def savo(*argv) -> "tuple[int, str, str]":
-    from savo.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with redirect_stdout(out), redirect_stderr(err):
-        try:
-            main([str(a) for a in argv])
-            code = 0
-        except SystemExit as exc:
-            code = exc.code
-    return code, out.getvalue(), err.getvalue()
 
 
 def _video(path: Path, pngs: list, fourcc: str, fps: float = 10.0) -> Path:
@@ -45,7 +32,7 @@ def _video(path: Path, pngs: list, fourcc: str, fps: float = 10.0) -> Path:
 
 
 @pytest.fixture(scope="module")
-def chain(tmp_path_factory):
+def chain(savo, tmp_path_factory):
     """The phone-video chain in a folder: a drive as drive.mp4 with calib.txt, prepped, trained two steps."""
     from savo.synth import synthesize
 
@@ -66,7 +53,7 @@ def chain(tmp_path_factory):
     return {"base": base, "video": video, "pngs": pngs, "seq": seq, "checkpoint": checkpoint}
 
 
-def test_phone_video_chain_prep_train_predict_eval(chain, tmp_path):
+def test_phone_video_chain_prep_train_predict_eval(savo, chain, tmp_path):
     base = chain["base"]
     code, out, err = savo("predict", "--checkpoint", chain["checkpoint"], "--video", chain["video"],
                           "--preview-video", "--out", tmp_path / "pred", "--device", "cpu")
@@ -110,7 +97,7 @@ def test_predict_video_equals_predict_dir_on_the_same_frames(chain, tmp_path):
                                           np.load(tmp_path / f"d{stride}" / "depth" / f"{p.stem}.npy"))
 
 
-def test_predict_dir_preview_video(chain, tmp_path):
+def test_predict_dir_preview_video(savo, chain, tmp_path):
     folder = chain["seq"] / "image_2"
     code, out, err = savo("predict", "--checkpoint", chain["checkpoint"], "--dir", folder, "--preview-video",
                           "--fps-stride", "3", "--out", tmp_path / "p", "--device", "cpu")
@@ -127,7 +114,7 @@ def test_predict_dir_preview_video(chain, tmp_path):
     (["--dir", "DIR", "--target-fps", "10"], "a folder of frames has no frame rate; give --fps-stride N instead"),
     (["--video", "BROKEN"], "broken.mp4: cannot be opened as a video by OpenCV"),
 ])
-def test_predict_bad_input_is_one_sentence_and_writes_nothing(chain, tmp_path, args, message):
+def test_predict_bad_input_is_one_sentence_and_writes_nothing(savo, chain, tmp_path, args, message):
     broken = tmp_path / "broken.mp4"
     broken.write_text("no video")
     where = {"VIDEO": chain["video"], "DIR": chain["seq"] / "image_2", "IMAGE": chain["pngs"][0], "BROKEN": broken}

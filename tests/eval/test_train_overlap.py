@@ -57,15 +57,6 @@ def test_a_relative_data_path_is_found_beside_runs_and_a_missing_one_is_said(tmp
     assert "not checked" in check.note()
 
 
-def _main(argv, capsys):
-    from savo.cli import main
-
-    try:
-        main([str(a) for a in argv])
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr()
 
 
 @pytest.fixture(scope="module")
@@ -93,36 +84,35 @@ def two_runs(tmp_path_factory):
     return {"root": root, "split": split, **runs}
 
 
-def test_an_eigen_scene_trained_on_is_refused_and_one_left_out_is_scored(two_runs, tmp_path, capsys):
+def test_an_eigen_scene_trained_on_is_refused_and_one_left_out_is_scored(two_runs, tmp_path, savo):
     common = ["eval", "--depth", "--data-root", two_runs["root"], "--split-file", two_runs["split"], "--device", "cpu",
               "--threads", "1"]
-    code, cap = _main(common + ["--checkpoint", two_runs["all"], "--out", tmp_path / "refused"], capsys)
-    assert code == 2 and cap.err.count("\n") == 1 and "Traceback" not in cap.err
-    assert cap.err.startswith(f"savo: error: {two_runs['all']} was trained or validated on 2011_09_26_drive_0002")
-    assert "--allow-train-overlap" in cap.err and not (tmp_path / "refused").exists()
+    code, out, err = savo(*common + ["--checkpoint", two_runs["all"], "--out", tmp_path / "refused"])
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"savo: error: {two_runs['all']} was trained or validated on 2011_09_26_drive_0002")
+    assert "--allow-train-overlap" in err and not (tmp_path / "refused").exists()
 
-    code, cap = _main(common + ["--checkpoint", two_runs["all"], "--out", tmp_path / "allowed",
-                                "--allow-train-overlap"], capsys)
-    assert code == 0, cap.err
+    code, out, err = savo(*common + ["--checkpoint", two_runs["all"], "--out", tmp_path / "allowed",
+                                "--allow-train-overlap"])
+    assert code == 0, err
     overlap = json.loads((tmp_path / "allowed" / "depth.json").read_text())["train_overlap"]
     assert overlap["drives"] == ["2011_09_26_drive_0002"] and overlap["allowed"] is True
-    assert "--allow-train-overlap" in cap.out
+    assert "--allow-train-overlap" in out
 
-    code, cap = _main(common + ["--checkpoint", two_runs["default"], "--out", tmp_path / "clean"], capsys)
-    assert code == 0, cap.err  # the default prep left the scene out: nothing to refuse
+    code, out, err = savo(*common + ["--checkpoint", two_runs["default"], "--out", tmp_path / "clean"])
+    assert code == 0, err  # the default prep left the scene out: nothing to refuse
     overlap = json.loads((tmp_path / "clean" / "depth.json").read_text())["train_overlap"]
     assert overlap["drives"] == [] and overlap["allowed"] is False and overlap["manifest"].endswith("manifest.json")
 
 
-def test_pose_and_dense_depth_evaluation_refuse_a_trained_drive_too(two_runs, tmp_path, capsys):
+def test_pose_and_dense_depth_evaluation_refuse_a_trained_drive_too(two_runs, tmp_path, savo):
     for extra in ([], ["--depth"]):
-        code, cap = _main(["eval", *extra, "--data-root", two_runs["root"], "--seq", "2011_09_26_drive_0002",
-                           "--checkpoint", two_runs["all"], "--device", "cpu", "--threads", "1", "--out", tmp_path],
-                          capsys)
-        assert code == 2 and "trained or validated on 2011_09_26_drive_0002, which sequence" in cap.err
-    code, cap = _main(["eval", "--data-root", two_runs["root"], "--seq", "2011_09_26_drive_0002", "--checkpoint",
-                       two_runs["default"], "--device", "cpu", "--threads", "1", "--out", tmp_path, "--segment-lengths",
-                       "1,2"], capsys)
-    assert code == 0, cap.err
+        code, out, err = savo("eval", *extra, "--data-root", two_runs["root"], "--seq", "2011_09_26_drive_0002",
+                              "--checkpoint", two_runs["all"], "--device", "cpu", "--threads", "1", "--out", tmp_path)
+        assert code == 2 and "trained or validated on 2011_09_26_drive_0002, which sequence" in err
+    code, out, err = savo("eval", "--data-root", two_runs["root"], "--seq", "2011_09_26_drive_0002", "--checkpoint",
+                          two_runs["default"], "--device", "cpu", "--threads", "1", "--out", tmp_path,
+                          "--segment-lengths", "1,2")
+    assert code == 0, err
     result = json.loads((tmp_path / "2011_09_26_drive_0002_sync.json").read_text())
     assert result["train_overlap"]["drives"] == []
