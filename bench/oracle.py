@@ -250,7 +250,8 @@ def main() -> None:
             trainer, result = train_context(context, config)
             seconds = time.perf_counter() - t0
             saved = run / "oracle_score.json"  # a rerun scores a finished run once
-            key = {"score_on": args.score_on, "drives": scorer.names, "steps": result.steps}
+            key = {"score_on": args.score_on, "drives": scorer.names, "steps": result.steps,
+                   "options": list(args.set) + sets, "context": context}
             cached = json.loads(saved.read_text()) if saved.is_file() else {}
             if cached.get("key") == key:
                 row = cached["row"]
