@@ -29,6 +29,8 @@ POSE_METRICS = (("snippet_ate", "5-frame ATE"), ("ate", "ATE (m)"), ("t_err", "t
                 ("r_err", "r_err (°/100 m)"))
 #: The budgets, in the order of the tables: the wall clock (``--minutes``), the step count (``--steps``).
 BUDGETS = ("minutes", "steps")
+#: The record's name, while a raised ``--minutes`` trains on, for the snapshot of the earlier wall-clock budget.
+EARLIER_MINUTES = "earlier_minutes"
 #: The step count a wall-clock phase is given: the clock stops it first.
 UNBOUNDED_STEPS = 10 ** 9
 #: TrainConfig fields savo ablate sets itself, with the option that sets each.
@@ -189,11 +191,25 @@ def _open_record(spec: RunSpec) -> Dict[str, Any]:
         raise file_error(path, f"is not a savo ablate record ({exc})", fix="remove that run folder to train it "
                          "again", cls=DataError) from exc
     for name in sorted(set(saved) | set(spec.key)):
-        if saved.get(name) != spec.key.get(name):
+        if saved.get(name) != spec.key.get(name) and not (name == "minutes" and _raised(saved, spec)):
             raise file_error(spec.run_dir, f"was trained with {name} = {saved.get(name)!r}, not "
                              f"{spec.key.get(name)!r}", fix="use another --out, or remove that folder to train "
                              "it again", cls=ConfigError)
+    if saved.get("minutes") != spec.key.get("minutes"):
+        if set(snapshots) != set(spec.budgets):
+            raise file_error(spec.run_dir, f"has not finished its run of --minutes {saved['minutes']:g}",
+                             fix="finish it with that budget first, or remove that folder to train it again",
+                             cls=ConfigError)
+        snapshots[EARLIER_MINUTES] = snapshots.pop("minutes")  # the wall-clock phase trains on from it
     return snapshots
+
+
+def _raised(saved: Dict[str, Any], spec: RunSpec) -> bool:
+    """Whether ``spec`` only raises the wall-clock budget of the run recorded with ``saved`` (the learning-rate
+    schedule of a ``--minutes`` run does not depend on the step count, so training on from the earlier
+    snapshot is the same run as one given the larger budget at the start)."""
+    before, now = saved.get("minutes"), spec.key.get("minutes")
+    return before is not None and now is not None and now > before
 
 
 def _train(spec: RunSpec, steps: int, seconds: Optional[float], resume: bool):
@@ -220,7 +236,8 @@ def train_run(spec: RunSpec) -> Dict[str, Dict[str, Any]]:
     resumes for the other (to N steps, or for M·60 minus phase A's seconds). A complete run is reused; an
     interrupted step phase resumes from last.pt (its seconds then count only the calls that finished:
     ``seconds_complete`` false); an interrupted wall-clock phase starts again from its start, since a
-    checkpoint does not hold the seconds trained.
+    checkpoint does not hold the seconds trained. A finished run given a larger ``--minutes`` trains on from
+    its earlier wall-clock snapshot.
     """
     from savo.train.checkpoint import checkpoint_step
 
@@ -248,12 +265,13 @@ def train_run(spec: RunSpec) -> Dict[str, Dict[str, Any]]:
         _snapshot(spec, snapshots, "steps", res, base["seconds"] + res.seconds, complete=not interrupted)
         _write_record(spec, snapshots)
     if limit is not None and "minutes" not in snapshots:
-        base = snapshots["steps"]
+        earlier = snapshots.pop(EARLIER_MINUTES, None)
+        base, start = (earlier, "at_minutes.pt") if earlier is not None else (snapshots["steps"], "at_steps.pt")
         if checkpoint_step(last) != base["step"]:  # an interrupted wall-clock phase: again from its snapshot
             from savo.atomic import atomic_path
 
             with atomic_path(last) as tmp:
-                shutil.copyfile(spec.run_dir / "checkpoints" / "at_steps.pt", tmp)
+                shutil.copyfile(spec.run_dir / "checkpoints" / start, tmp)
         res = _train(spec, UNBOUNDED_STEPS, limit - base["seconds"], True)
         _snapshot(spec, snapshots, "minutes", res, base["seconds"] + res.seconds, complete=base["seconds_complete"])
         _write_record(spec, snapshots)

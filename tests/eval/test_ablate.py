@@ -225,6 +225,36 @@ def test_steps_first_then_the_clock(world, tmp_path):
     assert {c["verdict"] for b in ("minutes", "steps") for c in claims[b]} == {"not run"}  # one preset
 
 
+def test_a_larger_minutes_budget_trains_on_from_the_earlier_snapshot(world, tmp_path, capsys):
+    """--minutes 0.02 (1.2 s), then 0.05 (3 s) on the same folder: the step snapshot is kept, the clock's
+    snapshot trains on from the earlier one for the seconds left; a smaller budget is refused."""
+    import torch
+
+    from savo.train.checkpoint import checkpoint_step
+
+    before = torch.get_num_threads()
+    out, args = tmp_path / "ab", ("--steps", "1", "--presets", "sfmlearner", "--no-orb")
+    run = out / "sfmlearner" / "seed0"
+    try:
+        _ablate(world, out, "--minutes", "0.02", *args)
+        first = json.loads((run / "ablate_run.json").read_text())["snapshots"]
+        steps_mtime = (run / "checkpoints" / "at_steps.pt").stat().st_mtime_ns
+        _ablate(world, out, "--minutes", "0.05", *args)
+        with pytest.raises(SystemExit) as refused:
+            _ablate(world, out, "--minutes", "0.03", *args)
+    finally:
+        torch.set_num_threads(before)
+    record = json.loads((run / "ablate_run.json").read_text())
+    later = record["snapshots"]
+    assert record["key"]["minutes"] == 0.05 and set(later) == {"steps", "minutes"}
+    assert later["steps"] == first["steps"] and (run / "checkpoints" / "at_steps.pt").stat().st_mtime_ns == steps_mtime
+    assert later["minutes"]["seconds"] >= 3.0 and later["minutes"]["seconds"] >= first["minutes"]["seconds"]
+    assert checkpoint_step(run / "checkpoints" / "at_minutes.pt") == later["minutes"]["step"]
+    assert later["minutes"]["step"] > first["minutes"]["step"]
+    assert "Steps reached in 0.05 minutes" in (out / "tables.md").read_text()
+    assert refused.value.code == 2 and "was trained with minutes = 0.05, not 0.03" in capsys.readouterr().err
+
+
 def test_two_jobs_give_the_step_tables_of_one(world, ablated):
     """`--jobs 2 --threads 1` (spawned processes) against the fixture's `--jobs 1 --threads 1`: same seeds, same
     thread count, so the same arithmetic; exact equality is asked for."""
