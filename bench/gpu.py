@@ -157,7 +157,7 @@ def table(rows: List[Dict[str, Any]]) -> str:
 def run(args: argparse.Namespace) -> Dict[str, Any]:
     import torch
 
-    from savo.runtime import resolve_device, set_threads
+    from savo.util.runtime import resolve_device, set_threads
 
     plan = dict(TINY if args.tiny else FULL)
     if args.steps is not None:

@@ -77,7 +77,7 @@ def main(argv: Optional[List[str]] = None) -> None:
                    "--layout odometry --frames N --size WxH) [default: render one]")
     p.add_argument("--json", help="also write the rows here")
     args = p.parse_args(argv)
-    from savo.runtime import set_threads
+    from savo.util.runtime import set_threads
 
     threads = set_threads(args.threads)
     size = tuple(int(v) for v in args.size.lower().split("x"))

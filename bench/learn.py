@@ -91,7 +91,7 @@ def plot_curves(budgets, rows, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from savo.atomic import atomic_path
+    from savo.util.atomic import atomic_path
 
     base = {r["method"]: r for r in rows}
     fig, (ax_a, ax_d) = plt.subplots(1, 2, figsize=(10, 3.8))
@@ -350,7 +350,7 @@ def main() -> None:
 
     import torch
 
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
     from savo.kitti import find_odometry_sequences, stream_poses
     from savo.prep import PrepConfig, prep
     from savo.synth import synthesize

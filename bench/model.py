@@ -13,7 +13,7 @@ and backward for GAN presets; no optimiser update unless ``--optimizer``, which
 adds the generator's Adam step as the trainer makes it (``savo.train.builders.adam``;
 ``torch.optim.Adam`` for a ``--before`` tree that has none). Inputs are random images
 and flows (the cost does not depend on the content). Every measurement runs in
-a fresh subprocess whose torch threads are set (savo.runtime.set_threads)
+a fresh subprocess whose torch threads are set (savo.util.runtime.set_threads)
 before its first torch operation; the memory column is that process's peak
 resident set size on CPU (weights, activations and the Python/torch runtime
 together), ``torch.cuda.max_memory_allocated`` on CUDA. ``sfmlearner`` runs
@@ -249,7 +249,7 @@ def main(argv: List[str] | None = None) -> None:
     sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes.split(",")]
     if args.one:
         try:
-            from savo.runtime import set_threads
+            from savo.util.runtime import set_threads
         except ImportError:  # a savo from before --threads (--before): set torch's threads directly
             def set_threads(n):
                 import torch

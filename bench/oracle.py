@@ -122,7 +122,7 @@ def oracle_windows(dataset):
 
 def train_context(context: str, config):
     """Train one run of ``config`` with the ``context`` source; (trainer, result)."""
-    from savo.runtime import set_threads
+    from savo.util.runtime import set_threads
     from savo.train import builders
     from savo.train.distributed import cleanup, setup
     from savo.train.trainer import Trainer
@@ -218,7 +218,7 @@ def main() -> None:
 
     from learn import Scorer
 
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
     from savo.eval.context import context_effect
     from savo.eval.infer import DENSE_CROP, FrameSource, frame_prep
     from savo.kitti import find_odometry_sequences

@@ -61,7 +61,7 @@ def components(shard: Path, tmp: Path, reps: int) -> dict:
 
     import h5py
 
-    from savo.atomic import fsync_file
+    from savo.util.atomic import fsync_file
     from savo.prep.shards import sha256_file
 
     with h5py.File(shard, "r") as fh:

@@ -57,7 +57,7 @@ def write(path: "Path | str", bench: str, results: Dict[str, Any], argv: Optiona
           load_before: Optional[Sequence[float]] = None) -> Path:
     """Write the record of benchmark ``bench`` (``bench/<bench>.py``): this command, this machine and the
     keys of ``results``, to ``path``, whole or not at all."""
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
 
     path = Path(path)
     record = {"bench": bench, "command": command(bench, argv), "machine": machine(load_before), **results}

@@ -453,7 +453,7 @@ def as_record(path: Path, command: Optional[str]) -> Record:
 def collect(root: Path, paths: Sequence[Path], command: Optional[str]) -> List[Path]:
     """Copy the records ``paths`` into ``root``/docs/results (``<bench>.json``, or ``<bench>-N.json`` for
     several of one benchmark), replacing every earlier record of those benchmarks."""
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
 
     records = [as_record(Path(p), command) for p in paths]
     pictures = {r["bench"]: Path(p).parent / PICTURES[r["bench"]] for p, r in zip(paths, records)
@@ -470,7 +470,7 @@ def collect(root: Path, paths: Sequence[Path], command: Optional[str]) -> List[P
             atomic_write_text(path, json.dumps(r, indent=1) + "\n")
             written.append(path)
         if bench in pictures:  # the picture the command drew beside its record
-            from savo.atomic import atomic_write_bytes
+            from savo.util.atomic import atomic_write_bytes
 
             picture = folder / PICTURES[bench]
             atomic_write_bytes(picture, pictures[bench].read_bytes())
@@ -556,7 +556,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"bench/report.py: {p.relative_to(args.root)} is not what the records give; run "
                   "python bench/report.py", file=sys.stderr)
         return 1 if stale else 0
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
 
     for path, text in pages.items():
         if not path.is_file() or path.read_text() != text:

@@ -397,7 +397,7 @@ def write_outputs(out: Path, table: str, rows: list, args: dict, size, argv=None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from savo.atomic import atomic_write_bytes, atomic_write_text
+    from savo.util.atomic import atomic_write_bytes, atomic_write_text
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "road.md", table + "\n")

@@ -93,7 +93,7 @@ def plot(stats: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from savo.atomic import atomic_write_bytes
+    from savo.util.atomic import atomic_write_bytes
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
     for label, s in stats.items():
@@ -142,7 +142,7 @@ def main() -> None:
     except ValueError as e:
         ap.error(str(e))
 
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
     from savo.kitti import read_poses
 
     size = tuple(int(v) for v in args.size.split("x"))

@@ -95,7 +95,7 @@ def cli(ctx: click.Context, debug: bool) -> None:
     """
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
-    from savo.settings import load_settings
+    from savo.util.settings import load_settings
 
     try:  # savo.toml and the environment: defaults of every command (savo config shows them)
         ctx.obj["settings"] = load_settings(commands=cli.commands)
@@ -110,7 +110,7 @@ def _settings():
     if isinstance(found, Exception):
         raise found
     if found is None:  # a command invoked without the group (tests of a single command)
-        from savo.settings import load_settings
+        from savo.util.settings import load_settings
 
         found = load_settings(commands=cli.commands)
     return found
@@ -418,7 +418,7 @@ def config():
     Example:
       savo config
     """
-    from savo.defaults import describe_settings
+    from savo.util.defaults import describe_settings
 
     click.echo(describe_settings(_settings()))
 

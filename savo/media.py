@@ -179,7 +179,7 @@ def video_writer(path: "Path | str", fps: float, size: Tuple[int, int]):
     """
     import cv2
 
-    from savo.atomic import atomic_path
+    from savo.util.atomic import atomic_path
     from savo.errors import ConfigError
 
     path = Path(path)

@@ -1,4 +1,4 @@
-"""savo.atomic: whole files under final names, ordinary permissions, nothing left on failure."""
+"""savo.util.atomic: whole files under final names, ordinary permissions, nothing left on failure."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from savo.atomic import atomic_path, atomic_write_text
+from savo.util.atomic import atomic_path, atomic_write_text
 
 
 def test_written_files_get_ordinary_permissions(tmp_path):
@@ -57,7 +57,7 @@ def test_a_durable_write_syncs_the_file_before_its_rename_and_the_folder_after(t
 
 
 def test_leftovers_of_killed_writers_are_found(tmp_path):
-    from savo.atomic import leftovers
+    from savo.util.atomic import leftovers
 
     (tmp_path / ".last.pt.abc123.tmp").write_bytes(b"half")
     (tmp_path / ".best.pt.x.tmp").write_bytes(b"half")

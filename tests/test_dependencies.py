@@ -3,7 +3,7 @@
 Read from the source (every ``import`` statement, at module level or inside a
 function), so an import that only a rarely used code path runs is checked too.
 The optional packages (the extras) must not appear in any import statement:
-savo reaches them only through ``savo.extras.import_extra``. `.ci/run` checks
+savo reaches them only through ``savo.util.extras.import_extra``. `.ci/run` checks
 the same at run time in a virtual environment holding only ``pip install -e .``.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from savo.extras import EXTRAS
+from savo.util.extras import EXTRAS
 
 REPO = Path(__file__).resolve().parent.parent
 SAVO = REPO / "savo"
@@ -69,7 +69,7 @@ def test_every_import_is_stdlib_savo_or_a_declared_dependency():
         extra = extra_modules.get(top) or next((e for m, e in EXTRA_SUBMODULES.items()
                                                 if name == m or name.startswith(m + ".")), None)
         if extra:
-            problems[path, line] = f"{where}, a package of the {extra} extra: use savo.extras.import_extra"
+            problems[path, line] = f"{where}, a package of the {extra} extra: use savo.util.extras.import_extra"
             continue
         if _normal(top) in declared:  # a distribution of the import's own name (tomli, on Python < 3.11)
             continue

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from savo.cli import main
-from savo.extras import EXTRAS, MissingExtraError, import_extra
+from savo.util.extras import EXTRAS, MissingExtraError, import_extra
 
 REPO = Path(__file__).resolve().parent.parent
 

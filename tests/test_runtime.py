@@ -1,4 +1,4 @@
-"""--threads: savo.runtime sets torch's thread pools; bad counts are one sentence naming --threads, exit 2."""
+"""--threads: savo.util.runtime sets torch's thread pools; bad counts are one sentence naming --threads, exit 2."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 
 from savo.cli import main
 from savo.errors import ConfigError
-from savo.runtime import (THREAD_VARIABLES, available_cores, check_threads, default_threads, resolve_threads,
+from savo.util.runtime import (THREAD_VARIABLES, available_cores, check_threads, default_threads, resolve_threads,
                           set_threads, thread_record)
 
 pytest.importorskip("torch")

@@ -13,9 +13,9 @@ import pytest
 from click.testing import CliRunner
 
 from savo.cli import cli, main
-from savo.defaults import choose_checkpoint, find_runs, prep_inputs, prep_out, results_folder
+from savo.util.defaults import choose_checkpoint, find_runs, prep_inputs, prep_out, results_folder
 from savo.errors import ConfigError, SavoError
-from savo.settings import KittiNotConfigured, SettingsFileError, load_settings
+from savo.util.settings import KittiNotConfigured, SettingsFileError, load_settings
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -20,8 +20,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from savo.commands.claims import claims_table, judge_all
 from savo.errors import ConfigError, DataError, file_error
-from savo.tables import DEPTH_COLUMNS as ALL_DEPTH_COLUMNS
-from savo.tables import Row, is_number, markdown_table, tables_csv
+from savo.util.tables import DEPTH_COLUMNS as ALL_DEPTH_COLUMNS
+from savo.util.tables import Row, is_number, markdown_table, tables_csv
 
 #: The depth table's columns: those of the published tables and the report's Table I.
 DEPTH_COLUMNS = tuple(c for c in ALL_DEPTH_COLUMNS if c[0] != "rmse_log")
@@ -116,9 +116,9 @@ def check_budgets(steps: Optional[int], minutes: Optional[float]) -> None:
 
 
 def jobs_threads(jobs: int, threads: Optional[int]) -> Tuple[int, int]:
-    """(jobs, threads per job): threads default to the machine's threads (:func:`savo.runtime.resolve_threads`)
+    """(jobs, threads per job): threads default to the machine's threads (:func:`savo.util.runtime.resolve_threads`)
     // jobs; ConfigError when they oversubscribe the cores."""
-    from savo.runtime import available_cores, check_threads, default_threads
+    from savo.util.runtime import available_cores, check_threads, default_threads
 
     if threads is not None:
         check_threads(threads)
@@ -221,7 +221,7 @@ def _train(spec: RunSpec, steps: int, seconds: Optional[float], resume: bool):
 
 def _snapshot(spec: RunSpec, snapshots: Dict[str, Any], budget: str, result, seconds: float, complete: bool) -> None:
     """Copy checkpoints/last.pt to checkpoints/at_<budget>.pt (atomic) and note its step and seconds."""
-    from savo.atomic import atomic_path
+    from savo.util.atomic import atomic_path
 
     ckpt = spec.run_dir / "checkpoints"
     with atomic_path(ckpt / f"at_{budget}.pt") as tmp:
@@ -268,7 +268,7 @@ def train_run(spec: RunSpec) -> Dict[str, Dict[str, Any]]:
         earlier = snapshots.pop(EARLIER_MINUTES, None)
         base, start = (earlier, "at_minutes.pt") if earlier is not None else (snapshots["steps"], "at_steps.pt")
         if checkpoint_step(last) != base["step"]:  # an interrupted wall-clock phase: again from its snapshot
-            from savo.atomic import atomic_path
+            from savo.util.atomic import atomic_path
 
             with atomic_path(last) as tmp:
                 shutil.copyfile(spec.run_dir / "checkpoints" / start, tmp)
@@ -345,7 +345,7 @@ def evaluate_snapshot(spec: RunSpec, budget: str) -> Dict[str, Any]:
 
 def run_one(spec: RunSpec) -> Dict[str, Any]:
     """Train and evaluate one (preset, seed) (the worker of ``--jobs``): ``{budget: {step, seconds, pose, depth}}``."""
-    from savo.runtime import set_threads
+    from savo.util.runtime import set_threads
 
     set_threads(spec.threads)
     snapshots = train_run(spec)
@@ -438,7 +438,7 @@ def plot_ablation(path: Path, runs: Sequence[Dict[str, Any]], budgets: Sequence[
     matplotlib.use("Agg", force=False)
     from matplotlib.figure import Figure
 
-    from savo.atomic import atomic_write_bytes
+    from savo.util.atomic import atomic_write_bytes
 
     metrics = [(f"snippet_ate_{s}", f"5-frame ATE {s}") for s in seqs] + [("abs_rel", "Abs Rel"), ("a1", "δ<1.25")]
     values = [run_values(run["pose"], run["depth"]) for run in runs]
@@ -509,7 +509,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
     ``jobs`` trainings run at once, each with ``threads`` torch threads (None: the machine's threads // jobs).
     ``command_line`` is recorded in ablation.json as given.
     """
-    from savo.runtime import set_threads
+    from savo.util.runtime import set_threads
 
     jobs, threads = jobs_threads(jobs, threads)
     set_threads(threads)
@@ -558,7 +558,7 @@ def run_ablate_command(*, data: Optional[Path] = None, out: Optional[Path] = Non
     markdown, tables = _tables_markdown(names, seed_list, budgets, labels, stats, runs, claims, orb_results,
                                         seq_names, test_root, align, split_file, jobs, threads)
     out.mkdir(parents=True, exist_ok=True)
-    from savo.atomic import atomic_write_bytes
+    from savo.util.atomic import atomic_write_bytes
 
     atomic_write_bytes(out / "tables.md", markdown.encode())
     atomic_write_bytes(out / "tables.csv", tables_csv(tables).encode())

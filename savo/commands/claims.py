@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
-from savo.tables import format_number, is_number
+from savo.util.tables import format_number, is_number
 
 Side = Tuple[Tuple[str, float], ...]
 #: ``{preset: {column key: (mean, spread)}}``, the statistics the verdicts read.

@@ -19,10 +19,10 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from savo.atomic import atomic_write_text
+from savo.util.atomic import atomic_write_text
 from savo.errors import ConfigError
-from savo.runtime import resolve_device
-from savo.tables import DEPTH_COLUMNS, POSE_COLUMNS, Row, markdown_table
+from savo.util.runtime import resolve_device
+from savo.util.tables import DEPTH_COLUMNS, POSE_COLUMNS, Row, markdown_table
 
 PRESETS = ("full", "sfmlearner")
 SFM_SNIPPET = 3  # SfMLearner's 3-frame snippet
@@ -265,9 +265,9 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
              progress: bool = True, threads: Optional[int] = None) -> str:
     """Run synth → prep → train (full, sfmlearner) → eval under ``out`` and return the report (Markdown).
 
-    ``threads``: torch's CPU threads (None: all cores; savo.runtime.set_threads).
+    ``threads``: torch's CPU threads (None: all cores; savo.util.runtime.set_threads).
     """
-    from savo.runtime import set_threads
+    from savo.util.runtime import set_threads
 
     set_threads(threads)
     out = Path(out)

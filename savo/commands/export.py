@@ -187,7 +187,7 @@ def _example(model: Model, batch: int, rng: np.random.Generator) -> Dict[str, np
 
 def export_model(model: Model, path: Path, opset: int = OPSET) -> None:
     """Write ``model`` to ``path`` (atomically) as ONNX with a dynamic batch axis."""
-    from savo.atomic import atomic_path
+    from savo.util.atomic import atomic_path
 
     example = _example(model, 1, np.random.default_rng(0))
     dynamic = {name: {model.batch_axis.get(name, 0): "batch"} for name in (*model.inputs, *model.outputs)}
@@ -322,7 +322,7 @@ class ExportSummary:
 
 
 def _onnxruntime():
-    from savo.extras import import_extra
+    from savo.util.extras import import_extra
 
     return import_extra("onnxruntime", "export", "savo export")
 
@@ -330,7 +330,7 @@ def _onnxruntime():
 def export(checkpoint: "Path | str", out: "Path | str", opset: int = OPSET) -> ExportSummary:
     """Export the networks of a savo checkpoint to ``out`` (module docstring) and check them."""
     from savo.eval.infer import frame_prep
-    from savo.extras import import_extra
+    from savo.util.extras import import_extra
     from savo.train.checkpoint import load_system
 
     start = time.perf_counter()
@@ -361,7 +361,7 @@ def export(checkpoint: "Path | str", out: "Path | str", opset: int = OPSET) -> E
               "seq_len": system.cfg.seq_len, "tolerance": TOLERANCE, "errors": errors,
               "models": {m.name: {"file": m.file, "inputs": {k: list(v) for k, v in m.inputs.items()},
                                   "outputs": {k: list(v) for k, v in m.outputs.items()}} for m in models}}
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
 
     atomic_write_text(out / MANIFEST, json.dumps(record, indent=1) + "\n")
     return ExportSummary(out, system.preset.name, tuple(system.cfg.size), [m.file for m in models], errors,
@@ -371,7 +371,7 @@ def export(checkpoint: "Path | str", out: "Path | str", opset: int = OPSET) -> E
 def run_export_command(*, checkpoint: Optional[Path] = None, run: Optional[str] = None, out: Optional[Path] = None,
                        opset: int = OPSET, **_ignored) -> str:
     """Body of ``savo export``: pick the checkpoint (as savo predict), export, check, summarise."""
-    from savo.defaults import choose_checkpoint
+    from savo.util.defaults import choose_checkpoint
 
     choice = choose_checkpoint(checkpoint, run, command="savo export")
     target = Path(out) if out is not None else Path("export") / (choice.run or Path(choice.path).stem)

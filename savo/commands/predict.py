@@ -158,7 +158,7 @@ def depth_png(depth: np.ndarray) -> np.ndarray:
 def write_outputs(out: Path, path: Path, image: np.ndarray, disp: np.ndarray, preview_png: bool = True) -> np.ndarray:
     """depth/<stem>.png, depth/<stem>.npy and (``preview_png``) preview/<stem>.png of one image (atomic writes);
     returns the colourised disparity at the image's size."""
-    from savo.atomic import atomic_path
+    from savo.util.atomic import atomic_path
     from savo.eval.infer import disp_to_depth
     from savo.kitti import write_png
 
@@ -367,8 +367,8 @@ def run_predict_command(*, images: Sequence[Path] = (), folder: Optional[Path] =
                         progress: bool = True, video: Optional[Path] = None,
                         fps_stride: Optional[int] = None, target_fps: Optional[float] = None,
                         preview_video: bool = False, intrinsics: Optional[Path] = None, **_ignored) -> str:
-    """Body of ``savo predict``: pick the checkpoint (:func:`savo.defaults.choose_checkpoint`), predict, summarise."""
-    from savo.defaults import choose_checkpoint
+    """Body of ``savo predict``: pick the checkpoint (:func:`savo.util.defaults.choose_checkpoint`), predict, summarise."""
+    from savo.util.defaults import choose_checkpoint
 
     choice = choose_checkpoint(checkpoint, run, command="savo predict")
     return str(predict(choice.path, images=tuple(images), folder=folder, out=out, batch_size=batch_size,

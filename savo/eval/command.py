@@ -2,8 +2,8 @@
 
 Pose (``--seq``): the trajectory of ``--checkpoint``, ``--poses`` or ``--method``;
 with none of them, the best checkpoint of ``--run NAME`` or of the most recent
-run in ``runs/`` (:func:`savo.defaults.choose_checkpoint`). The tree is
-``--data-root``, else the configured odometry tree (:mod:`savo.settings`).
+run in ``runs/`` (:func:`savo.util.defaults.choose_checkpoint`). The tree is
+``--data-root``, else the configured odometry tree (:mod:`savo.util.settings`).
 
 Depth (``--depth``): with ``--split-file``, the Eigen protocol against projected
 LiDAR on the raw tree (``depth.json``); with ``--seq``, dense depth maps of that
@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Optional, Sequence
 from savo.errors import ConfigError
 
 if TYPE_CHECKING:
-    from savo.settings import Settings
+    from savo.util.settings import Settings
 
 
 def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None,
@@ -39,14 +39,14 @@ def run_eval_command(data_root: Optional[Path] = None, seq: Optional[str] = None
                      **_ignored) -> str:
     """Body of ``savo eval``; returns the printed summary (a Markdown table and the output paths).
 
-    ``threads``: torch's CPU threads (None: as the machine says, savo.runtime.resolve_threads), set before
+    ``threads``: torch's CPU threads (None: as the machine says, savo.util.runtime.resolve_threads), set before
     anything else; ``allow_train_overlap``: score drives the checkpoint was trained on (module docstring);
     ``batch``: frames per network pass of a checkpoint's inference (None: savo.eval.infer.DEFAULT_BATCH).
     """
-    from savo.defaults import choose_checkpoint, kitti_tree, results_folder
+    from savo.util.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.infer import DEFAULT_BATCH, check_batch
-    from savo.runtime import set_threads
-    from savo.settings import load_settings
+    from savo.util.runtime import set_threads
+    from savo.util.settings import load_settings
 
     set_threads(threads)
     batch = check_batch(DEFAULT_BATCH if batch is None else batch)
@@ -95,7 +95,7 @@ def _stream_drive(stream) -> str:
 def _pose(settings, data_root, seq, checkpoint, run, poses, method, align, device, out, segment_lengths,
           batch, allow_train_overlap) -> str:
     from savo.eval.overlap import check_overlap
-    from savo.defaults import choose_checkpoint, kitti_tree, results_folder
+    from savo.util.defaults import choose_checkpoint, kitti_tree, results_folder
     from savo.eval.run import (evaluate_sequence, find_sequence, format_table, parse_lengths,
                                predictor_for)
 

@@ -183,7 +183,7 @@ def run_system(system, source: FrameSource, paths: Sequence["Path | str"], want_
 
 def load(checkpoint: "Path | str", device: str = "auto"):
     """(system in eval mode, FrameSource) of a checkpoint; CheckpointError for a foreign or other-version file."""
-    from savo.runtime import resolve_device
+    from savo.util.runtime import resolve_device
     from savo.train.checkpoint import load_system
 
     dev = resolve_device(device)

@@ -52,7 +52,7 @@ class OverlapCheck:
 
 def _description(checkpoint: Path) -> Tuple[Dict[str, Any], Optional[Path]]:
     """(run description, run folder or None) of a checkpoint."""
-    from savo.defaults import run_of
+    from savo.util.defaults import run_of
     from savo.train.checkpoint import checkpoint_description, load_checkpoint
 
     folder = run_of(checkpoint)

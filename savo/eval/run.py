@@ -23,11 +23,11 @@ from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple, Unio
 
 import numpy as np
 
-from savo.atomic import atomic_write_bytes
+from savo.util.atomic import atomic_write_bytes
 from savo.errors import ConfigError, DataError, file_error
 from savo.eval.pose import (KITTI_LENGTHS, align_umeyama, apply_alignment, ate, check_pair, check_trajectory,
                             kitti_errors, rpe, snippet_ate)
-from savo.tables import POSE_COLUMNS, Row, format_number, markdown_table
+from savo.util.tables import POSE_COLUMNS, Row, format_number, markdown_table
 
 TrajectoryPredictor = Callable[[Any], Union[np.ndarray, Tuple[np.ndarray, Dict[str, Any]]]]
 DepthPredictor = Callable[[Path], np.ndarray]
@@ -200,7 +200,7 @@ def score_trajectory(gt: np.ndarray, pred: np.ndarray, align: str = "sim3",
 
 
 def format_table(results: Mapping[str, Mapping[str, object]]) -> str:
-    """Markdown table: one row per method (label: its name), the columns of :data:`savo.tables.POSE_COLUMNS`."""
+    """Markdown table: one row per method (label: its name), the columns of :data:`savo.util.tables.POSE_COLUMNS`."""
     return markdown_table(POSE_COLUMNS, [Row(name, "savo", dict(res)) for name, res in results.items()],
                           missing="n/a")
 

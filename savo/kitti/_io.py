@@ -14,7 +14,7 @@ from typing import Iterable, Optional
 
 import numpy as np
 
-from savo.atomic import atomic_write_bytes
+from savo.util.atomic import atomic_write_bytes
 from savo.errors import file_error
 
 

@@ -1,6 +1,6 @@
 """`savo prep` behind the CLI: turn click options into a PrepConfig, run, and return the summary.
 
-Without --data-root, --layout or --out the defaults of :mod:`savo.defaults` apply
+Without --data-root, --layout or --out the defaults of :mod:`savo.util.defaults` apply
 (the configured KITTI tree, its detected layout, ``cache/kitti``); the first line
 printed says which tree, layout and output folder were used. Own footage
 (``--layout frames`` or ``video``) needs --data-root; its --out defaults to
@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Optional, Tuple
 
 if TYPE_CHECKING:
-    from savo.settings import Settings
+    from savo.util.settings import Settings
 
 
 def run_prep_command(*, data_root: Optional[Path] = None, layout: Optional[str] = None, out: Optional[Path] = None,
@@ -24,7 +24,7 @@ def run_prep_command(*, data_root: Optional[Path] = None, layout: Optional[str] 
                      settings: Optional["Settings"] = None, **options: Any) -> str:
     """Run one `savo prep` invocation (prep, ``--verify`` or ``--list-flows``) and return what to print.
 
-    ``settings`` (where KITTI lives) defaults to :func:`savo.settings.load_settings`.
+    ``settings`` (where KITTI lives) defaults to :func:`savo.util.settings.load_settings`.
     """
     from savo.prep.config import PrepConfig, parse_flow_params, parse_seqs, read_scene_list
 
@@ -36,10 +36,10 @@ def run_prep_command(*, data_root: Optional[Path] = None, layout: Optional[str] 
         from savo.prep.verifier import verify
 
         return str(verify(verify_dir))
-    from savo.defaults import prep_inputs
+    from savo.util.defaults import prep_inputs
     from savo.prep.pipeline import prep
     from savo.prep.sources import OWN_LAYOUTS
-    from savo.settings import load_settings
+    from savo.util.settings import load_settings
 
     if layout in OWN_LAYOUTS:
         chosen = own_inputs(data_root, layout, out)
@@ -58,7 +58,7 @@ def run_prep_command(*, data_root: Optional[Path] = None, layout: Optional[str] 
 
 def own_inputs(data_root: Optional[Path], layout: str, out: Optional[Path]):
     """--data-root (required) and --out (default ``cache/<name>``) of own footage, with the line saying so."""
-    from savo.defaults import PrepInputs
+    from savo.util.defaults import PrepInputs
     from savo.errors import ConfigError
 
     if data_root is None:

@@ -49,8 +49,8 @@ def read_manifest(folder: "Path | str") -> Dict[str, Any]:
 
 def write_manifest(folder: "Path | str", manifest: Dict[str, Any]) -> None:
     """Write ``<folder>/manifest.json`` atomically and durably (prep's temporary name in the same folder, synced,
-    then renamed: :func:`savo.atomic.durable_replace`)."""
-    from savo.atomic import durable_replace
+    then renamed: :func:`savo.util.atomic.durable_replace`)."""
+    from savo.util.atomic import durable_replace
     from savo.prep.shards import disk_full_error, is_disk_full, temp_path
 
     path = Path(folder) / MANIFEST

@@ -192,7 +192,7 @@ def _start_output(config: PrepConfig, record: Dict[str, Any], chash: str, tasks:
 
 def prep(config: PrepConfig, progress: bool = True) -> PrepSummary:
     """Turn the KITTI tree of ``config`` into shards under ``config.out``; see the module docstring."""
-    from savo.extras import import_extra
+    from savo.util.extras import import_extra
     from savo.prep.flow import load_backend
 
     start = time.perf_counter()

@@ -188,9 +188,9 @@ class ShardWriter:
         self._written, self._pending, self._flows_pending = end, [], 0
 
     def commit(self) -> Dict[str, Any]:
-        """Close, sync and rename to the final name (:func:`savo.atomic.durable_replace`), and return
+        """Close, sync and rename to the final name (:func:`savo.util.atomic.durable_replace`), and return
         ``{"path", "frames", "sha256", "bytes"}``."""
-        from savo.atomic import durable_replace
+        from savo.util.atomic import durable_replace
 
         self._flush()
         self.file.close()

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from savo import kitti
-from savo.atomic import atomic_write_text
+from savo.util.atomic import atomic_write_text
 from savo.errors import ConfigError, file_error
 from savo.synth import calib
 from savo.synth.drive import Drive, make_drive, render_frame, subframes_of

@@ -73,7 +73,7 @@ def run_description(config: TrainConfig, size: Sequence[int], prep: Dict[str, An
     cfg = config.to_dict()
     cfg["size"] = list(size)
     cfg["resume"] = False  # an action of one invocation, not part of the run's configuration
-    from savo.runtime import thread_record
+    from savo.util.runtime import thread_record
 
     runtime = {**thread_record(config.threads), "compile": bool(config.compile), "torch": torch.__version__}
     return {"savo_version": __version__, "config": cfg, "preset": dataclass_dict(get_preset(config.ablation)),

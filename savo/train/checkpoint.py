@@ -21,7 +21,7 @@ The trainer fills and reads these (``Trainer.state_dict`` / ``load_state_dict``)
 where it exists: savo.train.ema). A file of another
 ``format`` or ``version`` is refused with a CheckpointError. Files are written
 to a temporary name in the same folder, synced to disk and renamed
-(:func:`savo.atomic.durable_replace`), so a checkpoint under its final name is
+(:func:`savo.util.atomic.durable_replace`), so a checkpoint under its final name is
 always whole and the previous one stays until the new one is on disk.
 """
 
@@ -35,7 +35,7 @@ from typing import Any, Dict, Tuple
 import numpy as np
 import torch
 
-from savo.atomic import atomic_path
+from savo.util.atomic import atomic_path
 from savo.errors import CheckpointError, ConfigError, file_error
 from savo.train.builders import build_system
 

@@ -1,7 +1,7 @@
 """`savo train` behind the CLI: defaults, what to do with an existing run, then the trainer.
 
 Without --data the shards of ``cache/kitti`` are used, without --out the run goes
-to ``runs/<ablation>`` (:mod:`savo.defaults`). A run folder that already holds a
+to ``runs/<ablation>`` (:mod:`savo.util.defaults`). A run folder that already holds a
 run is handled like `savo prep` handles its output:
 
 - the same options as that run: it is continued (as with ``--resume``), so an
@@ -39,7 +39,7 @@ def run_train_command(*, data: Optional[Path] = None, ablation: Optional[str] = 
     run folder's config.json is the base, so ``savo train --out RUN --resume`` needs
     nothing else; options given again override it (e.g. more --steps).
     """
-    from savo.defaults import run_folder, train_data
+    from savo.util.defaults import run_folder, train_data
     from savo.train.config import TrainConfig, build_config, load_config_file, parse_overrides
     from savo.train.trainer import train
 
@@ -84,7 +84,7 @@ def run_train_command(*, data: Optional[Path] = None, ablation: Optional[str] = 
     config = build_config(cli=cli, config_file=config_file, overrides=overrides, base=base)
     if not resume and config.resume:
         config = config.replace(resume=False)
-    from savo.runtime import set_threads
+    from savo.util.runtime import set_threads
 
     set_threads(config.threads)  # before the first torch operation; None: all cores
     note = (f"savo train: {config.ablation} on {config.data}{why.get('data', '')} into "

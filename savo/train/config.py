@@ -267,7 +267,7 @@ class TrainConfig:
     amp: bool = True                    # mixed precision (CUDA only)
     skip_nonfinite: bool = False        # skip (and count) batches with a non-finite loss
     tensorboard: str = "auto"           # <out>/tb: auto (when tensorboard is installed) | on (required) | off
-    threads: Optional[int] = None       # torch CPU threads; None = as the machine says (savo.runtime.resolve_threads)
+    threads: Optional[int] = None       # torch CPU threads; None = as the machine says (savo.util.runtime.resolve_threads)
     compile: bool = False               # torch.compile the networks (docs/model.md "Cost")
     resume: bool = False
 
@@ -319,7 +319,7 @@ class TrainConfig:
                                                                         for v in self.size)),
              "null or [W, H] with sides of at least 16 px")
         if self.threads is not None:
-            from savo.runtime import check_threads
+            from savo.util.runtime import check_threads
 
             check_threads(self.threads)  # its sentence names --threads and the cores there are
         for key in ("amp", "skip_nonfinite", "resume", "compile"):

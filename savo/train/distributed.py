@@ -23,7 +23,7 @@ from typing import Dict, Iterable, Optional
 import torch
 import torch.distributed as dist
 
-from savo.runtime import resolve_device
+from savo.util.runtime import resolve_device
 
 
 @dataclass(frozen=True)

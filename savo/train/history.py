@@ -51,7 +51,7 @@ def changes(old: Any, new: Any, prefix: str = "") -> List[str]:
 def record_configuration(run_dir: Path, description: Dict[str, Any], step: int) -> List[Dict[str, Any]]:
     """Append ``description`` to the run's history when it differs from the last entry, then write the history and
     config.json (both durable); return the entries."""
-    from savo.atomic import atomic_write_text
+    from savo.util.atomic import atomic_write_text
 
     run_dir = Path(run_dir)
     entries = read_history(run_dir)

@@ -17,7 +17,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from savo.atomic import atomic_write_bytes
+from savo.util.atomic import atomic_write_bytes
 
 
 class MetricsLog:
@@ -65,7 +65,7 @@ def summary_writer_class(mode: str) -> Tuple[Optional[type], Optional[str]]:
     naming the extra that brings it; ``on``: the writer, or MissingExtraError
     (before training starts); ``off``: None and no note.
     """
-    from savo.extras import MissingExtraError, import_extra
+    from savo.util.extras import MissingExtraError, import_extra
 
     if mode == "off":
         return None, None

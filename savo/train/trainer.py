@@ -221,7 +221,7 @@ class Trainer:
 
     def _remove_leftovers(self) -> None:
         """Delete the temporary files of checkpoints and configurations whose writer was killed before its rename."""
-        from savo.atomic import leftovers
+        from savo.util.atomic import leftovers
 
         finals = [self.ckpt_dir / "last.pt", self.ckpt_dir / "best.pt", self.out / "config.json",
                   self.out / HISTORY]
@@ -581,12 +581,12 @@ class Trainer:
 def train(config: TrainConfig, progress: bool = True) -> TrainResult:
     """Train the preset of ``config`` on its shard set; see the module docstring for the outputs.
 
-    ``config.threads`` (when set) is applied first (:func:`savo.runtime.set_threads`); ``savo train``
+    ``config.threads`` (when set) is applied first (:func:`savo.util.runtime.set_threads`); ``savo train``
     sets all cores when it is not.
     """
     config.validate()
     if config.threads is not None:
-        from savo.runtime import set_threads
+        from savo.util.runtime import set_threads
 
         set_threads(config.threads)
     ctx = setup(config.device)

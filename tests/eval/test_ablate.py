@@ -77,7 +77,7 @@ def _markdown_row(md, section, table, label):
 
 
 def test_tables_are_mean_and_spread_of_the_runs(ablated):
-    from savo.tables import format_number
+    from savo.util.tables import format_number
     from savo.train.checkpoint import checkpoint_step
 
     md = (ablated / "tables.md").read_text()
@@ -270,7 +270,7 @@ def test_two_jobs_give_the_step_tables_of_one(world, ablated):
 
 
 def test_bold_only_where_the_intervals_are_disjoint():
-    from savo.tables import Row, markdown_table
+    from savo.util.tables import Row, markdown_table
 
     rows = [Row("a", "savo", {"abs_rel": 0.20, "a1": 0.50}, spread={"abs_rel": 0.01, "a1": 0.05}),
             Row("b", "savo", {"abs_rel": 0.25, "a1": 0.52}, spread={"abs_rel": 0.02, "a1": 0.01}),
@@ -292,7 +292,7 @@ def test_bold_only_where_the_intervals_are_disjoint():
 
 
 def test_markdown_best_marks_by_hand():
-    from savo.tables import Row, markdown_table
+    from savo.util.tables import Row, markdown_table
 
     rows = [Row("a", "savo", {"abs_rel": 0.3, "a1": 0.5}), Row("b", "savo", {"abs_rel": 0.2, "a1": 0.4}),
             Row("orb", "baseline", {"abs_rel": float("nan"), "a1": 0.45}),

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from savo.runtime import available_cores
+from savo.util.runtime import available_cores
 from savo.train.config import LossWeights, ModelConfig
 from savo.train.kinds import make_system
 

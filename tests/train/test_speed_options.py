@@ -10,7 +10,7 @@ import torch
 
 from savo.cli import main
 from savo.errors import ConfigError
-from savo.runtime import available_cores
+from savo.util.runtime import available_cores
 from savo.train import builders, run_train_command
 from savo.train.checkpoint import load_checkpoint, load_system
 from savo.train.config import build_config

@@ -2,7 +2,7 @@
 
 ::
 
-    savo prep    --data-root  the configured KITTI tree (raw, else odometry; see savo.settings)
+    savo prep    --data-root  the configured KITTI tree (raw, else odometry; see savo.util.settings)
                  --layout     detected from the tree
                  --out        cache/kitti (raw) or cache/kitti_odometry; a test split adds _test
     savo train   --data       cache/kitti (else cache/kitti_odometry, the other thing savo prep writes)
@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import List, Optional
 
 from savo.errors import ConfigError, DataError, file_error
-from savo.settings import KITTI_ENV, KittiNotConfigured, Setting, Settings
+from savo.util.settings import KITTI_ENV, KittiNotConfigured, Setting, Settings
 
 #: What `savo prep` writes by default, by layout (train split).
 PREP_OUT = {"raw": Path("cache") / "kitti", "odometry": Path("cache") / "kitti_odometry"}
