@@ -289,11 +289,15 @@ def _pm(stat: Optional[Dict[str, Any]], digits: int) -> str:
 
 
 def render_ablate(records: Sequence[Record]) -> List[str]:
-    """Per budget of savo ablate's ablation.json: the presets' depth and pose as mean ± spread over the seeds
-    (with each seed's steps and ORB's row), then the report's claims judged at that budget."""
+    """Per record (one savo ablate run), per budget of its ablation.json: the presets' depth and pose as
+    mean ± spread over the seeds (with each seed's steps and ORB's row), then the report's claims judged at
+    that budget."""
+    return [part for r in records for part in _ablate_tables(r)]
+
+
+def _ablate_tables(r: Record) -> List[str]:
     from savo.commands.claims import claims_table
 
-    r = records[0]
     seqs = r["test_sequences"]
     header = ["preset", "steps (per seed)", "Abs Rel", "Sq Rel", "RMSE", "δ<1.25"]
     for q in seqs:
@@ -416,7 +420,8 @@ BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = 
 }
 
 
-#: Pictures a benchmark writes beside its record, collected with it into docs/results/.
+#: Pictures a benchmark writes beside its record, collected with it into docs/results/ (``<stem>-N<suffix>``
+#: for the N-th of several records).
 PICTURES = {"ablate": "ablation.png"}
 
 
@@ -456,25 +461,27 @@ def collect(root: Path, paths: Sequence[Path], command: Optional[str]) -> List[P
     from savo.util.atomic import atomic_write_text
 
     records = [as_record(Path(p), command) for p in paths]
-    pictures = {r["bench"]: Path(p).parent / PICTURES[r["bench"]] for p, r in zip(paths, records)
-                if r["bench"] in PICTURES and (Path(p).parent / PICTURES[r["bench"]]).is_file()}
     folder = root / RESULTS
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     for bench in dict.fromkeys(r["bench"] for r in records):
         for old in list(folder.glob(f"{bench}.json")) + list(folder.glob(f"{bench}-*.json")):
             old.unlink()
-        mine = [r for r in records if r["bench"] == bench]
-        for i, r in enumerate(mine, 1):
-            path = folder / (f"{bench}.json" if len(mine) == 1 else f"{bench}-{i}.json")
+        mine = [(Path(p), r) for p, r in zip(paths, records) if r["bench"] == bench]
+        name = PICTURES.get(bench)
+        for old in (list(folder.glob(f"{Path(name).stem}*{Path(name).suffix}")) if name else []):
+            old.unlink()
+        for i, (source, r) in enumerate(mine, 1):
+            suffix = "" if len(mine) == 1 else f"-{i}"
+            path = folder / f"{bench}{suffix}.json"
             atomic_write_text(path, json.dumps(r, indent=1) + "\n")
             written.append(path)
-        if bench in pictures:  # the picture the command drew beside its record
-            from savo.util.atomic import atomic_write_bytes
+            if name and (source.parent / name).is_file():  # the picture the command drew beside its record
+                from savo.util.atomic import atomic_write_bytes
 
-            picture = folder / PICTURES[bench]
-            atomic_write_bytes(picture, pictures[bench].read_bytes())
-            written.append(picture)
+                picture = folder / f"{Path(name).stem}{suffix}{Path(name).suffix}"
+                atomic_write_bytes(picture, (source.parent / name).read_bytes())
+                written.append(picture)
     return written
 
 

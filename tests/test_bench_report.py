@@ -206,6 +206,32 @@ def test_savo_ablates_record_gives_a_table_per_budget_and_the_claims(bench_scrip
     assert report.main(["--root", str(project), "--check"]) == 0
 
 
+def test_two_ablations_collected_together_keep_their_own_tables_and_plots(bench_script, project, tmp_path):
+    """A 20-minute and a 60-minute savo ablate: both records' tables on the page, each plot under its own name;
+    collecting one again replaces both and their plots."""
+    report = bench_script("report")
+    paths = []
+    for minutes in (20.0, 60.0):
+        folder = tmp_path / f"ab{minutes:g}"
+        folder.mkdir()
+        record = dict(ablation_json(), minutes=minutes, command=f"savo ablate --minutes {minutes:g}")
+        (folder / "ablation.json").write_text(json.dumps(record))
+        (folder / "ablation.png").write_bytes(b"\x89PNG " + f"{minutes:g}".encode())
+        paths.append(folder / "ablation.json")
+    (project / "docs" / "ablation.md").write_text("# a\n\n<!-- results:ablate -->\n<!-- /results:ablate -->\n")
+    assert report.main(["--root", str(project), "--collect", *map(str, paths)]) == 0
+    results = project / "docs" / "results"
+    assert sorted(p.name for p in results.iterdir()) == ["ablate-1.json", "ablate-2.json", "ablation-1.png",
+                                                          "ablation-2.png"]
+    assert (results / "ablation-2.png").read_bytes() == b"\x89PNG 60"
+    page = dict(MARKER.findall((project / "docs" / "ablation.md").read_text()))["ablate"]
+    assert len(tables_of(page)) == 8
+    assert page.index("**20 minutes a run**") < page.index("**60 minutes a run**")
+    assert "`savo ablate --minutes 20`" in page and "`savo ablate --minutes 60`" in page
+    assert report.main(["--root", str(project), "--collect", str(paths[1])]) == 0
+    assert sorted(p.name for p in results.iterdir()) == ["ablate.json", "ablation.png"]
+
+
 def test_an_oracle_record_gives_each_arm_with_its_seeds(bench_script, project, tmp_path):
     report = bench_script("report")
     depth = {"abs_rel": 0.2, "a1": 0.7, "spearman": 0.9}
