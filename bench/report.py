@@ -330,6 +330,34 @@ def _ablate_tables(r: Record) -> List[str]:
     return out
 
 
+def render_demo_seeds(records: Sequence[Record]) -> List[str]:
+    """savo demo's methods on its held-out sequence, each figure as mean ± half the range (each seed's value),
+    then whether each ranked metric orders the methods alike on every seed."""
+    r = records[0]
+    names = {"zero_motion": "zero motion", "orb": "ORB (classical)"}
+    header = ["method", "5-frame ATE (m)", "ATE (m)", "t_err (%)", "Abs Rel", "δ<1.25"]
+    rows = []
+    for method, stats in r["summary"].items():
+        cells = [_seeds_cell(stats[k]["values"], d) if k in stats else "–"
+                 for k, d in (("snippet_ate_mean", 4), ("ate", 2), ("t_err", 1), ("abs_rel", 3), ("a1", 3))]
+        rows.append([names.get(method, f"`{method}`"), *cells])
+    plan = r["plan"]
+    steps = ", ".join(f"`{k}` {v}" for k, v in plan["steps"].items())
+    lines = []
+    for key, label, better in (("snippet_ate_mean", "5-frame ATE", "<"), ("abs_rel", "Abs Rel", "<"),
+                               ("a1", "δ<1.25", ">")):
+        ranking = r["rankings"][key]
+        orders = {s: f" {better} ".join(names.get(m, m) for m in o) for s, o in ranking["orders"].items()}
+        if ranking["stable"]:
+            lines.append(f"{label}: the same order on every seed ({next(iter(orders.values()))})")
+        else:
+            lines.append(f"{label}: the order changes ({'; '.join(f'seed {s}: {o}' for s, o in orders.items())})")
+    text = (f"Seeds {', '.join(map(str, r['seeds']))}, each a whole demo (its worlds, split and training) at the "
+            f"plan's fixed steps ({steps}; {size_text(plan['size'])}, width ×{plan['width_mult']}): mean ± half "
+            "the range (each seed's value).\n\n" + table(header, rows) + "\n\n" + ". ".join(lines) + ".")
+    return [text]
+
+
 def _share(value: float) -> str:
     """A relative change as a percentage (one decimal), or in scientific notation when under 0.1 %."""
     return f"{value:.1%}" if value >= 1e-3 else f"{value:.1e}"
@@ -404,7 +432,8 @@ def render_gpu(records: Sequence[Record]) -> List[str]:
 #: docs/results.md shows them in this order.
 BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = {
     "learn": ("Learning on a CPU budget (bench/learn.py)", render_learn, False),
-    "ablate": ("The seven presets at one budget (savo ablate)", render_ablate, False),
+    "demo_seeds": ("savo demo across seeds (bench/demo_seeds.py)", render_demo_seeds, False),
+    "ablate": ("The presets at one budget (savo ablate)", render_ablate, False),
     "oracle": ("What a motion context gives depth and pose (bench/oracle.py)", render_oracle, False),
     "context_effect": ("How much the motion context moves depth (bench/context_effect.py)", render_context_effect,
                        False),

@@ -499,12 +499,16 @@ def _command_line(ctx: click.Context) -> str:
 # --------------------------------------------------------------------------- demo
 @cli.command()
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("demo"), show_default=True)
-@click.option("--minutes", type=float, default=10.0, show_default=True, help="Total time budget.")
+@click.option("--minutes", type=float, default=10.0, show_default=True,
+              help="Time budget: picks the sizes and fixed steps (below 2 and 6 minutes, smaller ones) and caps "
+                   "the training.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the rendered worlds, the split and the training.")
 @click.option("--fresh", is_flag=True, help="Start over instead of reusing what --out holds.")
 @click.option("--threads", type=int, default=None,
               help="CPU threads of torch [default: OMP_NUM_THREADS, else SLURM_CPUS_PER_TASK, else all cores].")
-def demo(out, minutes, device, fresh, threads):
+def demo(out, minutes, device, seed, fresh, threads):
     """Render a synthetic KITTI, prep it, train, evaluate and report, on one machine.
 
     \b
@@ -514,7 +518,7 @@ def demo(out, minutes, device, fresh, threads):
     _settings()
     from savo.commands.demo import run_demo
 
-    click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh, threads=threads))
+    click.echo(run_demo(out=out, minutes=minutes, device=device, fresh=fresh, threads=threads, seed=seed))
 
 
 def describe_bug(exc: BaseException) -> str:

@@ -295,3 +295,40 @@ def test_a_context_effect_record_gives_each_checkpoint_in_percent(bench_script, 
     (header, _, got), = tables_of(body)
     assert got == ["`full`", "`full/seed1/at_minutes.pt`", "0.123", "50.0%", "25.0%", "50.0%", "25.0%"]
     assert "Frames 1–80 of `00`" in body
+
+
+def test_a_demo_seeds_record_gives_each_methods_spread_and_whether_the_order_holds(bench_script, project):
+    """bench/demo_seeds.py's summary of hand-made figures of two seeds, rendered: mean ± half the range with
+    each seed's value, and the order of the methods per metric (stable for 5-frame ATE, not for Abs Rel)."""
+    seeds_bench, report = bench_script("demo_seeds"), bench_script("report")
+
+    def figures(full_ate, sfm_ate, full_rel, sfm_rel):
+        pose = {"ate": 1.0, "t_err": 10.0, "r_err": 5.0}
+        depth = {"sq_rel": 1.0, "rmse": 5.0, "a1": 0.6}
+        return {"full": {**pose, "snippet_ate_mean": full_ate, **depth, "abs_rel": full_rel},
+                "sfmlearner": {**pose, "snippet_ate_mean": sfm_ate, **depth, "abs_rel": sfm_rel, "a1": 0.7},
+                "orb": {**pose, "snippet_ate_mean": 0.08}, "zero_motion": {**pose, "snippet_ate_mean": 0.77}}
+
+    per_seed = {0: figures(0.015, 0.046, 0.26, 0.23), 1: figures(0.019, 0.040, 0.22, 0.24)}
+    result = seeds_bench.summarise(per_seed)
+    assert result["rankings"]["snippet_ate_mean"] == {"stable": True, "orders": {
+        "0": ["full", "sfmlearner", "orb", "zero_motion"], "1": ["full", "sfmlearner", "orb", "zero_motion"]}}
+    assert result["rankings"]["abs_rel"]["stable"] is False
+    assert result["rankings"]["a1"] == {"stable": True, "orders": {"0": ["sfmlearner", "full"],
+                                                                   "1": ["sfmlearner", "full"]}}
+    plan = {"steps": {"full": 700, "sfmlearner": 1500}, "size": [208, 64], "width_mult": 0.25}
+    rec = record("demo_seeds", "python bench/demo_seeds.py --seeds 0,1 --out d", seeds=[0, 1], plan=plan,
+                 per_seed={"0": per_seed[0], "1": per_seed[1]}, **result)
+    (project / "docs" / "results").mkdir()
+    (project / "docs" / "results" / "demo_seeds.json").write_text(json.dumps(rec))
+    page = report.render_all(project)[project / "docs" / "results.md"]
+    text = page.split("## savo demo across seeds")[1]
+    header, _, full, sfm, orb, zero = tables_of(text)[0]
+    assert header == ["method", "5-frame ATE (m)", "ATE (m)", "t_err (%)", "Abs Rel", "δ<1.25"]
+    # (0.015 + 0.019) / 2 ± (0.019 − 0.015) / 2, then each seed's
+    assert full[:2] == ["`full`", "0.0170 ± 0.0020 (0.0150, 0.0190)"]
+    assert sfm[4] == "0.235 ± 0.005 (0.230, 0.240)" and orb[4] == "–" and zero[0] == "zero motion"
+    assert ("5-frame ATE: the same order on every seed (full < sfmlearner < ORB (classical) < zero motion)"
+            in text)
+    assert "Abs Rel: the order changes (seed 0: sfmlearner < full; seed 1: full < sfmlearner)" in text
+    assert "`full` 700, `sfmlearner` 1500; 208×64, width ×0.25" in text

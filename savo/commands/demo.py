@@ -26,7 +26,7 @@ from savo.util.tables import DEPTH_COLUMNS, POSE_COLUMNS, Row, markdown_table
 
 PRESETS = ("full", "sfmlearner")
 SFM_SNIPPET = 3  # SfMLearner's 3-frame snippet
-PLAN_VERSION = 5  # 3: the plan holds the learning rate; 4: 3-frame windows; 5: shard format 2 (pixel-centre K)
+PLAN_VERSION = 6  # 5: shard format 2 (pixel-centre K); 6: fixed steps per tier, the seed in the plan
 
 
 @dataclass(frozen=True)
@@ -53,28 +53,33 @@ class DemoPlan:
                 f"{self.test_frames} frames rendered at {self.render_size[0]}x{self.render_size[1]}; trained at "
                 f"{self.size[0]}x{self.size[1]}, width x{self.width_mult}, batch {self.batch_size}, windows of "
                 f"{self.seq_len} frames ({SFM_SNIPPET} for sfmlearner), lr {self.lr:g}, "
-                + ", ".join(f"{k} {v} steps" for k, v in self.steps.items()) + f", on {self.device}")
+                + ", ".join(f"{k} {v} steps" for k, v in self.steps.items())
+                + f", seed {self.seed}, on {self.device}, capped at {self.minutes:g} minutes")
 
 
 #: Learning rate of the demo's narrow networks: at the paper's 2e-4, networks of width 0.25 pass through a phase
 #: of inverted depth longer than a demo's budget, which 1e-3 shortens (docs/notes/regression-test.md).
 DEMO_LR = 1e-3
+#: Of the time --minutes leaves when a preset starts, the share its training may take (the rest: evaluation).
+TRAIN_SHARE = 0.95
 
 
 def _tier(minutes: float) -> dict:
-    """Dataset and model sizes for a time budget (the smallest for CI-sized budgets).
+    """Dataset and model sizes and the fixed training steps for a time budget (the smallest for CI-sized
+    budgets). The default tier's steps take about 225 s a preset on a 2-core CPU (the demo about nine
+    minutes in all); bench/demo_seeds.py measures how its ranking of the methods holds across seeds.
 
     Windows of 3 frames: in the same minutes the sequential model gets about 1.7× the steps of
     5-frame windows, and at 400 steps of 5 frames its depth was still a near-constant map.
     """
     if minutes < 2:
         return dict(train_drives=2, train_frames=24, test_frames=20, render_size=(128, 40), size=(64, 32),
-                    width_mult=0.125, batch_size=2, seq_len=3, lr=DEMO_LR)
+                    width_mult=0.125, batch_size=2, seq_len=3, lr=DEMO_LR, steps={"full": 12, "sfmlearner": 20})
     if minutes < 6:
         return dict(train_drives=3, train_frames=80, test_frames=60, render_size=(320, 96), size=(160, 48),
-                    width_mult=0.25, batch_size=4, seq_len=3, lr=DEMO_LR)
+                    width_mult=0.25, batch_size=4, seq_len=3, lr=DEMO_LR, steps={"full": 300, "sfmlearner": 700})
     return dict(train_drives=4, train_frames=120, test_frames=100, render_size=(416, 128), size=(208, 64),
-                width_mult=0.25, batch_size=4, seq_len=3, lr=DEMO_LR)
+                width_mult=0.25, batch_size=4, seq_len=3, lr=DEMO_LR, steps={"full": 700, "sfmlearner": 1500})
 
 
 def _window(seq_len: int, preset: str) -> int:
@@ -82,79 +87,29 @@ def _window(seq_len: int, preset: str) -> int:
     return SFM_SNIPPET if preset == "sfmlearner" else seq_len
 
 
-def _seconds_per_step(preset: str, tier: dict, device: str) -> float:
-    """Wall-clock seconds of one training step of ``preset`` at the tier's size: the generator's forward,
-    backward and Adam update and, for a GAN preset, the critic's step on the detached predictions, with
-    the optimisers the trainer builds."""
-    import torch
-
-    from savo.train.builders import adam, make_critic_optimizer
-    from savo.train.config import LossWeights, ModelConfig, TrainConfig
-    from savo.train.kinds import make_system
-    from savo.train.trainer import detached_output
-
-    W, H = tier["size"]
-    L = _window(tier["seq_len"], preset)
-    B = tier["batch_size"]
-    gen = torch.Generator().manual_seed(0)
-    system = make_system(preset, ModelConfig(width_mult=tier["width_mult"], size=(W, H), seq_len=L)).to(device)
-    opt = adam(system.generator_parameters(), lr=1e-4)  # as the trainer's
-    critic = system.discriminator
-    critic_opt = (make_critic_optimizer(TrainConfig(), system.preset.gan, list(critic.parameters()))
-                  if critic is not None else None)
-    K = torch.tensor([[0.58 * W, 0, W / 2], [0, 1.9 * H, H / 2], [0, 0, 1.0]])
-    batch = {"rgb": torch.rand(B, L, 3, H, W, generator=gen).to(device),
-             "flow": torch.zeros(B, L - 1, 2, H, W).to(device), "K": K.expand(B, 3, 3).contiguous().to(device)}
-    weights = LossWeights(intervals=tuple(i for i in (2, 4, 8) if i < L))
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        out = system.losses(batch, weights)
-        opt.zero_grad()
-        out.total.backward()
-        opt.step()
-        if critic_opt is not None:
-            critic_opt.zero_grad()
-            system.critic_loss(batch, detached_output(out), weights).backward()
-            critic_opt.step()
-            system.after_critic_step(weights)
-        times.append(time.perf_counter() - t0)
-    return float(min(times[1:]))
-
-
 def make_plan(minutes: float, device: str, seed: int = 0) -> DemoPlan:
-    """Fix sizes from the budget and steps from a timing of each preset (training gets ~80% of it).
-
-    Rendering, prep and evaluation take about a minute at the default tier; the rest
-    is split evenly between the two presets.
-    """
+    """The plan of a budget: the tier's sizes and fixed steps (the same on every machine; ``minutes`` then
+    only caps the training, see :func:`run_demo`)."""
     if not (minutes > 0 and math.isfinite(minutes)):
         raise ConfigError(f"--minutes {minutes} must be a positive number of minutes, e.g. 10.")
-    tier = _tier(minutes)
-    train_seconds = 0.8 * minutes * 60.0
-    steps = {}
-    for preset in PRESETS:
-        per_step = _seconds_per_step(preset, tier, device) * 1.1  # data loading, logging, validation
-        steps[preset] = max(2, int(train_seconds / len(PRESETS) / per_step))
-    return DemoPlan(minutes=float(minutes), device=device, steps=steps, seed=seed, **tier)
+    return DemoPlan(minutes=float(minutes), device=device, seed=seed, **_tier(minutes))
 
 
-def _load_or_make_plan(out: Path, minutes: float, device: str) -> DemoPlan:
+def _load_or_make_plan(out: Path, minutes: float, device: str, seed: int) -> DemoPlan:
     path = out / "plan.json"
     if path.is_file():
         saved = json.loads(path.read_text())
         if saved.get("version") != PLAN_VERSION:
             raise ConfigError(f"{out} holds a demo planned by another savo version (plan version "
                               f"{saved.get('version')!r}, this savo writes {PLAN_VERSION}); add --fresh to start over.")
-        if saved.get("minutes") == float(minutes) \
-                and saved.get("device") == device:
+        if (saved.get("minutes"), saved.get("device"), saved.get("seed")) == (float(minutes), device, seed):
             saved["render_size"] = tuple(saved["render_size"])
             saved["size"] = tuple(saved["size"])
             return DemoPlan(**saved)
-        raise ConfigError(f"{out} holds a demo made with another --minutes or --device "
-                          f"({saved.get('minutes')} min on {saved.get('device')}); add --fresh to start over "
-                          "or give the same options again.")
-    plan = make_plan(minutes, device)
+        raise ConfigError(f"{out} holds a demo made with another --minutes, --device or --seed "
+                          f"({saved.get('minutes')} min on {saved.get('device')}, seed {saved.get('seed')}); add "
+                          "--fresh to start over or give the same options again.")
+    plan = make_plan(minutes, device, seed)
     atomic_write_text(path, json.dumps(asdict(plan), indent=2) + "\n")
     return plan
 
@@ -184,12 +139,14 @@ def _prep(plan: DemoPlan, data_root: Path, cache: Path, log) -> None:
     log(str(prep(config)))
 
 
-def _train(plan: DemoPlan, preset: str, cache: Path, run: Path, log):
+def _train(plan: DemoPlan, preset: str, cache: Path, run: Path, max_seconds: float, log):
+    """Train ``preset`` to the plan's steps, or until ``max_seconds`` (the --minutes cap) have passed."""
     from savo.train.config import build_config
     from savo.train.trainer import train
 
     steps = plan.steps[preset]
-    cli = dict(data=str(cache), out=str(run), ablation=preset, steps=steps, batch_size=plan.batch_size,
+    cli = dict(data=str(cache), out=str(run), ablation=preset, steps=steps, max_seconds=max_seconds,
+               batch_size=plan.batch_size,
                seq_len=_window(plan.seq_len, preset), width_mult=plan.width_mult, lr=plan.lr,
                device=plan.device, seed=plan.seed, log_every=max(1, steps // 50), ckpt_every=max(1, steps // 4),
                val_every=max(1, steps // 4), val_batches=4, resume=(run / "config.json").is_file())
@@ -262,9 +219,12 @@ def _depth_table(results: Dict[str, dict]) -> str:
 
 
 def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "auto", fresh: bool = False,
-             progress: bool = True, threads: Optional[int] = None) -> str:
+             progress: bool = True, threads: Optional[int] = None, seed: int = 0) -> str:
     """Run synth → prep → train (full, sfmlearner) → eval under ``out`` and return the report (Markdown).
 
+    Each preset trains to the plan's fixed steps; ``minutes`` caps it: a preset may take
+    :data:`TRAIN_SHARE` of what the budget has left, shared among the presets still to train, and the
+    report says where a capped one stopped. ``seed``: the rendered worlds, the split and the training.
     ``threads``: torch's CPU threads (None: all cores; savo.util.runtime.set_threads).
     """
     from savo.util.runtime import set_threads
@@ -281,7 +241,7 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
             print(msg, flush=True)
 
     device = resolve_device(device).type
-    plan = _load_or_make_plan(out, minutes, device)
+    plan = _load_or_make_plan(out, minutes, device, seed)
     log(f"savo demo plan: {plan.describe()}")
 
     train_root, test_root, cache = out / "data" / "train_raw", out / "data" / "test_odometry", out / "cache"
@@ -294,17 +254,19 @@ def run_demo(out: "Path | str" = "demo", minutes: float = 10.0, device: str = "a
     _prep(plan, train_root, cache, log)
     timings["prep"] = time.perf_counter() - t0
 
-    runs = {}
-    for preset in PRESETS:
+    runs, reached = {}, {}
+    for i, preset in enumerate(PRESETS):
         t0 = time.perf_counter()
+        left = plan.minutes * 60.0 - (t0 - started)
         runs[preset] = out / "runs" / preset
-        _train(plan, preset, cache, runs[preset], log)
+        result = _train(plan, preset, cache, runs[preset], max(1e-3, TRAIN_SHARE * left / (len(PRESETS) - i)), log)
+        reached[preset] = int(result.steps)
         timings[f"train {preset}"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     scores = _evaluate(out, runs, test_root, device)
     timings["eval"] = time.perf_counter() - t0
-    report = _report(plan, timings, time.perf_counter() - started, scores)
+    report = _report(plan, timings, time.perf_counter() - started, scores, reached)
     atomic_write_text(out / "report.md", report)
     return report
 
@@ -322,11 +284,12 @@ class _Scores:
 
 def _evaluate(out: Path, runs: Dict[str, Path], test_root: Path, device: str) -> _Scores:
     """Score both models, ORB and zero motion on the held-out sequence (pose) and the models' depth; write
-    ``results/<method>/``, ``trajectories.png`` and ``depth_strip.png`` under ``out``."""
+    ``results/<method>/`` (``00.json``; ``depth.json`` for the models), ``trajectories.png`` and
+    ``depth_strip.png`` under ``out``."""
     from savo.eval.infer import predict_stream, score_depths_on_stream
     from savo.eval.pose import align_umeyama, apply_alignment
     from savo.eval.run import evaluate_sequence, find_sequence, ground_truth, orb_baseline, plot_trajectories, \
-        zero_motion
+        write_json, zero_motion
     from savo.kitti import read_poses
 
     stream = find_sequence(test_root, "00")
@@ -349,14 +312,20 @@ def _evaluate(out: Path, runs: Dict[str, Path], test_root: Path, device: str) ->
     plot_trajectories(out / "trajectories.png", gt, aligned, f"held-out sequence, {len(gt)} frames, sim3 alignment")
     depths = {preset: depth for preset, (_, depth) in model_runs.items()}
     depth_results = {preset: score_depths_on_stream(stream, depths[preset], depth_dir) for preset in PRESETS}
+    for preset, result in depth_results.items():
+        write_json(out / "results" / preset / "depth.json", result)
     _depth_strip(out / "depth_strip.png", stream, depths, depth_dir)
     return _Scores(len(gt), lengths, pose_results, depth_results)
 
 
-def _report(plan: DemoPlan, timings: Dict[str, float], total: float, scores: _Scores) -> str:
+def _report(plan: DemoPlan, timings: Dict[str, float], total: float, scores: _Scores,
+            reached: Dict[str, int]) -> str:
     """The demo's report.md: plan, stage times, the pose and depth tables and the pictures."""
+    capped = [f"{p} stopped at step {reached[p]} of {plan.steps[p]}" for p in PRESETS if reached[p] < plan.steps[p]]
+    cap_note = ([f"The {plan.minutes:g}-minute cap cut the plan short: {'; '.join(capped)}. Give a larger "
+                 "--minutes for the planned steps.", ""] if capped else [])
     lines = ["# savo demo report", "",
-             f"Plan: {plan.describe()}.", "",
+             f"Plan: {plan.describe()}.", "", *cap_note,
              "Stage times: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + f"; total {total:.0f} s "
              "(a re-run reuses what is there).", "",
              f"## Pose: held-out sequence ({scores.frames} frames, sim3 alignment; segments "
