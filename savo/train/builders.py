@@ -27,7 +27,7 @@ import torch
 
 from savo import __version__
 from savo.errors import ConfigError
-from savo.train.presets import get_preset
+from savo.train.presets import Preset, get_preset
 from savo.train.config import LossWeights, ModelConfig, TrainConfig, dataclass_dict, resolve_model_config
 from savo.train.system import SavoSystem
 from savo.train.kinds import make_system
@@ -51,12 +51,14 @@ def _dataclass_from(cls: type, values: Dict[str, Any], what: str, prefix: str) -
 
 
 # ---------------------------------------------------------------------- the description
-def make_model_config(config: TrainConfig, size: Sequence[int]) -> ModelConfig:
+def make_model_config(config: TrainConfig, size: Sequence[int], preset: "Preset | None" = None) -> ModelConfig:
     """The ModelConfig of a run: width_mult, size (W, H), seq_len, plus ``config.model``; the options left to
-    the preset's kind filled in (:func:`savo.train.config.resolve_model_config`), so config.json records them."""
+    the preset's kind (``preset``, else ``config.ablation``'s) filled in
+    (:func:`savo.train.config.resolve_model_config`), so config.json records them."""
     values: Dict[str, Any] = {"width_mult": config.width_mult, "size": tuple(size), "seq_len": config.seq_len}
     values.update(config.model)
-    return resolve_model_config(config.ablation, _dataclass_from(ModelConfig, values, "model option", "model."))
+    return resolve_model_config(preset or config.ablation,
+                                _dataclass_from(ModelConfig, values, "model option", "model."))
 
 
 def make_loss_weights(config: TrainConfig) -> LossWeights:
@@ -76,8 +78,9 @@ def run_description(config: TrainConfig, size: Sequence[int], prep: Dict[str, An
     from savo.util.runtime import thread_record
 
     runtime = {**thread_record(config.threads), "compile": bool(config.compile), "torch": torch.__version__}
-    return {"savo_version": __version__, "config": cfg, "preset": dataclass_dict(get_preset(config.ablation)),
-            "model_config": dataclass_dict(make_model_config(config, size)),
+    preset = get_preset(config.ablation)
+    return {"savo_version": __version__, "config": cfg, "preset": dataclass_dict(preset),
+            "model_config": dataclass_dict(make_model_config(config, size, preset)),
             "loss_weights": dataclass_dict(make_loss_weights(config)), "prep": dict(prep), "runtime": runtime}
 
 
@@ -105,8 +108,8 @@ def build_system(description: Dict[str, Any]) -> SavoSystem:
     A description written before a field of :data:`LEGACY_MODEL_FIELDS` (or, for a sequential preset,
     :data:`LEGACY_CONTEXT_FIELDS`) existed gets the value it was trained with (e.g. the flow encoder's
     BatchNorm), so its checkpoints still load."""
-    preset = description["preset"]["name"]
-    legacy = {**LEGACY_MODEL_FIELDS, **(LEGACY_CONTEXT_FIELDS if get_preset(preset).sequential else {})}
+    preset = get_preset(description["preset"]["name"])
+    legacy = {**LEGACY_MODEL_FIELDS, **(LEGACY_CONTEXT_FIELDS if preset.sequential else {})}
     values = {**legacy, **description["model_config"]}
     model_cfg = _dataclass_from(ModelConfig, values, "model option", "model.")
     return make_system(preset, model_cfg)

@@ -35,7 +35,7 @@ import os
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -73,9 +73,9 @@ class ShardInfo:
     first_window: int
 
 
-def available_splits(data_dir: Path) -> List[str]:
-    """The splits that the manifest of ``data_dir`` lists at least one shard for."""
-    return sorted({str(s.get("split")) for s in read_manifest(data_dir)["shards"]})
+def available_splits(data_dir: Path, manifest: Optional[Dict[str, Any]] = None) -> List[str]:
+    """The splits that the manifest of ``data_dir`` (``manifest``, when already read) lists a shard for."""
+    return sorted({str(s.get("split")) for s in (manifest or read_manifest(data_dir))["shards"]})
 
 
 class ShardWindows(Dataset):
@@ -88,11 +88,12 @@ class ShardWindows(Dataset):
         augment: an :class:`Augment`, or None for none (validation).
         size: (W, H) to serve, resizing the stored frames (K and flow follow); None = stored size.
         seed: seed of the augmentation draws.
+        manifest: ``data_dir``'s manifest, when the caller has read it (else read here).
     """
 
     def __init__(self, data_dir: Path, split: str = "train", seq_len: int = 9, *,
                  augment: Optional[Augment] = None, size: Optional[Tuple[int, int]] = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, manifest: Optional[Dict[str, Any]] = None) -> None:
         import h5py
 
         self.data_dir = Path(data_dir)
@@ -102,7 +103,7 @@ class ShardWindows(Dataset):
         self.seed = int(seed)
         if self.seq_len < 2:
             raise ShardError(f"seq_len must be at least 2 (got {seq_len}); pass --seq-len 3 or more.")
-        manifest = read_manifest(self.data_dir)
+        manifest = manifest or read_manifest(self.data_dir)
         entries = [s for s in manifest["shards"] if s.get("split") == split]
         if not entries:
             raise file_error(self.data_dir / "manifest.json", f"lists no shards of split {split!r}",

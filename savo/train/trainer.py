@@ -194,8 +194,7 @@ class Trainer:
         self.notes: Tuple[str, ...] = ()
         self._check_run_folder()
         self._open_data()
-        self.description = builders.run_description(config, self.size,
-                                                    prep_record(read_manifest(Path(config.data))))
+        self.description = builders.run_description(config, self.size, prep_record(self.manifest))
         self._build()
 
     # ------------------------------------------------------------------ set-up
@@ -229,16 +228,20 @@ class Trainer:
             path.unlink(missing_ok=True)
 
     def _open_data(self) -> None:
-        """The training windows (this rank's share) and validation windows; errors here come before training."""
+        """The shard set's manifest (read once: the windows and the run description come from it), the training
+        windows (this rank's share) and validation windows; errors here come before training."""
         config = self.config
+        data = Path(config.data)
+        self.manifest = read_manifest(data)
         augment = Augment(flip=config.flip, jitter=config.jitter, max_scale=config.max_scale)
-        self.train_set = ShardWindows(Path(config.data), config.train_split, config.seq_len, augment=augment,
-                                      size=config.size, seed=config.seed)
+        self.train_set = ShardWindows(data, config.train_split, config.seq_len, augment=augment,
+                                      size=config.size, seed=config.seed, manifest=self.manifest)
         self.size = self.train_set.size
         self.val_set: Optional[ShardWindows] = None
-        if config.val_split and config.val_split in available_splits(Path(config.data)):
+        if config.val_split and config.val_split in available_splits(data, self.manifest):
             try:
-                self.val_set = ShardWindows(Path(config.data), config.val_split, config.seq_len, size=self.size)
+                self.val_set = ShardWindows(data, config.val_split, config.seq_len, size=self.size,
+                                            manifest=self.manifest)
             except SavoError:  # validation drives shorter than seq_len: no validation
                 self.val_set = None
         self.sampler = WindowSampler(len(self.train_set), seed=config.seed, rank=self.ctx.rank,

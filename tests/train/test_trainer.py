@@ -214,6 +214,27 @@ def test_time_budget_stops_with_a_checkpoint(one_window, tmp_path):
     assert [r["step"] for r in _rows(tmp_path / "run")] == ["1"]
 
 
+def test_the_run_is_described_from_one_reading_of_the_manifest(one_window, tmp_path, monkeypatch):
+    """The shard set's manifest is read once per run: the windows, the splits and config.json's prep record
+    all come from that reading; the preset is the one config.json names."""
+    import savo.prep.manifest as manifest_module
+
+    calls = []
+    real = manifest_module.read_manifest
+
+    def counting(*args, **kwargs):
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    for module in ("savo.prep.manifest", "savo.train.data", "savo.train.trainer"):
+        monkeypatch.setattr(f"{module}.read_manifest", counting)
+    train(_config(one_window, tmp_path / "run", "flow-lstm", 1), progress=False)
+    assert len(calls) == 1
+    description = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert description["prep"] == manifest_module.prep_record(real(one_window))
+    assert description["preset"]["name"] == "flow-lstm" and description["model_config"]["context_inject"] == "film"
+
+
 TB_NOTE = ("No TensorBoard logs were written: writing them needs the tensorboard package, which is not installed; "
            "install it with pip install -e '.[tb]' in the savo folder.")
 
