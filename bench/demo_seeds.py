@@ -6,6 +6,9 @@ in ``OUT/seed<k>/``; the record holds every method's held-out pose and depth per
 turns it into the README's demo table. A seed's folder is reused as `savo demo` reuses it.
 
     python bench/demo_seeds.py --seeds 0,1 --out runs/demo_seeds [--minutes 10] [--threads N] [--json OUT.json]
+                               [--docs docs/demo]
+
+``--docs DIR`` also writes the first seed's report and pictures there (docs/demo/: what the README shows).
 """
 
 from __future__ import annotations
@@ -63,6 +66,24 @@ def summarise(per_seed: Dict[int, Dict[str, Dict[str, float]]]) -> dict:
     return {"summary": summary, "rankings": rankings}
 
 
+#: The pictures of a demo's report, as its report.md links them, and their names in a --docs folder.
+PICTURES = {"trajectories.png": "trajectories.png", "depth_strip.png": "depth_strip.png",
+            "runs/full/loss_curves.png": "loss_curves_full.png",
+            "runs/sfmlearner/loss_curves.png": "loss_curves_sfmlearner.png"}
+
+
+def write_docs(folder: Path, docs: Path) -> None:
+    """The demo ``folder``'s report.md and its pictures in ``docs``, the report's links renamed to match."""
+    import shutil
+
+    docs.mkdir(parents=True, exist_ok=True)
+    report = (folder / "report.md").read_text()
+    for source, name in PICTURES.items():
+        shutil.copyfile(folder / source, docs / name)
+        report = report.replace(f"]({source})", f"]({name})")
+    (docs / "report.md").write_text(report)
+
+
 def main(argv: Sequence[str] = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default="0,1", help="comma-separated seeds, each a whole demo")
@@ -70,6 +91,7 @@ def main(argv: Sequence[str] = None) -> None:
     ap.add_argument("--minutes", type=float, default=10.0, help="savo demo's --minutes (the plan and its cap)")
     ap.add_argument("--threads", type=int, default=None, help="torch's CPU threads (default: savo's)")
     ap.add_argument("--json", type=Path, default=None, help="also write the record here (bench/record.py)")
+    ap.add_argument("--docs", type=Path, default=None, help="write the first seed's report and pictures here")
     args = ap.parse_args(argv)
     from savo.commands.demo import run_demo
 
@@ -83,6 +105,8 @@ def main(argv: Sequence[str] = None) -> None:
         plans[seed] = json.loads((folder / "plan.json").read_text())
         print(f"seed {seed}: " + ", ".join(f"{m} 5-frame ATE {per_seed[seed][m]['snippet_ate_mean']:.4f}"
                                            for m in METHODS))
+    if args.docs:
+        write_docs(args.out / f"seed{seeds[0]}", args.docs)
     result = summarise(per_seed)
     for key, r in result["rankings"].items():
         print(f"{key}: " + ("the same order on every seed: " if r["stable"] else "the order changes: ")
