@@ -1,34 +1,14 @@
-"""`savo predict`: run a trained checkpoint on your own images.
+"""`savo predict`: run a trained checkpoint on your own images, a folder of frames or a video.
 
-Outputs under ``out`` (each file written to a temporary name and renamed when whole)::
+Writes under ``out`` (each file whole or not at all; docs/predict.md): ``depth/<stem>.png`` (KITTI's
+uint16 depth × 256 at the image's size) and ``.npy``, ``preview/<stem>.png``, and for ``--dir`` /
+``--video`` ``poses.txt`` (KITTI format, first = identity) and ``trajectory.png``; ``preview.mp4`` with
+``--preview-video``. Depth and trajectory are in the network's scale (monocular: one unknown factor).
 
-    depth/<stem>.png    depth × 256 as uint16, at the image's own size (KITTI's depth format; 0 = none)
-    depth/<stem>.npy    the same depth, float32 H×W
-    preview/<stem>.png  the image above its disparity, colourised (magma, clipped at the 95th percentile)
-    poses.txt           --dir, --video: T_w_c of every frame in KITTI format (12 numbers a row), first = identity
-    trajectory.png      --dir, --video: top view (x right, z forward) of that trajectory
-    preview.mp4         --preview-video: each frame beside its colourised disparity (OpenCV's VideoWriter)
-
-``--video FILE`` reads a video's frames (every ``fps_stride``-th, or the stride
-nearest ``target_fps``) as consecutive frames; their outputs are named by frame
-number (``depth/000042.png``) and, instead of a preview PNG each, ``preview.mp4``
-shows them when asked.
-
-Depth and trajectory are in the network's scale: a monocular model knows
-depth and motion only up to one unknown factor (``savo eval`` aligns it).
-
-Frames are prepared as for training (:mod:`savo.eval.infer`): read, resized with
-area interpolation to the size of the run's shards, then to its training size;
-no network takes the camera intrinsics, so images of another camera or size need
-no calibration (an aspect ratio other than the training one is stretched, and
-said so). ``--dir`` treats the folder's images, in natural name order, as
-consecutive frames: sequential presets compute optical flow between neighbours
-with the flow backend and parameters the checkpoint records, carry the LSTM
-state along, and the relative poses compose into the trajectory (a snippet
-model's step is the mean of its snippets' predictions of it). Single images
-(``IMAGES...``) are independent: they are run in batches of ``batch_size``, and a
-sequential preset sees each as the first frame of a sequence (no motion code,
-as the first frame of every training window).
+Frames are prepared as for training (:mod:`savo.eval.infer`): resized with area interpolation to the
+run's shard size, then its training size. ``--dir`` and ``--video`` are consecutive frames (flow as the
+checkpoint's prep computed it, the LSTM state carried); single images are independent, each the first
+frame of a sequence for a sequential preset.
 """
 
 from __future__ import annotations

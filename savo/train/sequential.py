@@ -1,34 +1,16 @@
 """The sequential model (every preset but ``sfmlearner``): flow code → LSTM → DispNet, pairwise PoseNet.
 
-Pairing of frames: a window of L frames and L−1 flows. Frame t's context is
-the LSTM state after the codes of flows 0..t−1 (flow t−1 goes from frame t−1
-to frame t); frame 0 gets the initial (zero) state. Without the LSTM
-(``flow-wgan``) frame t sees the code of flow t−1 itself, frame 0 a zero code.
-Every frame t ≥ 1 is a target, warped from its previous frame only (frame 0
-is no target, so in training DispNet runs on frames 1..L−1 unless the cycle
-term, which uses frame 0's disparity, is on; ``all_disps`` adds frame 0
-without gradients for pictures). With ``LossWeights.pair_warp = "both"``
-every frame t ≤ L−2 is also warped from frame t+1 through the inverse of
-``T_{t,t+1}`` (no mask; the photometric term is the mean of the two
-directions), so each pose is explained from both sides as SfMLearner's
-target is:
-``PoseNet(frame t−1, frame t, disp t) → T_{t−1,t}`` (= ``T_src_tgt``), with the
-explainability mask on frame t. Backward warping under forward motion keeps
-nearly every target pixel inside the source.
+Pairing (a window of L frames, L−1 flows; flow t−1 goes from frame t−1 to frame t): frame t's context is
+the LSTM state after the codes of flows 0..t−1, frame 0's the zero state (without the LSTM, ``flow-wgan``,
+the code of flow t−1 itself). Every frame t ≥ 1 is a target warped from frame t−1 through
+``PoseNet(frame t−1, frame t, disp t) → T_{t−1,t}`` (= ``T_src_tgt``), with the explainability mask on
+frame t (frame 0 is no target: DispNet runs on it only for the cycle term or pictures);
+``LossWeights.pair_warp = "both"`` also warps frame t from frame t+1. The trajectory term
+compares, for each interval k of ``LossWeights.intervals``, ``PoseNet(t−k, t, disp t)`` with the
+composition of the k steps (docs/model.md, docs/design-decisions.md).
 
-The trajectory-consistency term (presets with ``trajectory``) compares, for
-every interval k of ``LossWeights.intervals`` shorter than the window, the
-directly predicted ``PoseNet(t−k, t, disp t)`` with the composition of the k
-consecutive poses; by default the composed side is detached
-(``LossWeights.trajectory_detach``; docs/design-decisions.md), and translations
-are compared in units of the target's mean depth (``LossWeights.trajectory_units``).
-
-Streaming (:meth:`SequentialSystem.predict_step`) runs the same networks one
-frame at a time, the LSTM state carried in ``state["lstm"]``, so a stream gives
-what one batched pass over it gives. :meth:`SequentialSystem.predict_stream`
-gives the same in chunks of ``batch`` frames: the flow encoder, DispNet and
-PoseNet take a chunk's frames in one pass, the LSTM steps through the chunk's
-codes in order, its state carried from chunk to chunk.
+Streaming (:meth:`SequentialSystem.predict_step`, :meth:`SequentialSystem.predict_stream` in chunks)
+runs the same networks with the LSTM state carried along, so a stream gives what one batched pass gives.
 """
 
 from __future__ import annotations

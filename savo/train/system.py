@@ -1,35 +1,16 @@
-"""One interface for the two kinds of model, and the loss entry points (their configuration: savo.train.config).
+"""One interface for the two kinds of model (their configuration: savo.train.config).
 
-Every preset builds a :class:`SavoSystem`; ``savo.train.kinds.make_system(preset,
-model_cfg)`` returns the class of the preset's kind:
+Every preset builds a :class:`SavoSystem` of its kind (``savo.train.kinds.make_system``):
+:class:`~savo.train.sequential.SequentialSystem` (flow code → LSTM → DispNet, pairwise PoseNet; every
+preset but ``sfmlearner``) or :class:`~savo.train.snippet.SnippetSystem` (single-image DispNet,
+SfMLearner's snippet PoseExpNet). Callers use only the interface: ``losses`` (the loss of a batch,
+:mod:`savo.train.losses`), ``critic_loss``, ``generator_parameters``, ``after_critic_step`` (WGAN's
+clipping), and for inference ``init_state`` / ``predict_step`` (one frame), ``predict_stream``,
+``first_frame_disparity`` and ``history_frames``. ``losses`` never puts gradients into the critic;
+``critic_loss`` uses the detached predictions of the same :class:`StepOutput`.
 
-- :class:`~savo.train.sequential.SequentialSystem` (every preset but
-  ``sfmlearner``): flow encoder → code → (LSTM) → DispNet conditioned on the
-  code, pairwise PoseNet(frame t−1, frame t, disparity t) → ``T_{t−1,t}``;
-- :class:`~savo.train.snippet.SnippetSystem` (``sfmlearner``): single-image
-  DispNet and SfMLearner's snippet PoseExpNet around a centre target frame.
-
-Callers (trainer, inference, predict, demo, tests) use only the interface:
-``losses`` (the loss of a batch), ``critic_loss``,
-``generator_parameters``, ``after_critic_step``, and for inference
-``init_state`` / ``predict_step`` (one frame), ``predict_stream`` (a whole
-stream), ``first_frame_disparity`` (images without motion context) and
-``history_frames`` (how many earlier frames a frame's depth depends on).
-How each kind pairs frames is in its own module's docstring.
-
-Conventions (docs/conventions.md): images B×3×H×W in [0, 1]; ``T_src_tgt``
-maps target-camera points into the source camera, so a trajectory composes as
-``T_w_c[t] = T_w_c[t−1] @ T_{t−1,t}``; disparity = 1/depth (network scale).
-
-Losses: all scales s < ``ModelConfig.scales`` use the disparity and mask of
-scale s with images area-downsampled to that size and K scaled accordingly
-(:mod:`savo.train.losses`); appearance terms are averaged over scales,
-smoothness terms with weight 1/smooth_decay^s (2 by default). ``losses`` never puts
-gradients into the discriminator (its parameters are frozen while the
-generator term is built); ``critic_loss`` uses the detached predictions of the
-same :class:`StepOutput`. WGAN weight clipping is ``after_critic_step``, which
-the trainer calls after each critic optimiser step. See savo.train.losses for
-each term's conventions.
+Conventions (docs/conventions.md): images B×3×H×W in [0, 1]; ``T_src_tgt`` maps target-camera points
+into the source camera (``T_w_c[t] = T_w_c[t−1] @ T_{t−1,t}``); disparity = 1/depth (network scale).
 """
 
 from __future__ import annotations

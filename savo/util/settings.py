@@ -1,36 +1,14 @@
 """Where KITTI lives and the defaults of each command, said once: environment and ``savo.toml``.
 
-Sources, earlier ones win:
+Sources, earlier ones win: the command-line options; ``SAVO_KITTI_RAW`` and ``SAVO_KITTI_ODOMETRY``;
+``savo.toml`` in the working directory; ``$XDG_CONFIG_HOME/savo/config.toml`` (``SAVO_CONFIG=FILE``
+replaces the two files by one). A file holds a ``[kitti]`` table (``raw``, ``odometry``) and one table per
+command whose keys are its options without the dashes (docs/settings.md has the format). An unknown
+table or key, or a value of the wrong type, is a :class:`SettingsFileError` naming the file, the key and
+the fix; a command that needs a KITTI tree nobody named raises :class:`KittiNotConfigured`.
 
-1. the command-line options;
-2. the environment: ``SAVO_KITTI_RAW`` and ``SAVO_KITTI_ODOMETRY`` (the two KITTI trees);
-3. ``savo.toml`` in the working directory;
-4. ``$XDG_CONFIG_HOME/savo/config.toml`` (``~/.config/savo/config.toml`` when XDG_CONFIG_HOME is unset).
-
-``SAVO_CONFIG=FILE`` replaces 3 and 4 by that one file (``SAVO_CONFIG=/dev/null``: no file).
-A file holds a ``[kitti]`` table with ``raw`` and ``odometry`` (folders) and one
-table per command (``[prep]``, ``[train]``, ``[eval]``, ``[predict]``, ...) whose
-keys are that command's options without the leading dashes, with the values the
-option takes (``size = "416x128"``, ``steps = 20000``, ``flow = "farneback"``)::
-
-    [kitti]
-    raw = "~/kitti/raw"
-    odometry = "~/kitti/odometry"
-
-    [train]
-    steps = 20000
-    batch-size = 8
-
-``_`` may stand for ``-`` in keys. Relative paths are relative to the file's
-folder; ``~`` is expanded. Options that act rather than set (``--resume``,
-``--overwrite``, ``--verify``, ...) cannot be set in a file. An unknown table
-or key, or a value of the wrong type, is a :class:`SettingsFileError` naming the
-file, the key and the fix; a command that needs a KITTI tree nobody named
-raises :class:`KittiNotConfigured`. ``savo config`` prints :meth:`Settings.describe`.
-
-This module reads files and the environment only; the command-line layer hands
-it its click commands (:meth:`Settings.default_map`) to check option keys and
-values with the options' own types.
+This module reads files and the environment only; the command-line layer hands it its click commands
+(:meth:`Settings.default_map`) to check option keys and values with the options' own types.
 """
 
 from __future__ import annotations
