@@ -326,7 +326,12 @@ def _ablate_tables(r: Record) -> List[str]:
         out.append(f"**{label[budget]}**, seeds {', '.join(str(x) for x in r['seeds'])} (mean ± half the range):"
                    + "\n\n" + table(header, rows))
     for budget in budgets:
-        out.append(f"**The report's claims at {label[budget]}**\n\n" + claims_table(r["claims"][budget]))
+        judged = [c for c in r["claims"][budget] if c["verdict"] != "not run"]
+        left_out = len(r["claims"][budget]) - len(judged)
+        note = (f" ({left_out} comparison{'s' if left_out != 1 else ''} of presets not run left out)"
+                if left_out else "")
+        out.append(f"**The report's claims at {label[budget]}**{note}\n\n"
+                   + (claims_table(judged) if judged else "No claim compares presets of this run."))
     return out
 
 

@@ -215,6 +215,8 @@ def test_two_ablations_collected_together_keep_their_own_tables_and_plots(bench_
         folder = tmp_path / f"ab{minutes:g}"
         folder.mkdir()
         record = dict(ablation_json(), minutes=minutes, command=f"savo ablate --minutes {minutes:g}")
+        not_run = dict(record["claims"]["minutes"][0], claim="c", text="a GAN improves depth", verdict="not run")
+        record["claims"] = {**record["claims"], "minutes": [*record["claims"]["minutes"], not_run]}
         (folder / "ablation.json").write_text(json.dumps(record))
         (folder / "ablation.png").write_bytes(b"\x89PNG " + f"{minutes:g}".encode())
         paths.append(folder / "ablation.json")
@@ -228,6 +230,7 @@ def test_two_ablations_collected_together_keep_their_own_tables_and_plots(bench_
     assert len(tables_of(page)) == 8
     assert page.index("**20 minutes a run**") < page.index("**60 minutes a run**")
     assert "`savo ablate --minutes 20`" in page and "`savo ablate --minutes 60`" in page
+    assert page.count("(1 comparison of presets not run left out)") == 2 and "a GAN improves depth" not in page
     assert report.main(["--root", str(project), "--collect", str(paths[1])]) == 0
     assert sorted(p.name for p in results.iterdir()) == ["ablate.json", "ablation.png"]
 
