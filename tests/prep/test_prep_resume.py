@@ -96,4 +96,19 @@ def test_dask_backend_on_a_local_cluster_gives_the_same_shards(odometry_snippet,
         s = prep(PrepConfig(out=tmp_path / "dask", backend="dask", scheduler=cluster.scheduler_address, **cfg),
                  progress=False)
     assert s.shards == 4
-    assert _digests(tmp_path / "dask") == _digests(tmp_path / "loky")
+    assert _contents(tmp_path / "dask") == _contents(tmp_path / "loky")
+
+
+def _contents(out: Path) -> dict:
+    """Every shard's datasets (their bytes) and attributes, by shard: what a reader gets. Two threads of one
+    dask worker writing two HDF5 files at once can leave them laid out differently byte for byte (their file
+    digests then differ in about half the runs) with every dataset and attribute equal."""
+    import h5py
+
+    found = {}
+    for p in sorted((out / "shards").rglob("*.h5")):
+        with h5py.File(p, "r") as f:
+            found[p.relative_to(out).as_posix()] = (
+                {k: (f[k].dtype.str, f[k].shape, f[k][()].tobytes()) for k in f},
+                {k: str(v) for k, v in f.attrs.items()})
+    return found
