@@ -66,8 +66,8 @@ TRAIN_SHARE = 0.95
 
 def _tier(minutes: float) -> dict:
     """Dataset and model sizes and the fixed training steps for a time budget (the smallest for CI-sized
-    budgets). The default tier's steps take about 225 s a preset on a 2-core CPU (the demo about nine
-    minutes in all); bench/demo_seeds.py measures how its ranking of the methods holds across seeds.
+    budgets). The default tier's steps take about 230 s (``full``) and 275 s (``sfmlearner``) on a 2-core
+    CPU, the demo about nine minutes in all; bench/demo_seeds.py measures how its ranking holds across seeds.
 
     Windows of 3 frames: in the same minutes the sequential model gets about 1.7× the steps of
     5-frame windows, and at 400 steps of 5 frames its depth was still a near-constant map.
