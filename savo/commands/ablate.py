@@ -20,6 +20,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from savo.commands.claims import claims_table, judge_all
 from savo.errors import ConfigError, DataError, file_error
+from savo.train.progress import NO_STEP_LIMIT
 from savo.util.tables import DEPTH_COLUMNS as ALL_DEPTH_COLUMNS
 from savo.util.tables import Row, is_number, markdown_table, tables_csv
 
@@ -31,8 +32,6 @@ POSE_METRICS = (("snippet_ate", "5-frame ATE"), ("ate", "ATE (m)"), ("t_err", "t
 BUDGETS = ("minutes", "steps")
 #: The record's name, while a raised ``--minutes`` trains on, for the snapshot of the earlier wall-clock budget.
 EARLIER_MINUTES = "earlier_minutes"
-#: The step count a wall-clock phase is given: the clock stops it first.
-UNBOUNDED_STEPS = 10 ** 9
 #: TrainConfig fields savo ablate sets itself, with the option that sets each.
 OWN_FIELDS = {"steps": "--steps", "max_seconds": "--minutes", "epochs": "--steps", "seed": "--seeds",
               "threads": "--threads", "out": "--out", "ablation": "--presets", "resume": "(reruns resume)"}
@@ -250,7 +249,7 @@ def train_run(spec: RunSpec) -> Dict[str, Dict[str, Any]]:
             shutil.rmtree(spec.run_dir)
             _write_record(spec, {})
             resume = False
-        res = _train(spec, spec.steps or UNBOUNDED_STEPS, limit, resume)
+        res = _train(spec, spec.steps or NO_STEP_LIMIT, limit, resume)
         if spec.steps is not None and res.steps >= spec.steps:
             _snapshot(spec, snapshots, "steps", res, res.seconds, complete=not resume)
             if limit is not None and res.seconds >= limit:  # the N-th step passed the clock: the same snapshot
@@ -272,7 +271,7 @@ def train_run(spec: RunSpec) -> Dict[str, Dict[str, Any]]:
 
             with atomic_path(last) as tmp:
                 shutil.copyfile(spec.run_dir / "checkpoints" / start, tmp)
-        res = _train(spec, UNBOUNDED_STEPS, limit - base["seconds"], True)
+        res = _train(spec, NO_STEP_LIMIT, limit - base["seconds"], True)
         _snapshot(spec, snapshots, "minutes", res, base["seconds"] + res.seconds, complete=base["seconds_complete"])
         _write_record(spec, snapshots)
     for budget in spec.budgets:

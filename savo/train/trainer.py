@@ -53,6 +53,7 @@ from savo.train.distributed import (DistContext, all_true, average_gradients, br
 from savo.train.ema import WeightAverage
 from savo.train.history import HISTORY, record_configuration
 from savo.train.logs import MetricsLog, TensorBoardLog, plot_loss_curves, plot_samples, summary_writer_class
+from savo.train.progress import TrainingBar
 from savo.train.system import StepOutput
 
 
@@ -456,8 +457,6 @@ class Trainer:
     # ------------------------------------------------------------------ the loop
     def run(self) -> TrainResult:
         """Train from the current step to the last one; write logs, checkpoints and pictures (rank 0)."""
-        from tqdm import tqdm
-
         config, ctx = self.config, self.ctx
         if ctx.is_main:
             self._warn_about_losses()
@@ -480,8 +479,8 @@ class Trainer:
         self.best_path: Optional[Path] = self.ckpt_dir / "best.pt" if (self.ckpt_dir / "best.pt").exists() else None
         self.last_path: Optional[Path] = None
         self._t0 = time.perf_counter()
-        self._bar = tqdm(total=self.total_steps, initial=self.state.step, disable=not (self.progress and ctx.is_main),
-                         desc=f"train {self.system.preset.name}", unit="step", dynamic_ncols=True)
+        self._bar = TrainingBar(f"train {self.system.preset.name}", self.total_steps, self.state.step,
+                                config.max_seconds, enabled=self.progress and ctx.is_main)
         try:
             while self.state.step < self.total_steps:
                 epoch, done = divmod(self.state.step, self.steps_per_epoch)
@@ -534,7 +533,7 @@ class Trainer:
             self.log(row)
         if ctx.is_main and (step % config.ckpt_every == 0 or last):
             self.last_path = self.save("last.pt")
-        self._bar.update(1)
+        self._bar.update(step)
 
     def log(self, row: Dict[str, float]) -> None:
         """Write a metrics row of the current step to metrics.csv, TensorBoard and the progress bar (rank 0)."""
@@ -543,7 +542,7 @@ class Trainer:
         self.metrics.flush()
         self.tb.log(step, row)
         self.last_row.update({k: v for k, v in row.items() if not k.startswith("val_")})
-        self._bar.set_postfix({k: f"{v:.3g}" for k, v in row.items() if k in ("total", "critic", "val_total")})
+        self._bar.losses({k: v for k, v in row.items() if k in ("total", "critic", "val_total")})
 
     def _finish(self, seconds: float) -> TrainResult:
         """Close the logs, draw loss_curves.png and samples.png (rank 0), and say what the run produced."""
