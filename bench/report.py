@@ -424,6 +424,29 @@ def render_context_effect(records: Sequence[Record]) -> List[str]:
     return out
 
 
+def render_screen(records: Sequence[Record]) -> List[str]:
+    """Per bench/screen.py record: each variant's steps, depth and 5-frame ATE as mean ± half the range over the
+    seeds (each seed's value), with the ablate command of its first variant."""
+    out = []
+    for r in records:
+        seqs = r["test_sequences"]
+        header = ["variant", "preset", "steps (per seed)", "Abs Rel", "δ<1.25"] + [f"5-frame ATE {q} (m)" for q in seqs]
+        rows = []
+        for v in r["variants"]:
+            for preset in r["presets"]:
+                runs = [x for x in v["runs"] if x["preset"] == preset]
+                if not runs:
+                    continue
+                rows.append([v["name"], f"`{preset}`", ", ".join(str(x["steps"]) for x in runs),
+                             _seeds_cell([x["abs_rel"] for x in runs], 3), _seeds_cell([x["a1"] for x in runs], 3)]
+                            + [_seeds_cell([x["snippet_ate"][q] for x in runs], 4) for q in seqs])
+        budget = f"{r['minutes']:g} minutes a run" if r.get("minutes") else f"{r['steps']} steps a run"
+        out.append(f"**{budget}**, seeds {', '.join(str(x) for x in r['seeds'])}, drives {', '.join(seqs)}: mean "
+                   f"± half the range (each seed). The first variant's command: `{r['variants'][0]['command']}`; the "
+                   "others differ by the options their names give." + "\n\n" + table(header, rows))
+    return out
+
+
 def render_gpu(records: Sequence[Record]) -> List[str]:
     r = records[0]
     rows = [(f"`{x['preset']}`", x["batch"], "on" if x["amp"] else "off",
@@ -439,6 +462,7 @@ BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = 
     "learn": ("Learning on a CPU budget (bench/learn.py)", render_learn, False),
     "demo_seeds": ("savo demo across seeds (bench/demo_seeds.py)", render_demo_seeds, False),
     "ablate": ("The presets at one budget (savo ablate)", render_ablate, False),
+    "screen": ("Options of the sequential presets on validation drives (bench/screen.py)", render_screen, False),
     "oracle": ("What a motion context gives depth and pose (bench/oracle.py)", render_oracle, False),
     "context_effect": ("How much the motion context moves depth (bench/context_effect.py)", render_context_effect,
                        False),
