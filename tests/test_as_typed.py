@@ -18,9 +18,7 @@ bilinear resize back), and its trajectory is scored by `savo eval --poses`.
 
 from __future__ import annotations
 
-import io
 import json
-from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -56,25 +54,6 @@ device = "cpu"
 FRAMES_ODO = 8
 
 
-def savo(project: Path, *argv) -> "tuple[int, str, str]":
-    """``savo ARGV`` run in ``project`` as a user there runs it: (exit status, stdout, stderr)."""
-    from savo.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with pytest.MonkeyPatch.context() as mp:
-        mp.chdir(project)
-        mp.delenv("SAVO_CONFIG", raising=False)
-        mp.setenv("XDG_CONFIG_HOME", str(project / "no_user_config"))
-        mp.setenv("SAVO_KITTI_RAW", str(project / "kitti_raw"))
-        with redirect_stdout(out), redirect_stderr(err):
-            try:
-                main([str(a) for a in argv])
-                code = 0
-            except SystemExit as exc:
-                code = exc.code
-    return code, out.getvalue(), err.getvalue()
-
-
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
     import torch
@@ -93,18 +72,33 @@ def project(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def prepped(project):
-    return savo(project, "prep", "--flow", "farneback")
+def in_project(project, savo):
+    """``in_project(*argv) -> (exit status, stdout, stderr)``: ``savo ARGV`` run in ``project`` as a user there
+    runs it (no SAVO_CONFIG, no user config, SAVO_KITTI_RAW naming the raw tree)."""
+    def run(*argv):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.chdir(project)
+            mp.delenv("SAVO_CONFIG", raising=False)
+            mp.setenv("XDG_CONFIG_HOME", str(project / "no_user_config"))
+            mp.setenv("SAVO_KITTI_RAW", str(project / "kitti_raw"))
+            return savo(*argv)
+
+    return run
 
 
 @pytest.fixture(scope="module")
-def trained(project, prepped):
-    return savo(project, "train", "--ablation", "full")
+def prepped(in_project):
+    return in_project("prep", "--flow", "farneback")
 
 
 @pytest.fixture(scope="module")
-def evaluated(project, trained):
-    return savo(project, "eval", "--seq", "09")
+def trained(in_project, prepped):
+    return in_project("train", "--ablation", "full")
+
+
+@pytest.fixture(scope="module")
+def evaluated(in_project, trained):
+    return in_project("eval", "--seq", "09")
 
 
 # --------------------------------------------------------------------------- the three lines
@@ -142,8 +136,8 @@ def test_savo_eval_seq_09(project, evaluated):
     assert "checkpoint runs/full/checkpoints/best.pt (the most recent run in runs/)" in out
 
 
-def test_savo_eval_depth_scores_dense_depth_folders(project, trained):
-    code, out, err = savo(project, "eval", "--depth", "--seq", "09")
+def test_savo_eval_depth_scores_dense_depth_folders(in_project, project, trained):
+    code, out, err = in_project("eval", "--depth", "--seq", "09")
     assert code == 0, err
     result = json.loads((project / "results" / "full" / "depth_09.json").read_text())
     assert result["images"] == FRAMES_ODO and 0 < result["abs_rel"] < 10
@@ -178,12 +172,12 @@ def _kitti_depth(path: Path) -> np.ndarray:
     return raw.astype(np.float64) / 256.0
 
 
-def test_savo_predict_dir_on_real_kitti_writes_kitti_depth_and_poses(project, trained, odometry_snippet):
+def test_savo_predict_dir_on_real_kitti_writes_kitti_depth_and_poses(in_project, project, trained, odometry_snippet):
     from savo.kitti import read_poses
 
     checkpoint = project / "runs" / "full" / "checkpoints" / "best.pt"
     frames = odometry_snippet / "sequences" / "s1" / "image_0"
-    code, out, err = savo(project, "predict", "--checkpoint", checkpoint, "--dir", frames, "--out", "pred_s1")
+    code, out, err = in_project("predict", "--checkpoint", checkpoint, "--dir", frames, "--out", "pred_s1")
     assert code == 0, err
     assert out.count("resized") == 1  # images of another size than the model's: said once
     pred = project / "pred_s1"
@@ -201,21 +195,21 @@ def test_savo_predict_dir_on_real_kitti_writes_kitti_depth_and_poses(project, tr
     assert poses.shape == (21, 4, 4)
     np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)
     assert (pred / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    code, out, err = savo(project, "eval", "--data-root", odometry_snippet, "--seq", "s1", "--poses",
+    code, out, err = in_project("eval", "--data-root", odometry_snippet, "--seq", "s1", "--poses",
                           pred / "poses.txt", "--segment-lengths", "10,20,40", "--out", "res_s1")
     assert code == 0, err
     result = json.loads((project / "res_s1" / "s1.json").read_text())
     assert result["frames"] == 21 and np.isfinite(result["ate"])
 
 
-def test_savo_predict_images_in_batches(project, trained, odometry_snippet):
+def test_savo_predict_images_in_batches(in_project, project, trained, odometry_snippet):
     checkpoint = project / "runs" / "full" / "checkpoints" / "best.pt"
     images = [odometry_snippet / "sequences" / s / "image_0" / f"{n:06d}.png" for s, n in (("s1", 3), ("s2", 20),
                                                                                              ("s1", 17))]
-    code, out, err = savo(project, "predict", "--checkpoint", checkpoint, *images[:2], "--out", "pred_a",
+    code, out, err = in_project("predict", "--checkpoint", checkpoint, *images[:2], "--out", "pred_a",
                           "--batch-size", "2")
     assert code == 0, err
-    code, out, err = savo(project, "predict", "--checkpoint", checkpoint, images[2], "--out", "pred_b")
+    code, out, err = in_project("predict", "--checkpoint", checkpoint, images[2], "--out", "pred_b")
     assert code == 0, err
     assert out.count("resized") == 1 and "sequence model" in out
     for image, folder in zip(images, ("pred_a", "pred_a", "pred_b")):
@@ -224,10 +218,10 @@ def test_savo_predict_images_in_batches(project, trained, odometry_snippet):
     assert not (project / "pred_a" / "poses.txt").exists()  # single images: no trajectory
 
 
-def test_savo_predict_names_a_non_image(project, trained, odometry_snippet):
+def test_savo_predict_names_a_non_image(in_project, project, trained, odometry_snippet):
     (project / "notes.txt").write_text("not an image")
     image = odometry_snippet / "sequences" / "s1" / "image_0" / "000000.png"
-    code, out, err = savo(project, "predict", "--checkpoint", project / "runs" / "full" / "checkpoints" / "best.pt",
+    code, out, err = in_project("predict", "--checkpoint", project / "runs" / "full" / "checkpoints" / "best.pt",
                           image, "notes.txt", "--out", "pred_bad")
     assert code == 2
     assert err.strip().startswith("savo: error: notes.txt") and "\n" not in err.strip()

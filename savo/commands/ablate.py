@@ -189,11 +189,10 @@ def _open_record(spec: RunSpec) -> Dict[str, Any]:
     except (ValueError, KeyError, TypeError) as exc:
         raise file_error(path, f"is not a savo ablate record ({exc})", fix="remove that run folder to train it "
                          "again", cls=DataError) from exc
-    for name in sorted(set(saved) | set(spec.key)):
-        if saved.get(name) != spec.key.get(name) and not (name == "minutes" and _raised(saved, spec)):
-            raise file_error(spec.run_dir, f"was trained with {name} = {saved.get(name)!r}, not "
-                             f"{spec.key.get(name)!r}", fix="use another --out, or remove that folder to train "
-                             "it again", cls=ConfigError)
+    for name, was, now in _key_differences(saved, spec.key):
+        if not (name == "minutes" and _raised(saved, spec)):
+            raise file_error(spec.run_dir, f"was trained with {name} = {was!r}, not {now!r}",
+                             fix="use another --out, or remove that folder to train it again", cls=ConfigError)
     if saved.get("minutes") != spec.key.get("minutes"):
         if set(snapshots) != set(spec.budgets):
             raise file_error(spec.run_dir, f"has not finished its run of --minutes {saved['minutes']:g}",
@@ -201,6 +200,20 @@ def _open_record(spec: RunSpec) -> Dict[str, Any]:
                              cls=ConfigError)
         snapshots[EARLIER_MINUTES] = snapshots.pop("minutes")  # the wall-clock phase trains on from it
     return snapshots
+
+
+def _key_differences(saved: Dict[str, Any], key: Dict[str, Any]) -> List[Tuple[str, Any, Any]]:
+    """(name, saved value, this run's value) of every entry that differs; a dict entry (``model``, ``loss``) by
+    its own fields, named ``model.<field>``."""
+    out = []
+    for name in sorted(set(saved) | set(key)):
+        was, now = saved.get(name), key.get(name)
+        if isinstance(was, dict) and isinstance(now, dict):
+            out += [(f"{name}.{k}", was.get(k), now.get(k)) for k in sorted(set(was) | set(now))
+                    if was.get(k) != now.get(k)]
+        elif was != now:
+            out.append((name, was, now))
+    return out
 
 
 def _raised(saved: Dict[str, Any], spec: RunSpec) -> bool:
@@ -482,11 +495,17 @@ def _check_base(base, minutes: Optional[float]) -> None:
 def _run_spec(base, preset: str, seed: int, out: Path, steps, minutes, budgets, eval_options, jobs: int,
               threads: int, progress: bool) -> "RunSpec":
     """The RunSpec of one (preset, seed): its run folder, configuration and the key its reruns must match."""
-    from savo.train.config import dataclass_dict
+    from savo.train.builders import make_loss_weights, make_model_config
+    from savo.train.config import MIN_SIZE, dataclass_dict
 
     run_dir = out / preset / f"seed{seed}"
     config = base.replace(ablation=preset, seed=seed, out=str(run_dir), threads=threads, epochs=None)
     key = {k: v for k, v in dataclass_dict(config).items() if k not in OWN_FIELDS}
+    # the networks and the loss as this savo resolves them, defaults included, so a folder trained under other
+    # defaults is not reused (the image size is the key's own "size", the shards' when None)
+    model = dataclass_dict(make_model_config(config, (MIN_SIZE, MIN_SIZE)))
+    key["model"] = {k: v for k, v in model.items() if k != "size"}
+    key["loss"] = dataclass_dict(make_loss_weights(config))
     key.update({"preset": preset, "seed": seed, "steps": steps, "minutes": minutes})
     if minutes is not None:  # the wall clock depends on what shares the cores
         key.update({"jobs": jobs, "threads": threads})

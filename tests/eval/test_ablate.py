@@ -376,3 +376,21 @@ def test_unknown_preset_and_missing_sequence_fail_before_training(world, tmp_pat
     assert not (tmp_path / "y").exists()
     with pytest.raises(ConfigError, match="--test-root"):
         run_ablate_command(data=world / "cache", out=tmp_path / "z", steps=1)
+
+
+def test_a_folder_trained_under_other_defaults_is_refused(tmp_path):
+    """The key holds the networks and the loss as resolved, defaults included: a run folder whose record says
+    another default (as a savo of another default writes it) is not reused, although no option was typed."""
+    from savo.commands.ablate import _open_record, _run_spec, _write_record
+    from savo.train.config import TrainConfig
+
+    config = TrainConfig(data=str(tmp_path / "cache"), out=str(tmp_path / "unused"), seq_len=5)
+    spec = _run_spec(config, "flow-lstm", 0, tmp_path / "ab", 10, None, ("steps",), {}, 1, 1, False)
+    assert spec.key["model"]["context_inject"] == "film"  # the sequential kind's own default, filled in
+    spec.run_dir.mkdir(parents=True)
+    _write_record(spec, {})
+    assert _open_record(spec) == {}  # the same savo reuses it
+    older = dict(spec.key, loss=dict(spec.key["loss"], smooth=spec.key["loss"]["smooth"] * 10))
+    (spec.run_dir / "ablate_run.json").write_text(json.dumps({"key": older, "snapshots": {}}))
+    with pytest.raises(ConfigError, match=r"was trained with loss.smooth = 0.01, not 0.001"):
+        _open_record(spec)
