@@ -369,7 +369,9 @@ def _share(value: float) -> str:
 
 
 def _seeds_cell(values: Sequence[float], digits: int, signed: bool = False) -> str:
-    """``mean ± half the range (each value)`` of one figure over the seeds."""
+    """``mean ± half the range (each value)`` of one figure over the seeds; the value itself for one seed."""
+    if len(values) == 1:
+        return num(values[0], digits, signed)
     mean, half = sum(values) / len(values), (max(values) - min(values)) / 2
     return f"{num(mean, digits, signed)} ± {num(half, digits)} ({', '.join(num(v, digits, signed) for v in values)})"
 
@@ -441,9 +443,12 @@ def render_screen(records: Sequence[Record]) -> List[str]:
                              _seeds_cell([x["abs_rel"] for x in runs], 3), _seeds_cell([x["a1"] for x in runs], 3)]
                             + [_seeds_cell([x["snippet_ate"][q] for x in runs], 4) for q in seqs])
         budget = f"{r['minutes']:g} minutes a run" if r.get("minutes") else f"{r['steps']} steps a run"
-        out.append(f"**{budget}**, seeds {', '.join(str(x) for x in r['seeds'])}, drives {', '.join(seqs)}: mean "
-                   f"± half the range (each seed). The first variant's command: `{r['variants'][0]['command']}`; the "
-                   "others differ by the options their names give." + "\n\n" + table(header, rows))
+        seeds = r["seeds"]
+        spread = (f"seeds {', '.join(map(str, seeds))}: mean ± half the range (each seed)" if len(seeds) > 1
+                  else f"seed {seeds[0]}")
+        out.append(f"**{budget}**, drives {', '.join(seqs)}, {spread}. The first variant's command: "
+                   f"`{r['variants'][0]['command']}`; the others differ by the options their names give."
+                   + "\n\n" + table(header, rows))
     return out
 
 
