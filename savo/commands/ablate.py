@@ -189,6 +189,10 @@ def _open_record(spec: RunSpec) -> Dict[str, Any]:
     except (ValueError, KeyError, TypeError) as exc:
         raise file_error(path, f"is not a savo ablate record ({exc})", fix="remove that run folder to train it "
                          "again", cls=DataError) from exc
+    if any(not set(spec.key[n]) <= set(saved.get(n) or {}) for n in ("model", "loss")):
+        raise file_error(spec.run_dir, "was trained by an earlier savo, whose record does not hold the networks' and "
+                         "the loss's options as resolved (so its defaults cannot be compared)",
+                         fix="remove that folder to train it again, or use another --out", cls=ConfigError)
     for name, was, now in _key_differences(saved, spec.key):
         if not (name == "minutes" and _raised(saved, spec)):
             raise file_error(spec.run_dir, f"was trained with {name} = {was!r}, not {now!r}",

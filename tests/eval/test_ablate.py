@@ -394,3 +394,7 @@ def test_a_folder_trained_under_other_defaults_is_refused(tmp_path):
     (spec.run_dir / "ablate_run.json").write_text(json.dumps({"key": older, "snapshots": {}}))
     with pytest.raises(ConfigError, match=r"was trained with loss.smooth = 0.01, not 0.001"):
         _open_record(spec)
+    unresolved = dict(spec.key, model={}, loss={})  # the record of a savo that kept only the typed options
+    (spec.run_dir / "ablate_run.json").write_text(json.dumps({"key": unresolved, "snapshots": {}}))
+    with pytest.raises(ConfigError, match="trained by an earlier savo"):
+        _open_record(spec)
