@@ -29,7 +29,7 @@ class TrainingBar:
         self._losses: Dict[str, str] = {}
         self._shown = -float("inf")  # when the bar was last drawn (it redraws at most every REDRAW_S)
         self._bar = tqdm(total=100, initial=self.percent(first_step, 0.0), disable=not enabled, desc=desc,
-                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix}", dynamic_ncols=True)
+                         bar_format="{desc}: {percentage:3.0f}%|{bar}| {unit}", dynamic_ncols=True)
         self._show()
 
     def percent(self, step: int, elapsed: float) -> int:
@@ -65,7 +65,7 @@ class TrainingBar:
             return
         self._shown, elapsed = now, now - self.t0
         self._bar.n = self.percent(self.step, elapsed)
-        self._bar.set_postfix_str(self.describe(self.step, elapsed), refresh=False)
+        self._bar.unit = self.describe(self.step, elapsed)  # the text after the bar (tqdm's postfix adds ", ")
         self._bar.refresh()
 
     def close(self) -> None:
