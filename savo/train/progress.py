@@ -13,7 +13,7 @@ REDRAW_S = 0.2  # the bar redraws at most this often (steps of tiny models take 
 class TrainingBar:
     """A tqdm bar in per cent of the budget that binds first: ``max(step / steps, elapsed / max_seconds)``.
 
-    The postfix says where the run stands on both: ``step 1203/2000`` (or ``step 1203`` without a step
+    The text after the bar says where the run stands on both: ``step 1203/2000`` (or ``step 1203`` without a step
     budget), ``516/1200 s`` with a wall-clock budget, the step rate since the start, and the losses
     handed to :meth:`losses`. ``first_step`` is where this process started (a resumed run's step), so the
     rate counts this process's steps only, as the time budget counts its seconds.
@@ -40,7 +40,7 @@ class TrainingBar:
         return int(min(share, 1.0) * 100)
 
     def describe(self, step: int, elapsed: float) -> str:
-        """The postfix: steps, seconds of the time budget, the rate, the losses."""
+        """The text after the bar: steps, seconds of the time budget, the rate, the losses."""
         parts = [f"step {step}/{self.steps}" if self.steps < NO_STEP_LIMIT else f"step {step}"]
         if self.max_seconds is not None:
             parts.append(f"{elapsed:.0f}/{self.max_seconds:.0f} s")
@@ -55,7 +55,7 @@ class TrainingBar:
         self._show()
 
     def losses(self, values: Dict[str, float]) -> None:
-        """The loss values the postfix shows from now on."""
+        """The loss values the text after the bar shows from now on."""
         self._losses = {k: f"{v:.3g}" for k, v in values.items()}
         self._show()
 
