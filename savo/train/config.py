@@ -132,6 +132,8 @@ class LossWeights:
     gan_blur: float = 2.0               # σ (px) of a Gaussian low-pass on both views the discriminator sees; 0 = off
     pyramid_intrinsics: str = "centre"  # K of the loss's coarser scales: centre (c+0.5)s-0.5 | plain c*s (SfMLearner)
     pair_warp: str = "previous"         # sequential presets: a target is warped from previous | both neighbours
+    pair_span: int = 1                  # sequential presets: also from the frames up to this many steps away
+                                        # (through the composed poses; 1 = the adjacent frames only)
     scale_warp: str = "pyramid"         # coarse scales warp: pyramid (at their own size, SfMLearner) | upsample
                                         # (their disparity and mask upsampled to the input size, monodepth2)
 
@@ -158,6 +160,9 @@ class LossWeights:
             raise ConfigError(f"ssim_alpha must be in [0, 1], got {self.ssim_alpha}.")
         if any(k < 2 for k in self.intervals):
             raise ConfigError(f"trajectory intervals must be at least 2, got {self.intervals}.")
+        if self.pair_span < 1:
+            raise ConfigError(f"pair_span counts frames between a target and its farthest source, at least 1, "
+                              f"got {self.pair_span}.")
         if self.ssim_window < 1 or self.ssim_window % 2 == 0:
             raise ConfigError(f"ssim_window must be a positive odd number, got {self.ssim_window}.")
 

@@ -5,7 +5,8 @@ the LSTM state after the codes of flows 0..t−1, frame 0's the zero state (with
 the code of flow t−1 itself). Every frame t ≥ 1 is a target warped from frame t−1 through
 ``PoseNet(frame t−1, frame t, disp t) → T_{t−1,t}`` (= ``T_src_tgt``), with the explainability mask on
 frame t (frame 0 is no target: DispNet runs on it only for the cycle term or pictures);
-``LossWeights.pair_warp = "both"`` also warps frame t from frame t+1. The trajectory term
+``LossWeights.pair_warp = "both"`` also warps frame t from frame t+1, ``LossWeights.pair_span = k`` also
+from frames up to k steps away through the composed poses. The trajectory term
 compares, for each interval k of ``LossWeights.intervals``, ``PoseNet(t−k, t, disp t)`` with the
 composition of the k steps (docs/model.md, docs/design-decisions.md).
 
@@ -15,7 +16,7 @@ runs the same networks with the LSTM state carried along, so a stream gives what
 
 from __future__ import annotations
 
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import torch
 
@@ -118,13 +119,11 @@ class SequentialSystem(SavoSystem):
         T = pose_vec_to_mat(pose)  # (B·(L−1))×4×4
         K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
         photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
-        if both:  # frame t also from frame t+1, through the same pose inverted (no mask: it is frame t+1's)
-            disp_prev = [d[:, :-1].flatten(0, 1) for d in disps_bl]
-            photo_back, _, _ = appearance_over_scales(prev, cur, disp_prev, invert_se3(T), K_rep, None, weights, ns)
-            photo = 0.5 * (photo + photo_back)
+        T_bl = T.reshape(b, n - 1, 4, 4)
+        if both or weights.pair_span > 1:
+            photo = self._wider_warps(rgb, K, disps_bl, first, T_bl, photo, weights)
         terms = {"photometric": photo, "mask_reg": reg,
                  "smooth": smoothness_over_scales(disps, rgb[:, first:].flatten(0, 1), ns, weights)}
-        T_bl = T.reshape(b, n - 1, 4, 4)
         if self.preset.trajectory:
             terms["trajectory"] = self._trajectory(rgb, disps_bl[0], first, T_bl, weights, ctx)
         if weights.cycle > 0:
@@ -140,6 +139,34 @@ class SequentialSystem(SavoSystem):
                  "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:], "target_frames": list(range(1, n))}
         preds.update({k: v.reshape(b, n - 1, *v.shape[1:]) for k, v in scale0.items()})
         return terms, preds
+
+    def _wider_warps(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int,
+                     T_cons: torch.Tensor, photo_adjacent: torch.Tensor, weights: LossWeights) -> torch.Tensor:
+        """The photometric term over every (target, source) pair of the window that ``loss.pair_warp`` and
+        ``loss.pair_span`` name, a mean over the pairs as SfMLearner's over its sources.
+
+        ``photo_adjacent`` is the term of the masked pairs (frame t from frame t−1). A span k > 1 warps frame t
+        from frame t−k through the composed pose T_{t−k,t} (:func:`~savo.train.losses.compose_chain` of
+        ``T_cons`` B×(L−1)×4×4); ``pair_warp=both`` also warps frame t−k from frame t through its inverse.
+        These pairs have no explainability mask (PoseNet predicts one per adjacent pair). ``disps_bl``: the
+        per-scale disparities of frames ``first``..L−1, B×(L−first)×1×h×w."""
+        b, n = rgb.shape[:2]
+        parts, counts = [photo_adjacent], [n - 1]
+        for k in range(1, min(weights.pair_span, n - 1) + 1):
+            T_k = T_cons if k == 1 else L.compose_chain(T_cons, torch.arange(0, n - k, device=rgb.device), k)
+            T_k = T_k.flatten(0, 1)
+            src, tgt = rgb[:, :n - k].flatten(0, 1), rgb[:, k:].flatten(0, 1)
+            K_k = K[:, None].expand(b, n - k, 3, 3).flatten(0, 1)
+            if k > 1:  # frame t from frame t−k
+                disp_tgt = [d[:, k - first:].flatten(0, 1) for d in disps_bl]
+                parts.append(appearance_over_scales(tgt, src, disp_tgt, T_k, K_k, None, weights, self.cfg.scales)[0])
+                counts.append(n - k)
+            if weights.pair_warp == "both":  # frame t−k from frame t (first is 0 then)
+                disp_src = [d[:, :n - k].flatten(0, 1) for d in disps_bl]
+                parts.append(appearance_over_scales(src, tgt, disp_src, invert_se3(T_k), K_k, None, weights,
+                                                    self.cfg.scales)[0])
+                counts.append(n - k)
+        return sum(p * c for p, c in zip(parts, counts)) / sum(counts)
 
     def _trajectory(self, rgb: torch.Tensor, disp: torch.Tensor, first: int, T_cons: torch.Tensor,
                     weights: LossWeights, ctx: torch.Tensor) -> torch.Tensor:

@@ -19,7 +19,7 @@ import torch.nn as nn
 from savo.geometry import mat_to_pose_vec
 from savo.synth.drive import make_drive, render_frame
 from savo.synth.render import render_view
-from savo.train.losses import photometric_map
+from savo.train.losses import appearance_over_scales, photometric_map
 from savo.train.config import LossWeights, ModelConfig
 from savo.train.kinds import make_system
 
@@ -118,3 +118,74 @@ def test_warping_from_both_neighbours_inverts_the_pose_for_the_backward_warp(pai
     assert both < 1.3 * forward, (both, forward)
     for wrong in (true @ _yaw(1.0), np.linalg.inv(true)):
         assert _loss(pair, "flow-lstm", wrong, LossWeights(pair_warp="both"))[0] > 2.0 * both
+
+
+class PosePerPair(nn.Module):
+    """Stands in for the sequential PoseNet: one given pose vector per (frame t−1, frame t) pair, no mask."""
+
+    def __init__(self, vecs: torch.Tensor) -> None:
+        super().__init__()
+        self.vecs = vecs
+
+    def forward(self, *inputs, with_mask: bool = True, context=None):
+        return self.vecs, None
+
+
+@pytest.fixture(scope="module")
+def window():
+    """Frames FRAME−2, FRAME−1, FRAME of the same drive with their true depths and camera poses."""
+    drive = make_drive(0, 0, FRAME + 1, SIZE)
+    T_w = drive.poses(2)
+    frames = [render_frame(drive, t, T_w[t], 2) for t in (FRAME - 2, FRAME - 1, FRAME)]
+    return {"rgb": torch.stack([_image(rgb) for rgb, _, _ in frames])[None],
+            "disp": torch.stack([_disparity(depth) for _, depth, _ in frames]),
+            "K": torch.from_numpy(drive.K).float()[None], "T_w": T_w[FRAME - 2:FRAME + 1]}
+
+
+def _window_photometric(window, steps, weights: LossWeights) -> float:
+    """The photometric term of flow-lstm over the 3-frame window, true depths, the given T_{t−1,t} (2 of them)."""
+    system = make_system("flow-lstm", ModelConfig(width_mult=0.25, size=SIZE, seq_len=3, scales=1,
+                                                 explainability=False, pose_scale="free"))
+    system.disp_net = TrueDisparity(window["disp"])
+    system.pose_net = PosePerPair(mat_to_pose_vec(torch.from_numpy(np.stack(steps)).float()))
+    batch = {"rgb": window["rgb"], "flow": torch.zeros(1, 2, 2, SIZE[1], SIZE[0]), "K": window["K"]}
+    with torch.no_grad():
+        return float(system.losses(batch, weights).terms["photometric"])
+
+
+def _two_step_error(window, steps, pair_warp: str) -> float:
+    """The photometric error of the two-step pairs alone: pair_span=2 averages them with the adjacent pairs,
+    which are counted twice as often (two adjacent pairs to one two-step pair, in each direction warped)."""
+    adjacent = _window_photometric(window, steps, LossWeights(pair_warp=pair_warp))
+    spanned = _window_photometric(window, steps, LossWeights(pair_warp=pair_warp, pair_span=2))
+    return 3 * spanned - 2 * adjacent, adjacent
+
+
+@pytest.mark.parametrize("pair_warp", ["previous", "both"])
+def test_a_span_of_two_warps_across_two_steps_through_the_composed_pose(window, pair_warp):
+    # pair_span=2 adds frame 2 warped from frame 0 (with both, frame 0 from frame 2 too) through
+    # T_{0,2} = T_{0,1}·T_{1,2}, with the target's true depth: the truth explains the two-step baseline as
+    # well as the one-step one, and an error in the steps (a 1° yaw each, or steps inverted) shows in it
+    T_w = window["T_w"]
+    true = [np.linalg.inv(T_w[t - 1]) @ T_w[t] for t in (1, 2)]
+    assert true[0][2, 3] > 0.4 and true[1][2, 3] > 0.4  # two steps of forward driving: a baseline near 1 m
+    two_step, adjacent = _two_step_error(window, true, pair_warp)
+    assert two_step < 1.5 * adjacent, (two_step, adjacent)
+    for wrong in ([T @ _yaw(1.0) for T in true], [np.linalg.inv(T) for T in true]):
+        assert _two_step_error(window, wrong, pair_warp)[0] > 2.0 * two_step
+
+
+@pytest.mark.parametrize("pair_warp", ["previous", "both"])
+def test_the_two_step_pairs_are_frame_2_from_frame_0_with_frame_2s_depth(window, pair_warp):
+    # the same error assembled by hand: target frame 2, source frame 0, frame 2's depth and
+    # T_{0,2} = inv(T_w0)·T_w2 taken from the camera poses directly (and with both the reverse pair)
+    T_w = window["T_w"]
+    true = [np.linalg.inv(T_w[t - 1]) @ T_w[t] for t in (1, 2)]
+    T_02 = torch.from_numpy(np.linalg.inv(T_w[0]) @ T_w[2]).float()[None]
+    rgb, disp, K = window["rgb"][0], window["disp"], window["K"]
+    weights = LossWeights(pair_warp=pair_warp)
+    expected = appearance_over_scales(rgb[2:3], rgb[0:1], [disp[2:3]], T_02, K, None, weights, 1)[0]
+    if pair_warp == "both":
+        back = appearance_over_scales(rgb[0:1], rgb[2:3], [disp[0:1]], torch.linalg.inv(T_02), K, None, weights, 1)[0]
+        expected = 0.5 * (expected + back)
+    assert _two_step_error(window, true, pair_warp)[0] == pytest.approx(float(expected), rel=2e-3)
