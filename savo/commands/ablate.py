@@ -189,11 +189,11 @@ def _open_record(spec: RunSpec) -> Dict[str, Any]:
     except (ValueError, KeyError, TypeError) as exc:
         raise file_error(path, f"is not a savo ablate record ({exc})", fix="remove that run folder to train it "
                          "again", cls=DataError) from exc
-    if any(not set(spec.key[n]) <= set(saved.get(n) or {}) for n in ("model", "loss")):
+    if any(not RESOLVED_SINCE[n] <= set(saved.get(n) or {}) for n in RESOLVED_SINCE):
         raise file_error(spec.run_dir, "was trained by an earlier savo, whose record does not hold the networks' and "
                          "the loss's options as resolved (so its defaults cannot be compared)",
                          fix="remove that folder to train it again, or use another --out", cls=ConfigError)
-    for name, was, now in _key_differences(saved, spec.key):
+    for name, was, now in _key_differences(_with_later_options(saved, spec.key), spec.key):
         if not (name == "minutes" and _raised(saved, spec)):
             raise file_error(spec.run_dir, f"was trained with {name} = {was!r}, not {now!r}",
                              fix="use another --out, or remove that folder to train it again", cls=ConfigError)
@@ -204,6 +204,28 @@ def _open_record(spec: RunSpec) -> Dict[str, Any]:
                              cls=ConfigError)
         snapshots[EARLIER_MINUTES] = snapshots.pop("minutes")  # the wall-clock phase trains on from it
     return snapshots
+
+
+#: Fields that every record of resolved options holds (a record of an earlier savo, which kept only the typed
+#: options, lacks them): the networks' and the loss's options that existed when the records began to hold them.
+RESOLVED_SINCE = {"model": {"width_mult", "scales", "lstm_hidden", "input_norm"},
+                  "loss": {"appearance", "smooth", "ssim_alpha", "mask_reg"}}
+
+
+def _with_later_options(saved: Dict[str, Any], key: Dict[str, Any]) -> Dict[str, Any]:
+    """``saved`` with the networks' and the loss's options of ``key`` that were added since it was written, at
+    their defaults: a new option's default is the behaviour savo had before it (so a run of an earlier savo is
+    the run of today's default), and a run asked for with another value differs from it by that field."""
+    from dataclasses import fields
+
+    from savo.train.config import LossWeights, ModelConfig
+
+    filled = dict(saved)
+    for name, cls in (("model", ModelConfig), ("loss", LossWeights)):
+        defaults = {f.name: list(f.default) if isinstance(f.default, tuple) else f.default for f in fields(cls)}
+        later = {k: defaults[k] for k in key[name] if k not in saved[name] and k in defaults}
+        filled[name] = {**saved[name], **later}
+    return filled
 
 
 def _key_differences(saved: Dict[str, Any], key: Dict[str, Any]) -> List[Tuple[str, Any, Any]]:

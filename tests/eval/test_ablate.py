@@ -398,3 +398,23 @@ def test_a_folder_trained_under_other_defaults_is_refused(tmp_path):
     (spec.run_dir / "ablate_run.json").write_text(json.dumps({"key": unresolved, "snapshots": {}}))
     with pytest.raises(ConfigError, match="trained by an earlier savo"):
         _open_record(spec)
+
+
+def test_a_folder_from_before_an_option_existed_was_trained_with_its_default(tmp_path):
+    """An option added since a record was written is taken at its default (the behaviour savo had before it):
+    the folder is reused for a run of that default and refused, naming the option, for another value."""
+    from savo.commands.ablate import _open_record, _run_spec
+    from savo.train.config import TrainConfig
+
+    def spec_of(**loss):
+        config = TrainConfig(data=str(tmp_path / "cache"), out=str(tmp_path / "unused"), seq_len=5, loss=loss)
+        return _run_spec(config, "flow-lstm", 0, tmp_path / "ab", 10, None, ("steps",), {}, 1, 1, False)
+
+    spec = spec_of()
+    assert spec.key["loss"]["pair_span"] == 1
+    spec.run_dir.mkdir(parents=True)
+    before = dict(spec.key, loss={k: v for k, v in spec.key["loss"].items() if k != "pair_span"})
+    (spec.run_dir / "ablate_run.json").write_text(json.dumps({"key": before, "snapshots": {}}))
+    assert _open_record(spec) == {}
+    with pytest.raises(ConfigError, match=r"was trained with loss.pair_span = 1, not 2"):
+        _open_record(spec_of(pair_span=2))
