@@ -151,8 +151,9 @@ class SequentialSystem(SavoSystem):
         These pairs have no explainability mask (PoseNet predicts one per adjacent pair). ``disps_bl``: the
         per-scale disparities of frames ``first``..L−1, B×(L−first)×1×h×w."""
         b, n = rgb.shape[:2]
+        both = weights.pair_warp == "both"
         parts, counts = [photo_adjacent], [n - 1]
-        for k in range(1, min(weights.pair_span, n - 1) + 1):
+        for k in range(1 if both else 2, min(weights.pair_span, n - 1) + 1):
             T_k = T_cons if k == 1 else L.compose_chain(T_cons, torch.arange(0, n - k, device=rgb.device), k)
             T_k = T_k.flatten(0, 1)
             src, tgt = rgb[:, :n - k].flatten(0, 1), rgb[:, k:].flatten(0, 1)
@@ -161,7 +162,7 @@ class SequentialSystem(SavoSystem):
                 disp_tgt = [d[:, k - first:].flatten(0, 1) for d in disps_bl]
                 parts.append(appearance_over_scales(tgt, src, disp_tgt, T_k, K_k, None, weights, self.cfg.scales)[0])
                 counts.append(n - k)
-            if weights.pair_warp == "both":  # frame t−k from frame t (first is 0 then)
+            if both:  # frame t−k from frame t (first is 0 then)
                 disp_src = [d[:, :n - k].flatten(0, 1) for d in disps_bl]
                 parts.append(appearance_over_scales(src, tgt, disp_src, invert_se3(T_k), K_k, None, weights,
                                                     self.cfg.scales)[0])

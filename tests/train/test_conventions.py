@@ -11,6 +11,8 @@ same photometric error between two exposures (noise draws) of one view.
 
 from __future__ import annotations
 
+from typing import Tuple
+
 import numpy as np
 import pytest
 import torch
@@ -153,9 +155,10 @@ def _window_photometric(window, steps, weights: LossWeights) -> float:
         return float(system.losses(batch, weights).terms["photometric"])
 
 
-def _two_step_error(window, steps, pair_warp: str) -> float:
-    """The photometric error of the two-step pairs alone: pair_span=2 averages them with the adjacent pairs,
-    which are counted twice as often (two adjacent pairs to one two-step pair, in each direction warped)."""
+def _two_step_error(window, steps, pair_warp: str) -> Tuple[float, float]:
+    """(the photometric error of the two-step pairs alone, that of the adjacent pairs): pair_span=2 averages
+    the two-step pairs with the adjacent ones, which are counted twice as often (two adjacent pairs to one
+    two-step pair, in each direction warped)."""
     adjacent = _window_photometric(window, steps, LossWeights(pair_warp=pair_warp))
     spanned = _window_photometric(window, steps, LossWeights(pair_warp=pair_warp, pair_span=2))
     return 3 * spanned - 2 * adjacent, adjacent
