@@ -134,6 +134,8 @@ class LossWeights:
     pair_warp: str = "previous"         # sequential presets: a target is warped from previous | both neighbours
     pair_span: int = 1                  # sequential presets: also from the frames up to this many steps away
                                         # (through the composed poses; 1 = the adjacent frames only)
+    pair_reduce: str = "mean"           # sequential presets: a target's pairs: mean of their errors (SfMLearner's
+                                        # over its sources) | min: per pixel the lowest (monodepth2)
     scale_warp: str = "pyramid"         # coarse scales warp: pyramid (at their own size, SfMLearner) | upsample
                                         # (their disparity and mask upsampled to the input size, monodepth2)
 
@@ -143,7 +145,8 @@ class LossWeights:
                               ("ssim_kernel", ("gaussian", "box")),
                               ("smooth_kind", ("edge_aware", "second_order")), ("smooth_target", ("disp", "depth")),
                               ("gan_real", GAN_REAL_VIEWS), ("pyramid_intrinsics", INTRINSICS_RULES),
-                              ("pair_warp", ("previous", "both")), ("trajectory_units", ("depth", "raw")),
+                              ("pair_warp", ("previous", "both")), ("pair_reduce", ("mean", "min")),
+                              ("trajectory_units", ("depth", "raw")),
                               ("scale_warp", SCALE_WARPS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"loss option {name} must be one of {', '.join(allowed)}, "

@@ -111,13 +111,47 @@ def appearance_loss(target: torch.Tensor, warped: torch.Tensor, valid: torch.Ten
     of them out gives 0); ``"all"`` divides by all pixels
     (SfMLearner's mean, in which an out-of-view pixel has zero error).
     """
+    err, counted = pixel_errors(target, warped, valid, mask, alpha, ssim_window, ssim_valid, ssim_kernel)
+    return mean_error(err, counted, normalise)
+
+
+def pixel_errors(target: torch.Tensor, warped: torch.Tensor, valid: torch.Tensor,
+                 mask: Optional[torch.Tensor] = None, alpha: float = 0.85, ssim_window: int = 3,
+                 ssim_valid: str = "window", ssim_kernel: str = "gaussian") -> Tuple[torch.Tensor, torch.Tensor]:
+    """(``counted · mask · error``, ``counted``), both B×1×H×W: the per-pixel terms :func:`appearance_loss`
+    averages, ``counted`` the valid pixels it counts (see there)."""
     err = photometric_map(target, warped, alpha, ssim_window, ssim_kernel)
     if alpha > 0 and ssim_valid == "window":
         valid = window_valid(valid, ssim_window)
     weight = valid if mask is None else valid * mask
+    return weight * err, valid
+
+
+def mean_error(err: torch.Tensor, counted: torch.Tensor, normalise: str = "valid") -> torch.Tensor:
+    """The mean of :func:`pixel_errors`' ``err`` over the counted pixels (``"valid"``) or over all (``"all"``)."""
     if normalise == "all":
-        return (weight * err).mean()
-    return (weight * err).sum() / valid.sum().clamp_min(1.0)
+        return err.mean()
+    return err.sum() / counted.sum().clamp_min(1.0)
+
+
+def min_over_pairs(errors: List[torch.Tensor], counted: List[torch.Tensor], present: List[torch.Tensor],
+                   normalise: str = "valid") -> torch.Tensor:
+    """Per pixel the lowest error of the pairs that count it, averaged (monodepth2's minimum reprojection).
+
+    ``errors``, ``counted``: one B×L×1×H×W pair of tensors per group of pairs, as :func:`pixel_errors` gives them,
+    placed at their target frames (zeros at frames the group does not warp into); ``present``: B×L, 1 where
+    the group has a pair into that frame. A pixel counts when any pair counts it; ``normalise="valid"``
+    divides by those pixels, ``"all"`` by every pixel of the frames some group warps into. With one pair per
+    target this is :func:`mean_error` of the pairs.
+    """
+    c = torch.stack(counted) > 0
+    lowest = torch.where(c, torch.stack(errors), torch.full_like(errors[0], math.inf)).min(0).values
+    seen = c.any(0)
+    total = torch.where(seen, lowest, torch.zeros_like(lowest)).sum()
+    if normalise == "all":
+        frames = (torch.stack(present) > 0).any(0).sum()
+        return total / (frames * lowest[0, 0].numel()).clamp_min(1)
+    return total / seen.sum().clamp_min(1)
 
 
 def mask_regulariser(mask: torch.Tensor) -> torch.Tensor:
@@ -268,8 +302,18 @@ def appearance_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: 
     Returns (photometric, mask_reg, scale-0 ``{"warped", "valid", "grid", "mask"}``; ``grid``: the
     detached sampling grid of the finest warp, N×H×W×2, savo.geometry.warp_grid).
     """
+    errors, reg, scale0 = errors_over_scales(targets, sources, disps, T_src_tgt, K, masks, weights, n_scales)
+    return sum(mean_error(e, c, weights.photo_norm) for e, c in errors) / n_scales, reg, scale0
+
+
+def errors_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: List[torch.Tensor],
+                       T_src_tgt: torch.Tensor, K: torch.Tensor, masks: Optional[List[torch.Tensor]],
+                       weights, n_scales: int) -> Tuple[List[Tuple[torch.Tensor, torch.Tensor]], torch.Tensor, Dict]:
+    """:func:`appearance_over_scales` before its means: per scale the (error, counted) maps of
+    :func:`pixel_errors`, N×1×h×w (the input size with ``scale_warp="upsample"``); the mask regulariser
+    and the scale-0 dict as there."""
     h, w = targets.shape[-2:]
-    photo, reg, scale0 = targets.new_zeros(()), targets.new_zeros(()), {}
+    errors, reg, scale0 = [], targets.new_zeros(()), {}
     upsample = weights.scale_warp == "upsample"
     for s in range(n_scales):
         disp, mask = disps[s], (masks[s] if masks is not None else None)
@@ -282,14 +326,14 @@ def appearance_over_scales(targets: torch.Tensor, sources: torch.Tensor, disps: 
             tgt_s, src_s = resize_area(targets, size), resize_area(sources, size)
             K_s = scale_intrinsics(K, size[1] / w, size[0] / h, weights.pyramid_intrinsics)
         warped, valid, grid = inverse_warp(src_s, 1.0 / disp, T_src_tgt, K_s, with_grid=True)
-        photo = photo + appearance_loss(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
-                                          weights.ssim_valid, weights.photo_norm, weights.ssim_kernel)
+        errors.append(pixel_errors(tgt_s, warped, valid, mask, weights.ssim_alpha, weights.ssim_window,
+                                   weights.ssim_valid, weights.ssim_kernel))
         if mask is not None:
             reg = reg + mask_regulariser(masks[s])
         if s == 0:
             scale0 = {"warped": warped, "valid": valid, "grid": grid.detach(),
                       "mask": mask if mask is not None else torch.ones_like(valid)}
-    return photo / n_scales, reg / n_scales, scale0
+    return errors, reg / n_scales, scale0
 
 
 def smoothness_over_scales(disps: List[torch.Tensor], images: torch.Tensor, n_scales: int, weights

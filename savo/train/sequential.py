@@ -16,7 +16,7 @@ runs the same networks with the LSTM state carried along, so a stream gives what
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 import torch
 
@@ -118,10 +118,13 @@ class SequentialSystem(SavoSystem):
         pose, masks = self.pose_net(prev, cur, disp_cur[0], context=pose_ctx)
         T = pose_vec_to_mat(pose)  # (B·(L−1))×4×4
         K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
-        photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
         T_bl = T.reshape(b, n - 1, 4, 4)
-        if both or weights.pair_span > 1:
-            photo = self._wider_warps(rgb, K, disps_bl, first, T_bl, photo, weights)
+        if weights.pair_reduce == "min":
+            photo, reg, scale0 = self._lowest_errors(rgb, K, disps_bl, first, T_bl, masks, weights)
+        else:
+            photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
+            if both or weights.pair_span > 1:
+                photo = self._wider_warps(rgb, K, disps_bl, first, T_bl, photo, weights)
         terms = {"photometric": photo, "mask_reg": reg,
                  "smooth": smoothness_over_scales(disps, rgb[:, first:].flatten(0, 1), ns, weights)}
         if self.preset.trajectory:
@@ -150,24 +153,66 @@ class SequentialSystem(SavoSystem):
         ``T_cons`` B×(L−1)×4×4); ``pair_warp=both`` also warps frame t−k from frame t through its inverse.
         These pairs have no explainability mask (PoseNet predicts one per adjacent pair). ``disps_bl``: the
         per-scale disparities of frames ``first``..L−1, B×(L−first)×1×h×w."""
+        parts, counts = [photo_adjacent], [rgb.shape[1] - 1]
+        for pair in self._pairs(rgb, K, disps_bl, first, T_cons, weights):
+            if not pair["adjacent"]:
+                parts.append(appearance_over_scales(pair["targets"], pair["sources"], pair["disps"], pair["T"],
+                                                    pair["K"], None, weights, self.cfg.scales)[0])
+                counts.append(len(pair["frames"]))
+        return sum(p * c for p, c in zip(parts, counts)) / sum(counts)
+
+    def _pairs(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int,
+               T_cons: torch.Tensor, weights: LossWeights) -> Iterator[Dict[str, Any]]:
+        """Every group of (target, source) pairs the loss warps: for each span k ≤ ``loss.pair_span`` frame t
+        from frame t−k through T_{t−k,t} (:func:`~savo.train.losses.compose_chain` of ``T_cons``
+        B×(L−1)×4×4), and with ``pair_warp=both`` frame t−k from frame t through its inverse. Each group:
+        ``targets``, ``sources`` (B·(L−k))×3×H×W, ``disps`` the targets' per-scale disparities (from
+        ``disps_bl``, frames ``first``..L−1), ``T`` and ``K``, ``frames`` the target frames' range, and
+        ``adjacent`` (frame t from t−1: the pairs PoseNet's explainability masks belong to)."""
         b, n = rgb.shape[:2]
         both = weights.pair_warp == "both"
-        parts, counts = [photo_adjacent], [n - 1]
-        for k in range(1 if both else 2, min(weights.pair_span, n - 1) + 1):
+        for k in range(1, min(weights.pair_span, n - 1) + 1):
             T_k = T_cons if k == 1 else L.compose_chain(T_cons, torch.arange(0, n - k, device=rgb.device), k)
             T_k = T_k.flatten(0, 1)
-            src, tgt = rgb[:, :n - k].flatten(0, 1), rgb[:, k:].flatten(0, 1)
             K_k = K[:, None].expand(b, n - k, 3, 3).flatten(0, 1)
-            if k > 1:  # frame t from frame t−k
-                disp_tgt = [d[:, k - first:].flatten(0, 1) for d in disps_bl]
-                parts.append(appearance_over_scales(tgt, src, disp_tgt, T_k, K_k, None, weights, self.cfg.scales)[0])
-                counts.append(n - k)
-            if both:  # frame t−k from frame t (first is 0 then)
-                disp_src = [d[:, :n - k].flatten(0, 1) for d in disps_bl]
-                parts.append(appearance_over_scales(src, tgt, disp_src, invert_se3(T_k), K_k, None, weights,
-                                                    self.cfg.scales)[0])
-                counts.append(n - k)
-        return sum(p * c for p, c in zip(parts, counts)) / sum(counts)
+            for direction in ((1, -1) if both else (1,)):
+                frames = range(k, n) if direction > 0 else range(0, n - k)
+                sources = [t - direction * k for t in frames]
+                yield {"targets": rgb[:, list(frames)].flatten(0, 1), "sources": rgb[:, sources].flatten(0, 1),
+                       "disps": [d[:, [t - first for t in frames]].flatten(0, 1) for d in disps_bl],
+                       "T": T_k if direction > 0 else invert_se3(T_k), "K": K_k, "frames": frames,
+                       "adjacent": k == 1 and direction > 0}
+
+    def _lowest_errors(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int,
+                       T_cons: torch.Tensor, masks: List[torch.Tensor], weights: LossWeights
+                       ) -> Tuple[torch.Tensor, torch.Tensor, Dict[str, torch.Tensor]]:
+        """``loss.pair_reduce=min``: the photometric term as, per pixel of each target frame, the lowest error
+        of the pairs :meth:`_pairs` names (:func:`~savo.train.losses.min_over_pairs`, monodepth2's
+        minimum reprojection: a pixel hidden from one source is scored from another), averaged over scales.
+
+        The adjacent pairs (frame t from t−1) keep their explainability masks ``masks``; their mask regulariser
+        and scale-0 maps are returned as :func:`~savo.train.losses.appearance_over_scales` gives them."""
+        b, n = rgb.shape[:2]
+        ns = self.cfg.scales
+        per_scale: List[Tuple[List[torch.Tensor], List[torch.Tensor]]] = [([], []) for _ in range(ns)]
+        present: List[torch.Tensor] = []
+        reg, scale0 = rgb.new_zeros(()), {}
+        for pair in self._pairs(rgb, K, disps_bl, first, T_cons, weights):
+            adjacent, lo, hi = pair["adjacent"], pair["frames"][0], pair["frames"][-1] + 1
+            errors, reg_k, scale0_k = L.errors_over_scales(pair["targets"], pair["sources"], pair["disps"], pair["T"],
+                                                           pair["K"], masks if adjacent else None, weights, ns)
+            if adjacent:
+                reg, scale0 = reg_k, scale0_k
+            for s, (err, counted) in enumerate(errors):
+                for maps, value in zip(per_scale[s], (err, counted)):
+                    value = value.reshape(b, hi - lo, *value.shape[1:])
+                    pad = value.new_zeros(b, 1, *value.shape[2:])
+                    maps.append(torch.cat([pad.expand(b, lo, *value.shape[2:]), value,
+                                           pad.expand(b, n - hi, *value.shape[2:])], 1))
+            present.append(rgb.new_zeros(b, n))
+            present[-1][:, lo:hi] = 1.0
+        photo = sum(L.min_over_pairs(e, c, present, weights.photo_norm) for e, c in per_scale) / ns
+        return photo, reg, scale0
 
     def _trajectory(self, rgb: torch.Tensor, disp: torch.Tensor, first: int, T_cons: torch.Tensor,
                     weights: LossWeights, ctx: torch.Tensor) -> torch.Tensor:
