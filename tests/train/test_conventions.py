@@ -18,10 +18,10 @@ import pytest
 import torch
 import torch.nn as nn
 
-from savo.geometry import mat_to_pose_vec
+from savo.geometry import inverse_warp, mat_to_pose_vec
 from savo.synth.drive import make_drive, render_frame
 from savo.synth.render import render_view
-from savo.train.losses import appearance_over_scales, photometric_map
+from savo.train.losses import appearance_over_scales, photometric_map, window_valid
 from savo.train.config import LossWeights, ModelConfig
 from savo.train.kinds import make_system
 
@@ -192,3 +192,39 @@ def test_the_two_step_pairs_are_frame_2_from_frame_0_with_frame_2s_depth(window,
         back = appearance_over_scales(rgb[0:1], rgb[2:3], [disp[0:1]], torch.linalg.inv(T_02), K, None, weights, 1)[0]
         expected = 0.5 * (expected + back)
     assert _two_step_error(window, true, pair_warp)[0] == pytest.approx(float(expected), rel=2e-3)
+
+
+def _hand_lowest_error(window, T_01: torch.Tensor, T_12: torch.Tensor, weights: LossWeights) -> float:
+    """pair_warp=both, pair_reduce=min over the 3-frame window assembled from the warp and the per-pixel error:
+    frame 0 from frame 1, frame 1 from frames 0 and 2 (the lower error per pixel), frame 2 from frame 1."""
+    rgb, disp, K = window["rgb"][0], window["disp"], window["K"]
+
+    def error(t: int, s: int, T_src_tgt: torch.Tensor):
+        warped, valid = inverse_warp(rgb[s:s + 1], 1.0 / disp[t:t + 1], T_src_tgt[None], K)
+        return (photometric_map(rgb[t:t + 1], warped, weights.ssim_alpha, weights.ssim_window),
+                window_valid(valid, weights.ssim_window))
+
+    inv = torch.linalg.inv
+    (e10, v10), (e12, v12) = error(1, 0, T_01), error(1, 2, inv(T_12))
+    lowest = torch.where(v10 > 0, torch.where(v12 > 0, torch.minimum(e10, e12), e10), e12)
+    seen = ((v10 > 0) | (v12 > 0)).float()
+    (e01, v01), (e21, v21) = error(0, 1, inv(T_01)), error(2, 1, T_12)
+    total = (e01 * v01).sum() + (lowest * seen).sum() + (e21 * v21).sum()
+    return float(total / (v01.sum() + seen.sum() + v21.sum()))
+
+
+def test_the_lowest_error_of_both_neighbours_is_taken_per_pixel_of_the_middle_frame(window):
+    # pair_reduce=min scores each pixel of frame 1 by the better of its two warps (frame 0's view or frame 2's),
+    # frames 0 and 2 by their one neighbour: the same number assembled by hand from the camera poses
+    T_w = window["T_w"]
+    true = [np.linalg.inv(T_w[t - 1]) @ T_w[t] for t in (1, 2)]
+    weights = LossWeights(pair_warp="both", pair_reduce="min")
+    lowest = _window_photometric(window, true, weights)
+    T_01, T_12 = (torch.from_numpy(T).float() for T in true)
+    assert lowest == pytest.approx(_hand_lowest_error(window, T_01, T_12, weights), rel=2e-3)
+    # the per-pixel minimum lies below the mean over the pairs, and a pose error still shows
+    assert lowest < _window_photometric(window, true, LossWeights(pair_warp="both"))
+    assert _window_photometric(window, [T @ _yaw(1.0) for T in true], weights) > 2.0 * lowest
+    # with one source per target (pair_warp=previous) the minimum is the mean
+    assert _window_photometric(window, true, LossWeights(pair_reduce="min")) == pytest.approx(
+        _window_photometric(window, true, LossWeights()), rel=1e-6)

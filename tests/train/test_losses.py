@@ -339,3 +339,31 @@ def test_wgan_gp_with_a_batch_normalised_critic_is_named():
     assert loss_warnings(gp, ModelConfig(critic_norm="group"), "wgan") == []
     assert loss_warnings(LossWeights(), ModelConfig(), "wgan") == []   # weight clipping: batch norm is the default
     assert loss_warnings(gp, ModelConfig(), "patchgan") == []
+
+
+def test_min_over_pairs_takes_each_pixels_lowest_counted_error():
+    # two groups of pairs into frames of a 1×2 window, 1×1×2×2 maps each; values by hand
+    ones = torch.ones(1, 2, 1, 2, 2)
+    a = torch.tensor([[1.0, 3.0], [1.0, 3.0]]).expand(1, 2, 1, 2, 2).clone()  # low on the left
+    b = torch.full((1, 2, 1, 2, 2), 2.0)
+    both = torch.ones(1, 2)
+    # every pixel counted by both: the left column takes a's 1, the right b's 2
+    assert float(L.min_over_pairs([a, b], [ones, ones], [both, both])) == pytest.approx(1.5)
+    # with one group the min is that group's mean over its counted pixels, as appearance_loss
+    assert float(L.min_over_pairs([a], [ones], [both])) == pytest.approx(float(L.mean_error(a, ones)))
+    # a pixel a does not count takes b's error, even where a's (zeroed) error is lower
+    a_left_out = ones.clone()
+    a_left_out[..., 0] = 0.0
+    assert float(L.min_over_pairs([a * a_left_out, b], [a_left_out, ones], [both, both])) == pytest.approx(2.0)
+    # a pixel no pair counts leaves the mean ("valid") and counts as 0 in the mean over all pixels ("all")
+    first_only = torch.tensor([[1.0, 0.0]])
+    a_frame0 = (a * first_only[..., None, None, None], ones * first_only[..., None, None, None])
+    assert float(L.min_over_pairs([a_frame0[0]], [a_frame0[1]], [first_only])) == pytest.approx(2.0)
+    assert float(L.min_over_pairs([a_frame0[0]], [a_frame0[1]], [first_only], "all")) == pytest.approx(2.0)
+    half = a_frame0[1].clone()
+    half[..., 1, :] = 0.0
+    assert float(L.min_over_pairs([a_frame0[0] * half], [half], [first_only], "all")) == pytest.approx(1.0)
+    # gradients reach only the error each pixel took
+    a_req = a.clone().requires_grad_(True)
+    L.min_over_pairs([a_req, b], [ones, ones], [both, both]).backward()
+    assert torch.equal(a_req.grad > 0, a < b)
