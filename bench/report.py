@@ -11,13 +11,14 @@ synth_stats.json, oracle.json): ``{"bench": NAME, "command": ..., "machine": ...
 ``savo ablate``'s ablation.json is collected as the record of ``ablate``; a JSON without its command needs
 ``--command`` naming the command that wrote it. ``--collect`` replaces every record of the benchmarks it is given (several records of
 one benchmark, e.g. two bench/learn.py runs made side by side, are collected together and shown as one
-table). docs/results.md holds every table; the README holds the tables between its marker lines
+table). The README holds the tables between its marker lines
 
     <!-- results:NAME -->
     <!-- /results:NAME -->
 
 and nothing there when no record of NAME exists; a docs/*.md page with such markers gets the whole section
-(every table of the benchmark). Every table names the command that produced it.
+(every table of the benchmark), and docs/results.md then links to that page in place of the section; it
+holds every other benchmark's tables. Every table names the command that produced it.
 """
 
 from __future__ import annotations
@@ -446,9 +447,32 @@ def render_screen(records: Sequence[Record]) -> List[str]:
         seeds = r["seeds"]
         spread = (f"seeds {', '.join(map(str, seeds))}: mean ± half the range (each seed)" if len(seeds) > 1
                   else f"seed {seeds[0]}")
+        per_seed = (" (run once per seed, its `--seeds` naming the seed)" if any(v.get("folders", 1) > 1
+                                                                               for v in r["variants"]) else "")
         out.append(f"**{budget}**, drives {', '.join(seqs)}, {spread}. The first variant's command: "
-                   f"`{r['variants'][0]['command']}`; the others differ by the options their names give."
+                   f"`{r['variants'][0]['command']}`{per_seed}; the others differ by the options their names give."
                    + "\n\n" + table(header, rows))
+    return out
+
+
+def render_matched_steps(records: Sequence[Record]) -> List[str]:
+    """Per bench/matched_steps.py record: the reference at the wall clock, the reference at the preset's steps
+    and the preset at the wall clock, each figure mean ± half the range over the seeds (each seed), and the
+    commands of the runs the rows come from."""
+    out = []
+    for r in records:
+        seqs = r["test_sequences"]
+        header = ["run", "steps (per seed)", "minutes (per seed)", "Abs Rel", "δ<1.25"] + [
+            f"5-frame ATE {q} (m)" for q in seqs]
+        rows = [[row["label"], ", ".join(str(x["steps"]) for x in row["runs"]),
+                 ", ".join(num(x["seconds"] / 60, 1) for x in row["runs"]),
+                 _seeds_cell([x["abs_rel"] for x in row["runs"]], 3), _seeds_cell([x["a1"] for x in row["runs"]], 3)]
+                + [_seeds_cell([x["snippet_ate"][q] for x in row["runs"]], 4) for q in seqs] for row in r["rows"]]
+        runs = "; ".join(f"`{c}`" for c in [r["runs_command"], *r["matched_commands"]])
+        options = f" ({r['options']})" if r.get("options") else ""
+        out.append(f"**`{r['preset']}`{options} at {r['minutes']:g} minutes against `{r['reference']}` at its steps**, "
+                   f"drives {', '.join(seqs)}, seeds {', '.join(map(str, r['seeds']))}: mean ± half the range "
+                   f"(each seed). The runs: {runs}.\n\n" + table(header, rows))
     return out
 
 
@@ -468,6 +492,8 @@ BENCHES: Dict[str, Tuple[str, Callable[[Sequence[Record]], List[str]], bool]] = 
     "demo_seeds": ("savo demo across seeds (bench/demo_seeds.py)", render_demo_seeds, False),
     "ablate": ("The presets at one budget (savo ablate)", render_ablate, False),
     "screen": ("Options of the sequential presets on validation drives (bench/screen.py)", render_screen, False),
+    "matched_steps": ("A preset's wall-clock runs beside the reference at the same steps (bench/matched_steps.py)",
+                      render_matched_steps, False),
     "oracle": ("What a motion context gives depth and pose (bench/oracle.py)", render_oracle, False),
     "context_effect": ("How much the motion context moves depth (bench/context_effect.py)", render_context_effect,
                        False),
@@ -564,7 +590,10 @@ def section(name: str, records: Sequence[Record], level: str, readme: bool) -> s
                        + ([machine] if machine else []))
 
 
-def results_page(records: Dict[str, List[Record]]) -> str:
+def results_page(records: Dict[str, List[Record]], elsewhere: Optional[Dict[str, str]] = None) -> str:
+    """docs/results.md: every benchmark's section, but a link for those in ``elsewhere`` (name -> the docs page,
+    relative to docs/, that holds their whole section)."""
+    elsewhere = elsewhere or {}
     parts = ["# Results",
              "",
              "Every table here is written by `python bench/report.py` from the JSON records under "
@@ -575,9 +604,27 @@ def results_page(records: Dict[str, List[Record]]) -> str:
     if not records:
         parts += ["", "No record has been collected yet."]
     for name in BENCHES:
-        if name in records:
+        if name in elsewhere and name in records:
+            parts += ["", f"## {BENCHES[name][0]}", "",
+                      f"On [{elsewhere[name]}]({elsewhere[name]}), with the measurement it belongs to: its tables "
+                      "and commands."]
+        elif name in records:
             parts += ["", section(name, records[name], "##", readme=False)]
     return "\n".join(parts) + "\n"
+
+
+def marked_pages(root: Path) -> Dict[str, str]:
+    """The benchmarks whose whole section a docs page other than results.md holds (between its marker lines):
+    name -> that page's name; the first page in name order where several mark one."""
+    found: Dict[str, str] = {}
+    for page in sorted((root / "docs").glob("*.md")):
+        if page == root / RESULTS_PAGE:
+            continue
+        text = page.read_text()
+        for name in BENCHES:
+            if MARK_OPEN.format(name) in text:
+                found.setdefault(name, page.name)
+    return found
 
 
 def fill_readme(text: str, records: Dict[str, List[Record]], readme: bool = True, page: str = "README.md") -> str:
@@ -599,7 +646,7 @@ def fill_readme(text: str, records: Dict[str, List[Record]], readme: bool = True
 def render_all(root: Path) -> Dict[Path, str]:
     """What README.md and docs/results.md must hold, by path."""
     records = load_records(root)
-    out = {root / RESULTS_PAGE: results_page(records)}
+    out = {root / RESULTS_PAGE: results_page(records, marked_pages(root))}
     readme = root / README
     if readme.is_file():
         out[readme] = fill_readme(readme.read_text(), records)

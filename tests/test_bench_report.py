@@ -88,12 +88,18 @@ def test_every_committed_results_table_parses_and_names_the_command_of_its_recor
     blocks = dict(MARKER.findall(readme))
     assert {"learn", "ablate", "model", "prep"} <= set(blocks)
     page = (ROOT / "docs" / "results.md").read_text()
+    holders = {}  # benchmark -> the docs page that holds its whole section (results.md links there)
+    for doc in sorted((ROOT / "docs").glob("*.md")):
+        if doc.name != "results.md":
+            for name, _ in MARKER.findall(doc.read_text()):
+                holders.setdefault(name, doc.read_text())
     for name, body in blocks.items():
         if name not in records:
             assert body.strip() == "", f"README shows {name} without a record"
             continue
+        holder = holders.get(name, page)
         for r in records[name]:
-            assert f"`{r['command']}`" in body and f"`{r['command']}`" in page, name
+            assert f"`{r['command']}`" in body and f"`{r['command']}`" in holder, name
         for table in tables_of(body):
             assert_well_formed(table)
     for table in tables_of(page):
@@ -335,3 +341,20 @@ def test_a_demo_seeds_record_gives_each_methods_spread_and_whether_the_order_hol
             in text)
     assert "Abs Rel: the order changes (seed 0: sfmlearner < full; seed 1: full < sfmlearner)" in text
     assert "`full` 700, `sfmlearner` 1500; 208×64, width ×0.25" in text
+
+
+def test_a_section_a_docs_page_holds_is_a_link_on_the_results_page(bench_script, project, tmp_path):
+    report = bench_script("report")
+    (project / "docs" / "speed.md").write_text("# Speed\n\n<!-- results:model -->\n<!-- /results:model -->\n")
+    m = tmp_path / "m.json"
+    m.write_text(json.dumps(model_record()))
+    l0 = tmp_path / "l0.json"
+    l0.write_text(json.dumps(learn_record(0, 0.0177)))
+    assert report.main(["--root", str(project), "--collect", str(m), str(l0)]) == 0
+    page = (project / "docs" / "results.md").read_text()
+    speed = (project / "docs" / "speed.md").read_text()
+    command = f"`{model_record()['command']}`"
+    assert command in speed and tables_of(speed)  # the page holds the section
+    assert command not in page and "On [speed.md](speed.md)" in page  # results.md links to it
+    assert f"`{learn_record(0, 0.0177)['command']}`" in page  # a benchmark no page holds stays on results.md
+    assert report.main(["--root", str(project), "--check"]) == 0
