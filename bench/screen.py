@@ -5,7 +5,9 @@
 
 Each ``--variant NAME=DIR`` names a finished ``savo ablate`` output folder (its ablation.json) whose runs
 differ from the others' only by the options the name says (``--set``, ``--seq-len``); every folder must
-hold the same presets, seeds, budget and test sequences, or the comparison would mix more than one change.
+hold the same presets, budget and test sequences, and every variant the same seeds, or the comparison
+would mix more than one change. ``NAME=DIR,DIR`` joins folders of one variant trained one seed each (the
+same command but for ``--seeds``), e.g. a second seed run later.
 The record keeps, per variant and seed, the steps reached and the depth and pose figures of the wall-clock
 budget (the step budget where the folders have no wall-clock one), and each folder's own command.
 It is how defaults are chosen on validation drives of their own seed before a held-out run
@@ -41,36 +43,60 @@ def variant_runs(record: Dict[str, Any], budget: str) -> List[Dict[str, Any]]:
     return rows
 
 
+def _folder_record(folder: str) -> Dict[str, Any]:
+    path = Path(folder) / "ablation.json"
+    if not path.is_file():
+        raise ValueError(f"{path}: no ablation.json; run savo ablate into {folder} first.")
+    return json.loads(path.read_text())
+
+
 def screen(variants: Sequence[str]) -> Dict[str, Any]:
-    """The figures of the ``NAME=DIR`` variants (ValueError naming the folder whose settings differ)."""
+    """The figures of the ``NAME=DIR[,DIR...]`` variants (ValueError naming the folder whose settings differ).
+
+    A variant of several folders joins their runs: one folder per seed, each the same command but for
+    ``--seeds``; together they must hold the seeds every other variant holds."""
     out: List[Dict[str, Any]] = []
     first: Optional[Dict[str, Any]] = None
+    first_seeds: Optional[List[int]] = None
     for spec in variants:
-        name, sep, folder = spec.rpartition("=")
-        if not sep or not name:
-            raise ValueError(f"--variant {spec!r} is not NAME=DIR.")
-        path = Path(folder) / "ablation.json"
-        if not path.is_file():
-            raise ValueError(f"{path}: no ablation.json; run savo ablate into {folder} first.")
-        record = json.loads(path.read_text())
-        if first is None:
-            first = record
-        differs = [k for k in SAME if record.get(k) != first.get(k)]
-        if differs:
-            raise ValueError(f"{path}: its {', '.join(differs)} differ from the first variant's; "
-                             "a screen compares folders that differ only in the options the names say.")
-        budget = "minutes" if record.get("minutes") else "steps"
-        out.append({"name": name, "folder": folder, "command": record["command"], "budget": budget,
-                    "runs": variant_runs(record, budget)})
-    assert first is not None
-    return {"presets": first["presets"], "seeds": first["seeds"], "minutes": first.get("minutes"),
+        name, sep, folders = spec.rpartition("=")
+        if not sep or not name or not folders:
+            raise ValueError(f"--variant {spec!r} is not NAME=DIR (or NAME=DIR,DIR,... one folder per seed).")
+        runs: List[Dict[str, Any]] = []
+        seeds: List[int] = []
+        command: Optional[str] = None
+        for folder in folders.split(","):
+            record = _folder_record(folder)
+            if first is None:
+                first = record
+            differs = [k for k in SAME if k != "seeds" and record.get(k) != first.get(k)]
+            if differs:
+                raise ValueError(f"{Path(folder) / 'ablation.json'}: its {', '.join(differs)} differ from the first "
+                                 "variant's; a screen compares folders that differ only in the options the names say.")
+            if set(record["seeds"]) & set(seeds):
+                raise ValueError(f"{Path(folder) / 'ablation.json'}: seed {sorted(set(record['seeds']) & set(seeds))[0]} "
+                                 f"is in two of the folders of variant {name!r}; give each seed once.")
+            seeds += record["seeds"]
+            budget = "minutes" if record.get("minutes") else "steps"
+            runs += variant_runs(record, budget)
+            command = command or record["command"]  # the first folder's
+        if first_seeds is None:
+            first_seeds = sorted(seeds)
+        elif sorted(seeds) != first_seeds:
+            raise ValueError(f"variant {name!r} holds seeds {sorted(seeds)}, the first variant {first_seeds}; "
+                             "a screen compares every variant on the same seeds.")
+        out.append({"name": name, "folder": folders, "command": command, "budget": budget,
+                    "folders": len(folders.split(",")), "runs": sorted(runs, key=lambda r: (r["preset"], r["seed"]))})
+    assert first is not None and first_seeds is not None
+    return {"presets": first["presets"], "seeds": first_seeds, "minutes": first.get("minutes"),
             "steps": first.get("steps"), "test_sequences": first["test_sequences"], "variants": out}
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--variant", action="append", required=True, help="NAME=DIR of a finished savo ablate folder")
+    ap.add_argument("--variant", action="append", required=True,
+                    help="NAME=DIR of a finished savo ablate folder (NAME=DIR,DIR,...: one folder per seed)")
     ap.add_argument("--json", type=Path, help="write the record here")
     args = ap.parse_args(argv)
     try:

@@ -37,7 +37,25 @@ def test_folders_of_other_seeds_or_budgets_are_refused_by_name(bench_script, tmp
     screen = bench_script("screen")
     a = ablate_folder(tmp_path, "a", [0.20, 0.18])
     c = ablate_folder(tmp_path, "c", [0.15], seeds=(0,))
-    with pytest.raises(ValueError, match=r"c/ablation.json: its seeds differ"):
+    with pytest.raises(ValueError, match=r"variant 'other' holds seeds \[0\], the first variant \[0, 1\]"):
         screen.screen([f"default={a}", f"other={c}"])
+    d = ablate_folder(tmp_path, "d", [0.15], minutes=60.0)
+    with pytest.raises(ValueError, match=r"d/ablation.json: its minutes differ"):
+        screen.screen([f"default={c}", f"other={d}"])
     with pytest.raises(ValueError, match="no ablation.json"):
         screen.screen([f"default={tmp_path / 'missing'}"])
+
+
+def test_a_variant_trained_one_seed_per_folder_reads_as_one_of_two_seeds(bench_script, tmp_path):
+    screen, report = bench_script("screen"), bench_script("report")
+    a = ablate_folder(tmp_path, "a", [0.20, 0.18])
+    b0 = ablate_folder(tmp_path, "b0", [0.15], seeds=(0,))
+    b1 = ablate_folder(tmp_path, "b1", [0.16], seeds=(1,))
+    record = screen.screen([f"default={a}", f"pair_warp=both={b1},{b0}"])
+    assert record["seeds"] == [0, 1]
+    both = record["variants"][1]
+    assert [r["seed"] for r in both["runs"]] == [0, 1] and both["command"] == "savo ablate --out b1"
+    text, = report.render_screen([record])
+    assert "0.155 ± 0.005 (0.150, 0.160)" in text and "run once per seed" in text
+    with pytest.raises(ValueError, match="seed 0 is in two of the folders of variant 'twice'"):
+        screen.screen([f"default={a}", f"twice={b0},{b0}"])
