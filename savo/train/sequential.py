@@ -6,7 +6,8 @@ the code of flow t−1 itself). Every frame t ≥ 1 is a target warped from fram
 ``PoseNet(frame t−1, frame t, disp t) → T_{t−1,t}`` (= ``T_src_tgt``), with the explainability mask on
 frame t (frame 0 is no target: DispNet runs on it only for the cycle term or pictures);
 ``LossWeights.pair_warp = "both"`` also warps frame t from frame t+1, ``LossWeights.pair_span = k`` also
-from frames up to k steps away through the composed poses. The trajectory term
+from frames up to k steps away through the composed poses, ``LossWeights.pair_reduce = "min"`` scores each
+pixel by its lowest error over those pairs. The trajectory term
 compares, for each interval k of ``LossWeights.intervals``, ``PoseNet(t−k, t, disp t)`` with the
 composition of the k steps (docs/model.md, docs/design-decisions.md).
 
@@ -154,21 +155,21 @@ class SequentialSystem(SavoSystem):
         These pairs have no explainability mask (PoseNet predicts one per adjacent pair). ``disps_bl``: the
         per-scale disparities of frames ``first``..L−1, B×(L−first)×1×h×w."""
         parts, counts = [photo_adjacent], [rgb.shape[1] - 1]
-        for pair in self._pairs(rgb, K, disps_bl, first, T_cons, weights):
-            if not pair["adjacent"]:
-                parts.append(appearance_over_scales(pair["targets"], pair["sources"], pair["disps"], pair["T"],
-                                                    pair["K"], None, weights, self.cfg.scales)[0])
-                counts.append(len(pair["frames"]))
+        for pair in self._pairs(rgb, K, disps_bl, first, T_cons, weights, adjacent=False):
+            parts.append(appearance_over_scales(pair["targets"], pair["sources"], pair["disps"], pair["T"],
+                                                pair["K"], None, weights, self.cfg.scales)[0])
+            counts.append(len(pair["frames"]))
         return sum(p * c for p, c in zip(parts, counts)) / sum(counts)
 
     def _pairs(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int,
-               T_cons: torch.Tensor, weights: LossWeights) -> Iterator[Dict[str, Any]]:
+               T_cons: torch.Tensor, weights: LossWeights, adjacent: bool = True) -> Iterator[Dict[str, Any]]:
         """Every group of (target, source) pairs the loss warps: for each span k ≤ ``loss.pair_span`` frame t
         from frame t−k through T_{t−k,t} (:func:`~savo.train.losses.compose_chain` of ``T_cons``
         B×(L−1)×4×4), and with ``pair_warp=both`` frame t−k from frame t through its inverse. Each group:
         ``targets``, ``sources`` (B·(L−k))×3×H×W, ``disps`` the targets' per-scale disparities (from
         ``disps_bl``, frames ``first``..L−1), ``T`` and ``K``, ``frames`` the target frames' range, and
-        ``adjacent`` (frame t from t−1: the pairs PoseNet's explainability masks belong to)."""
+        ``adjacent`` (frame t from t−1: the pairs PoseNet's explainability masks belong to; ``adjacent=False``
+        leaves that group out)."""
         b, n = rgb.shape[:2]
         both = weights.pair_warp == "both"
         for k in range(1, min(weights.pair_span, n - 1) + 1):
@@ -176,6 +177,8 @@ class SequentialSystem(SavoSystem):
             T_k = T_k.flatten(0, 1)
             K_k = K[:, None].expand(b, n - k, 3, 3).flatten(0, 1)
             for direction in ((1, -1) if both else (1,)):
+                if k == 1 and direction > 0 and not adjacent:
+                    continue
                 frames = range(k, n) if direction > 0 else range(0, n - k)
                 sources = [t - direction * k for t in frames]
                 yield {"targets": rgb[:, list(frames)].flatten(0, 1), "sources": rgb[:, sources].flatten(0, 1),
