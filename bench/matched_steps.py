@@ -16,7 +16,6 @@ its steps cost (docs/ablation.md, "Why the sequential depth trails at an hour").
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
@@ -24,32 +23,18 @@ from typing import Any, Dict, List, Optional, Sequence
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import record as bench_record  # noqa: E402
-
-
-def _ablation(folder: str) -> Dict[str, Any]:
-    path = Path(folder) / "ablation.json"
-    if not path.is_file():
-        raise ValueError(f"{path}: no ablation.json; run savo ablate into {folder} first.")
-    return json.loads(path.read_text())
-
-
-def _row(run: Dict[str, Any]) -> Dict[str, Any]:
-    depth = run.get("depth") or {}
-    return {"seed": run["seed"], "steps": run["steps"], "seconds": run.get("seconds"),
-            "abs_rel": depth.get("abs_rel"), "a1": depth.get("a1"),
-            "snippet_ate": {q: p.get("snippet_ate_mean") for q, p in (run.get("pose") or {}).items()}}
+from screen import folder_record, run_line, variant_runs  # noqa: E402
 
 
 def _runs(record: Dict[str, Any], preset: str, budget: str) -> List[Dict[str, Any]]:
-    return sorted((_row(r) for r in record["runs"] if r["preset"] == preset and r["budget"] == budget),
-                  key=lambda r: r["seed"])
+    return sorted((r for r in variant_runs(record, budget) if r["preset"] == preset), key=lambda r: r["seed"])
 
 
 def matched(runs: str, preset: str, matched_folders: Sequence[str], reference: str = "sfmlearner",
             options: str = "") -> Dict[str, Any]:
     """The record's figures (ValueError naming the folder that does not fit); ``options`` (e.g.
     ``"pair_warp=both"``) names what ``runs`` set beyond the defaults, for the labels."""
-    base = _ablation(runs)
+    base = folder_record(runs)
     if not base.get("minutes"):
         raise ValueError(f"{Path(runs) / 'ablation.json'}: has no wall-clock budget (--minutes).")
     rows = {name: _runs(base, name, "minutes") for name in (reference, preset)}
@@ -59,7 +44,7 @@ def matched(runs: str, preset: str, matched_folders: Sequence[str], reference: s
     steps_of = {r["seed"]: r["steps"] for r in rows[preset]}
     at_steps: List[Dict[str, Any]] = []
     for folder in matched_folders:
-        record, path = _ablation(folder), Path(folder) / "ablation.json"
+        record, path = folder_record(folder), Path(folder) / "ablation.json"
         if record.get("test_sequences") != base.get("test_sequences"):
             raise ValueError(f"{path}: its test sequences {record.get('test_sequences')} are not "
                              f"{base.get('test_sequences')}.")
@@ -81,7 +66,7 @@ def matched(runs: str, preset: str, matched_folders: Sequence[str], reference: s
     name = f"{preset} ({options})" if options else preset
     return {"reference": reference, "preset": preset, "options": options, "minutes": base["minutes"], "seeds": seeds,
             "test_sequences": base["test_sequences"], "runs_command": base["command"],
-            "matched_commands": [_ablation(f)["command"] for f in matched_folders],
+            "matched_commands": [folder_record(f)["command"] for f in matched_folders],
             "rows": [{"label": f"{reference}, {base['minutes']:g} minutes", "preset": reference,
                       "runs": rows[reference]},
                      {"label": f"{reference}, {name}'s steps", "preset": reference,
@@ -106,8 +91,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     for row in record["rows"]:
         for r in row["runs"]:
-            print(f"{row['label']:36s} seed {r['seed']} steps {r['steps']:6d} Abs Rel {r['abs_rel']:.4f}  "
-                  + "  ".join(f"ATE {q} {a:.4f}" for q, a in r["snippet_ate"].items()))
+            print(run_line(f"{row['label']:36s}", r))
     if args.json:
         bench_record.write(args.json, "matched_steps", record, argv)
     return 0

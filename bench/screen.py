@@ -43,7 +43,8 @@ def variant_runs(record: Dict[str, Any], budget: str) -> List[Dict[str, Any]]:
     return rows
 
 
-def _folder_record(folder: str) -> Dict[str, Any]:
+def folder_record(folder: str) -> Dict[str, Any]:
+    """The ablation.json of a finished ``savo ablate`` folder (ValueError naming it when there is none)."""
     path = Path(folder) / "ablation.json"
     if not path.is_file():
         raise ValueError(f"{path}: no ablation.json; run savo ablate into {folder} first.")
@@ -66,7 +67,7 @@ def screen(variants: Sequence[str]) -> Dict[str, Any]:
         seeds: List[int] = []
         command: Optional[str] = None
         for folder in folders.split(","):
-            record = _folder_record(folder)
+            record = folder_record(folder)
             if first is None:
                 first = record
             differs = [k for k in SAME if k != "seeds" and record.get(k) != first.get(k)]
@@ -92,6 +93,12 @@ def screen(variants: Sequence[str]) -> Dict[str, Any]:
             "steps": first.get("steps"), "test_sequences": first["test_sequences"], "variants": out}
 
 
+def run_line(label: str, run: Dict[str, Any]) -> str:
+    """One run of :func:`variant_runs` as a line: label, seed, steps, Abs Rel and each sequence's 5-frame ATE."""
+    return (f"{label} seed {run['seed']} steps {run['steps']:6d} Abs Rel {run['abs_rel']:.3f}  "
+            + "  ".join(f"ATE {q} {a:.4f}" for q, a in run["snippet_ate"].items()))
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -106,8 +113,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     for v in record["variants"]:
         for r in v["runs"]:
-            print(f"{v['name']:32s} {r['preset']:12s} seed {r['seed']} steps {r['steps']:6d} "
-                  f"Abs Rel {r['abs_rel']:.3f}  " + "  ".join(f"ATE {q} {a:.4f}" for q, a in r["snippet_ate"].items()))
+            print(run_line(f"{v['name']:32s} {r['preset']:12s}", r))
     if args.json:
         bench_record.write(args.json, "screen", record, argv)
     return 0
