@@ -136,6 +136,8 @@ class LossWeights:
                                         # (through the composed poses; 1 = the adjacent frames only)
     pair_reduce: str = "mean"           # sequential presets: a target's pairs: mean of their errors (SfMLearner's
                                         # over its sources) | min: per pixel the lowest (monodepth2)
+    context_frames: int = 0             # sequential presets: a window's first frames feed only the context (the
+                                        # LSTM); the warps start at this frame, from the one before (0 = all)
     scale_warp: str = "pyramid"         # coarse scales warp: pyramid (at their own size, SfMLearner) | upsample
                                         # (their disparity and mask upsampled to the input size, monodepth2)
 
@@ -166,6 +168,9 @@ class LossWeights:
         if self.pair_span < 1:
             raise ConfigError(f"pair_span counts frames between a target and its farthest source, at least 1, "
                               f"got {self.pair_span}.")
+        if self.context_frames < 0:
+            raise ConfigError(f"context_frames counts a window's leading frames that are no target, at least 0, "
+                              f"got {self.context_frames}.")
         if self.ssim_window < 1 or self.ssim_window % 2 == 0:
             raise ConfigError(f"ssim_window must be a positive odd number, got {self.ssim_window}.")
 

@@ -7,9 +7,10 @@ the code of flow t−1 itself). Every frame t ≥ 1 is a target warped from fram
 frame t (frame 0 is no target: DispNet runs on it only for the cycle term or pictures);
 ``LossWeights.pair_warp = "both"`` also warps frame t from frame t+1, ``LossWeights.pair_span = k`` also
 from frames up to k steps away through the composed poses, ``LossWeights.pair_reduce = "min"`` scores each
-pixel by its lowest error over those pairs. The trajectory term
-compares, for each interval k of ``LossWeights.intervals``, ``PoseNet(t−k, t, disp t)`` with the
-composition of the k steps (docs/model.md, docs/design-decisions.md).
+pixel by its lowest error over those pairs. ``LossWeights.context_frames = c`` ≥ 1 leaves frames 0..c−1
+to the contexts: the loss sees frames c−1..L−1 as that pairing sees a window (frame c−1 a source only, never
+a target). The trajectory term compares, for each interval k of ``LossWeights.intervals``,
+``PoseNet(t−k, t, disp t)`` with the composition of the k steps (docs/model.md, docs/design-decisions.md).
 
 Streaming (:meth:`SequentialSystem.predict_step`, :meth:`SequentialSystem.predict_stream` in chunks)
 runs the same networks with the LSTM state carried along, so a stream gives what one batched pass gives.
@@ -102,14 +103,19 @@ class SequentialSystem(SavoSystem):
 
     def terms_and_preds(self, batch: Dict[str, torch.Tensor], weights: LossWeights, all_disps: bool
                         ) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
-        rgb, flow, K = batch["rgb"], batch["flow"], batch["K"]
-        b, n, _, h, w = rgb.shape
+        window, flow_all, K = batch["rgb"], batch["flow"], batch["K"]
         ns = self.cfg.scales
-        ctx = self.contexts(flow)
-        # frame 0 is no target of the forward warps: its disparity enters a loss only through the cycle term
-        # or the backward warps (pair_warp=both)
+        ctx_all = self.contexts(flow_all)
+        # loss.context_frames = c ≥ 1: frames 0..c−1 feed only the contexts, the loss sees frames c−1..L−1
+        # (frame c−1 as a source only); below rgb, flow and ctx are that tail's, whose frame 0 is window frame o
+        o = self._tail_start(weights, window.shape[1])
+        rgb, flow, ctx = window[:, o:], flow_all[:, o:], ctx_all[:, o:]
+        b, n, _, h, w = rgb.shape
         both = weights.pair_warp == "both"
-        first = 0 if weights.cycle > 0 or both else 1
+        # frame 0 is a target only of the backward warps (pair_warp=both) of a whole window; its disparity is
+        # computed for those or for the cycle term
+        targets_from = 0 if both and weights.context_frames == 0 else 1
+        first = 0 if weights.cycle > 0 else targets_from
         m = n - first
         disps = self.disp_net(self.window_depth_input(rgb, flow, first), ctx[:, first:].flatten(0, 1))
         disps_bl = [d.reshape(b, m, *d.shape[1:]) for d in disps]  # frames first..n−1, per scale
@@ -117,15 +123,15 @@ class SequentialSystem(SavoSystem):
         disp_cur = [d[:, 1 - first:].flatten(0, 1) for d in disps_bl]
         pose_ctx = self.pose_context(ctx[:, 1:].flatten(0, 1))
         pose, masks = self.pose_net(prev, cur, disp_cur[0], context=pose_ctx)
-        T = pose_vec_to_mat(pose)  # (B·(L−1))×4×4
+        T = pose_vec_to_mat(pose)  # (B·(n−1))×4×4
         K_rep = K[:, None].expand(b, n - 1, 3, 3).flatten(0, 1)
         T_bl = T.reshape(b, n - 1, 4, 4)
         if weights.pair_reduce == "min":
-            photo, reg, scale0 = self._lowest_errors(rgb, K, disps_bl, first, T_bl, masks, weights)
+            photo, reg, scale0 = self._lowest_errors(rgb, K, disps_bl, first, targets_from, T_bl, masks, weights)
         else:
             photo, reg, scale0 = appearance_over_scales(cur, prev, disp_cur, T, K_rep, masks, weights, ns)
             if both or weights.pair_span > 1:
-                photo = self._wider_warps(rgb, K, disps_bl, first, T_bl, photo, weights)
+                photo = self._wider_warps(rgb, K, disps_bl, first, targets_from, T_bl, photo, weights)
         terms = {"photometric": photo, "mask_reg": reg,
                  "smooth": smoothness_over_scales(disps, rgb[:, first:].flatten(0, 1), ns, weights)}
         if self.preset.trajectory:
@@ -134,18 +140,30 @@ class SequentialSystem(SavoSystem):
             back, _ = self.pose_net(cur, prev, disps_bl[0][:, :-1].flatten(0, 1), with_mask=False,
                                     context=pose_ctx)
             terms["cycle"] = L.cycle_loss(T, pose_vec_to_mat(back))
-        disp, disp_frames = disps_bl[0], list(range(first, n))
-        if all_disps and first > 0:  # frame 0 for pictures and tests only (no gradients)
+        disp, disp_frames = disps_bl[0], list(range(o + first, o + n))
+        if all_disps and disp_frames[0] > 0:  # the window's earlier frames, for pictures and tests (no gradients)
             with torch.no_grad():
-                disp0 = self.disp_net(self.depth_input(rgb[:, 0], None), ctx[:, 0])[0]
-            disp, disp_frames = torch.cat([disp0[:, None], disp], 1), list(range(n))
+                earlier = [self.disp_net(self.depth_input(window[:, t], flow_all[:, t - 1] if t else None),
+                                         ctx_all[:, t])[0] for t in range(disp_frames[0])]
+            disp, disp_frames = torch.cat([torch.stack(earlier, 1), disp], 1), list(range(o + n))
         preds = {"disp": disp, "disp_frames": disp_frames, "T_src_tgt": T_bl,
-                 "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:], "target_frames": list(range(1, n))}
+                 "pose_vec": pose.reshape(b, n - 1, 6), "target": rgb[:, 1:],
+                 "target_frames": list(range(o + 1, o + n))}
         preds.update({k: v.reshape(b, n - 1, *v.shape[1:]) for k, v in scale0.items()})
         return terms, preds
 
+    @staticmethod
+    def _tail_start(weights: LossWeights, n: int) -> int:
+        """The first window frame the loss sees, ``loss.context_frames − 1`` (0 without context frames); ConfigError
+        when the option leaves a window of ``n`` frames no target."""
+        if weights.context_frames >= n:
+            raise ConfigError(f"loss.context_frames={weights.context_frames} leaves windows of {n} frames no target "
+                              f"frame; give it at most {n - 1}, or lengthen the windows (--seq-len).")
+        return max(weights.context_frames - 1, 0)
+
     def _wider_warps(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int,
-                     T_cons: torch.Tensor, photo_adjacent: torch.Tensor, weights: LossWeights) -> torch.Tensor:
+                     targets_from: int, T_cons: torch.Tensor, photo_adjacent: torch.Tensor, weights: LossWeights
+                     ) -> torch.Tensor:
         """The photometric term over every (target, source) pair of the window that ``loss.pair_warp`` and
         ``loss.pair_span`` name, a mean over the pairs as SfMLearner's over its sources.
 
@@ -155,13 +173,13 @@ class SequentialSystem(SavoSystem):
         These pairs have no explainability mask (PoseNet predicts one per adjacent pair). ``disps_bl``: the
         per-scale disparities of frames ``first``..L−1, B×(L−first)×1×h×w."""
         parts, counts = [photo_adjacent], [rgb.shape[1] - 1]
-        for pair in self._pairs(rgb, K, disps_bl, first, T_cons, weights, adjacent=False):
+        for pair in self._pairs(rgb, K, disps_bl, first, targets_from, T_cons, weights, adjacent=False):
             parts.append(appearance_over_scales(pair["targets"], pair["sources"], pair["disps"], pair["T"],
                                                 pair["K"], None, weights, self.cfg.scales)[0])
             counts.append(len(pair["frames"]))
         return sum(p * c for p, c in zip(parts, counts)) / sum(counts)
 
-    def _pairs(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int,
+    def _pairs(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int, targets_from: int,
                T_cons: torch.Tensor, weights: LossWeights, adjacent: bool = True) -> Iterator[Dict[str, Any]]:
         """Every group of (target, source) pairs the loss warps: for each span k ≤ ``loss.pair_span`` frame t
         from frame t−k through T_{t−k,t} (:func:`~savo.train.losses.compose_chain` of ``T_cons``
@@ -169,25 +187,28 @@ class SequentialSystem(SavoSystem):
         ``targets``, ``sources`` (B·(L−k))×3×H×W, ``disps`` the targets' per-scale disparities (from
         ``disps_bl``, frames ``first``..L−1), ``T`` and ``K``, ``frames`` the target frames' range, and
         ``adjacent`` (frame t from t−1: the pairs PoseNet's explainability masks belong to; ``adjacent=False``
-        leaves that group out)."""
+        leaves that group out). No target lies before frame ``targets_from``; an empty group is left out."""
         b, n = rgb.shape[:2]
         both = weights.pair_warp == "both"
         for k in range(1, min(weights.pair_span, n - 1) + 1):
             T_k = T_cons if k == 1 else L.compose_chain(T_cons, torch.arange(0, n - k, device=rgb.device), k)
-            T_k = T_k.flatten(0, 1)
-            K_k = K[:, None].expand(b, n - k, 3, 3).flatten(0, 1)
             for direction in ((1, -1) if both else (1,)):
                 if k == 1 and direction > 0 and not adjacent:
                     continue
-                frames = range(k, n) if direction > 0 else range(0, n - k)
+                # forward: frames k..n−1 from t−k through T_k's rows 0..; backward: frames t from t+k through the
+                # inverse of row t
+                frames = range(k, n) if direction > 0 else range(targets_from, n - k)
+                if not frames:
+                    continue
                 sources = [t - direction * k for t in frames]
+                T_rows = (T_k if direction > 0 else invert_se3(T_k[:, targets_from:])).flatten(0, 1)
                 yield {"targets": rgb[:, list(frames)].flatten(0, 1), "sources": rgb[:, sources].flatten(0, 1),
                        "disps": [d[:, [t - first for t in frames]].flatten(0, 1) for d in disps_bl],
-                       "T": T_k if direction > 0 else invert_se3(T_k), "K": K_k, "frames": frames,
+                       "T": T_rows, "K": K[:, None].expand(b, len(frames), 3, 3).flatten(0, 1), "frames": frames,
                        "adjacent": k == 1 and direction > 0}
 
     def _lowest_errors(self, rgb: torch.Tensor, K: torch.Tensor, disps_bl: List[torch.Tensor], first: int,
-                       T_cons: torch.Tensor, masks: List[torch.Tensor], weights: LossWeights
+                       targets_from: int, T_cons: torch.Tensor, masks: List[torch.Tensor], weights: LossWeights
                        ) -> Tuple[torch.Tensor, torch.Tensor, Dict[str, torch.Tensor]]:
         """``loss.pair_reduce=min``: the photometric term as, per pixel of each target frame, the lowest error
         of the pairs :meth:`_pairs` names (:func:`~savo.train.losses.min_over_pairs`, monodepth2's
@@ -200,7 +221,7 @@ class SequentialSystem(SavoSystem):
         per_scale: List[Tuple[List[torch.Tensor], List[torch.Tensor]]] = [([], []) for _ in range(ns)]
         present: List[torch.Tensor] = []
         reg, scale0 = rgb.new_zeros(()), {}
-        for pair in self._pairs(rgb, K, disps_bl, first, T_cons, weights):
+        for pair in self._pairs(rgb, K, disps_bl, first, targets_from, T_cons, weights):
             adjacent, lo, hi = pair["adjacent"], pair["frames"][0], pair["frames"][-1] + 1
             errors, reg_k, scale0_k = L.errors_over_scales(pair["targets"], pair["sources"], pair["disps"], pair["T"],
                                                            pair["K"], masks if adjacent else None, weights, ns)

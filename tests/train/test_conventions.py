@@ -11,6 +11,7 @@ same photometric error between two exposures (noise draws) of one view.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Tuple
 
 import numpy as np
@@ -129,8 +130,8 @@ class PosePerPair(nn.Module):
         super().__init__()
         self.vecs = vecs
 
-    def forward(self, *inputs, with_mask: bool = True, context=None):
-        return self.vecs, None
+    def forward(self, prev, *inputs, with_mask: bool = True, context=None):
+        return self.vecs[-prev.shape[0]:], None  # the last pairs: those of the frames the loss sees
 
 
 @pytest.fixture(scope="module")
@@ -228,3 +229,38 @@ def test_the_lowest_error_of_both_neighbours_is_taken_per_pixel_of_the_middle_fr
     # with one source per target (pair_warp=previous) the minimum is the mean
     assert _window_photometric(window, true, LossWeights(pair_reduce="min")) == pytest.approx(
         _window_photometric(window, true, LossWeights()), rel=1e-6)
+
+
+def _hand_error(window, pairs, weights: LossWeights) -> float:
+    """The photometric term of one group of (target, source, T_src_tgt) pairs: the warp and the per-pixel error
+    over the pairs' counted pixels, from the camera poses directly."""
+    rgb, disp, K = window["rgb"][0], window["disp"], window["K"]
+    targets = torch.stack([rgb[t] for t, _, _ in pairs])
+    sources = torch.stack([rgb[s] for _, s, _ in pairs])
+    disps = torch.stack([disp[t] for t, _, _ in pairs])
+    T = torch.stack([T for _, _, T in pairs])
+    return float(appearance_over_scales(targets, sources, [disps], T, K.expand(len(pairs), 3, 3), None, weights, 1)[0])
+
+
+@pytest.mark.parametrize("pair_warp", ["previous", "both"])
+def test_context_frames_are_no_targets_and_the_last_of_them_a_source(window, pair_warp):
+    # loss.context_frames=2 on the 3-frame window: frames 0 and 1 feed only the contexts, frame 2 is the one
+    # target, warped from frame 1 (a source only: with both no backward warp into it). context_frames=1: frame 0
+    # is no target, so with both frame 1 is warped from frames 0 and 2 and frame 2 from frame 1, a mean over the
+    # three pairs; with previous that is the default's pairing
+    T_w = window["T_w"]
+    true = [np.linalg.inv(T_w[t - 1]) @ T_w[t] for t in (1, 2)]
+    T_01, T_12 = (torch.from_numpy(T).float() for T in true)
+    inv = torch.linalg.inv
+    weights = LossWeights(pair_warp=pair_warp)
+    last = _window_photometric(window, true, replace(weights, context_frames=2))
+    assert last == pytest.approx(_hand_error(window, [(2, 1, T_12)], weights), rel=2e-3)
+    one = _window_photometric(window, true, replace(weights, context_frames=1))
+    if pair_warp == "both":
+        adjacent = _hand_error(window, [(1, 0, T_01), (2, 1, T_12)], weights)
+        backward = _hand_error(window, [(1, 2, inv(T_12))], weights)
+        assert one == pytest.approx((2 * adjacent + backward) / 3, rel=2e-3)
+        assert one != pytest.approx(_window_photometric(window, true, weights), rel=1e-3)  # frame 0 left out
+    else:
+        assert one == _window_photometric(window, true, weights)
+    assert _window_photometric(window, [T @ _yaw(1.0) for T in true], replace(weights, context_frames=2)) > 2.0 * last

@@ -72,6 +72,42 @@ def test_every_preset_prediction_shapes(name, w, h):
     assert torch.isfinite(out.total)
 
 
+@pytest.mark.parametrize("name", ["flow-lstm", "full"])
+def test_context_frames_feed_only_the_context(name):
+    # loss.context_frames=2 on windows of 5: frames 2..4 are the targets (their disparities, poses T_{t−1,t} and
+    # warps), frame 1 a source; frame 0's image never enters the loss, while its flow does, through the contexts
+    n, c = 5, 2
+    system = make_system(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n))
+    weights = LossWeights(pair_warp="both", context_frames=c)
+    batch = _batch(2, n)
+    with torch.no_grad():
+        out = system.losses(batch, weights)
+        every = system.losses(batch, weights, all_disps=True)
+        other_image = system.losses({**batch, "rgb": torch.cat([torch.rand_like(batch["rgb"][:, :1]),
+                                                                 batch["rgb"][:, 1:]], 1)}, weights)
+        other_source = system.losses({**batch, "rgb": torch.cat([batch["rgb"][:, :1],
+                                                                  torch.rand_like(batch["rgb"][:, 1:2]),
+                                                                  batch["rgb"][:, 2:]], 1)}, weights)
+        other_flow = system.losses({**batch, "flow": torch.cat([torch.randn_like(batch["flow"][:, :1]),
+                                                                 batch["flow"][:, 1:]], 1)}, weights)
+    p = out.preds
+    assert p["disp_frames"] == p["target_frames"] == [2, 3, 4] and p["T_src_tgt"].shape == (2, 3, 4, 4)
+    assert p["warped"].shape == (2, 3, 3, 32, 64)
+    assert every.preds["disp_frames"] == list(range(n))
+    torch.testing.assert_close(every.preds["disp"][:, 2:], p["disp"])
+    assert float(other_image.total) == float(out.total)
+    assert abs(float(other_source.total) - float(out.total)) > 1e-4
+    assert abs(float(other_flow.total) - float(out.total)) > 1e-6
+    # the poses are those of the whole window's pairs (1, 2)..(3, 4), with the contexts of the whole window
+    whole = system.losses(batch, LossWeights(pair_warp="both"), all_disps=True)
+    torch.testing.assert_close(p["T_src_tgt"], whole.preds["T_src_tgt"][:, 1:])
+    torch.testing.assert_close(p["disp"], whole.preds["disp"][:, 2:])
+    with pytest.raises(ConfigError, match="context_frames=5 leaves windows of 5 frames no target"):
+        system.losses(batch, LossWeights(context_frames=5))
+    with pytest.raises(ConfigError, match="context_frames"):
+        LossWeights(context_frames=-1)
+
+
 def test_disparity_range_even_when_saturated():
     net = DispNet(0.25, code_dim=8)
     x = torch.rand(1, 3, 32, 64)
