@@ -80,28 +80,22 @@ def test_context_frames_feed_only_the_context(name):
     system = make_system(name, ModelConfig(width_mult=0.25, size=(64, 32), seq_len=n))
     weights = LossWeights(pair_warp="both", context_frames=c)
     batch = _batch(2, n)
-    with torch.no_grad():
-        out = system.losses(batch, weights)
-        every = system.losses(batch, weights, all_disps=True)
-        other_image = system.losses({**batch, "rgb": torch.cat([torch.rand_like(batch["rgb"][:, :1]),
-                                                                 batch["rgb"][:, 1:]], 1)}, weights)
-        other_source = system.losses({**batch, "rgb": torch.cat([batch["rgb"][:, :1],
-                                                                  torch.rand_like(batch["rgb"][:, 1:2]),
-                                                                  batch["rgb"][:, 2:]], 1)}, weights)
-        other_flow = system.losses({**batch, "flow": torch.cat([torch.randn_like(batch["flow"][:, :1]),
-                                                                 batch["flow"][:, 1:]], 1)}, weights)
+    rgb, flow = batch["rgb"].clone().requires_grad_(True), batch["flow"].clone().requires_grad_(True)
+    out = system.losses({**batch, "rgb": rgb, "flow": flow}, weights)
+    out.total.backward()
+    assert float(rgb.grad[:, 0].abs().max()) == 0.0
+    assert float(rgb.grad[:, 1].abs().max()) > 0.0 and float(flow.grad[:, 0].abs().max()) > 0.0
     p = out.preds
     assert p["disp_frames"] == p["target_frames"] == [2, 3, 4] and p["T_src_tgt"].shape == (2, 3, 4, 4)
     assert p["warped"].shape == (2, 3, 3, 32, 64)
+    with torch.no_grad():
+        every = system.losses(batch, weights, all_disps=True)
+        # the poses and disparities are those of the whole window's frames, with the whole window's contexts
+        whole = system.losses(batch, LossWeights(pair_warp="both"), all_disps=True)
     assert every.preds["disp_frames"] == list(range(n))
-    torch.testing.assert_close(every.preds["disp"][:, 2:], p["disp"])
-    assert float(other_image.total) == float(out.total)
-    assert abs(float(other_source.total) - float(out.total)) > 1e-4
-    assert abs(float(other_flow.total) - float(out.total)) > 1e-6
-    # the poses are those of the whole window's pairs (1, 2)..(3, 4), with the contexts of the whole window
-    whole = system.losses(batch, LossWeights(pair_warp="both"), all_disps=True)
-    torch.testing.assert_close(p["T_src_tgt"], whole.preds["T_src_tgt"][:, 1:])
-    torch.testing.assert_close(p["disp"], whole.preds["disp"][:, 2:])
+    torch.testing.assert_close(every.preds["disp"], whole.preds["disp"])
+    torch.testing.assert_close(p["T_src_tgt"].detach(), whole.preds["T_src_tgt"][:, 1:])
+    torch.testing.assert_close(p["disp"].detach(), whole.preds["disp"][:, 2:])
     with pytest.raises(ConfigError, match="context_frames=5 leaves windows of 5 frames no target"):
         system.losses(batch, LossWeights(context_frames=5))
     with pytest.raises(ConfigError, match="context_frames"):
