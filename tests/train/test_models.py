@@ -117,7 +117,9 @@ def test_disparity_range_even_when_saturated():
         for head in net.heads:
             head.bias.zero_()
         d = net(x * 50, torch.randn(1, 8) * 50)[0]
-    assert 0.01 <= float(d.min()) and float(d.max()) <= 10.01
+    # the bounds as float32 holds them (10.01 rounds up to 10.0100002 there: a saturated head reaches it)
+    low, high = (float(torch.tensor(v)) for v in (0.01, 10.01))
+    assert low <= float(d.min()) and float(d.max()) <= high
 
 
 def test_xavier_uniform_weights_and_zero_biases():
