@@ -184,7 +184,7 @@ class SequentialSystem(SavoSystem):
         """Every group of (target, source) pairs the loss warps: for each span k ≤ ``loss.pair_span`` frame t
         from frame t−k through T_{t−k,t} (:func:`~savo.train.losses.compose_chain` of ``T_cons``
         B×(L−1)×4×4), and with ``pair_warp=both`` frame t−k from frame t through its inverse. Each group:
-        ``targets``, ``sources`` (B·(L−k))×3×H×W, ``disps`` the targets' per-scale disparities (from
+        ``targets``, ``sources`` (B·P)×3×H×W for P target frames, ``disps`` their per-scale disparities (from
         ``disps_bl``, frames ``first``..L−1), ``T`` and ``K``, ``frames`` the target frames' range, and
         ``adjacent`` (frame t from t−1: the pairs PoseNet's explainability masks belong to; ``adjacent=False``
         leaves that group out). No target lies before frame ``targets_from``; an empty group is left out."""
